@@ -1,0 +1,76 @@
+"""Options shared by several commands, as reusable decorators and parsers."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+
+def parse_band(value: str | None) -> tuple[float, float] | None:
+    """``"50-250"`` -> (50.0, 250.0) Hz; raises click.BadParameter otherwise."""
+    if value is None:
+        return None
+    try:
+        lo_text, hi_text = value.replace(",", "-").split("-")
+        lo, hi = float(lo_text), float(hi_text)
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not LO-HI in Hz, e.g. 50-250") from None
+    if not 0 <= lo < hi:
+        raise click.BadParameter(f"band {value!r} needs 0 <= LO < HI")
+    return lo, hi
+
+
+def _band_callback(ctx, param, value):
+    return parse_band(value)
+
+
+band_option = click.option(
+    "--band",
+    callback=_band_callback,
+    metavar="LO-HI",
+    help="Zero-phase band-pass in Hz before computing, e.g. 50-250.",
+)
+
+json_option = click.option(
+    "--json", "as_json", is_flag=True, help="Print results as JSON on stdout."
+)
+
+channel_option = click.option(
+    "--channel",
+    "channels",
+    multiple=True,
+    metavar="NAME|INDEX",
+    help="Channel by name (case-insensitive) or index; repeat for several. Default: all.",
+)
+
+
+def echo_json(payload: object) -> None:
+    """Write ``payload`` as JSON on stdout (NaN becomes null)."""
+    click.echo(json.dumps(_clean(payload), indent=2))
+
+
+def _clean(value: object) -> object:
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def progress_enabled() -> bool:
+    """Progress bars only when stderr is a terminal and --quiet is not set."""
+    ctx = click.get_current_context(silent=True)
+    quiet = bool(ctx and ctx.find_root().obj and ctx.find_root().obj.get("quiet"))
+    return not quiet and sys.stderr.isatty()

@@ -1,0 +1,135 @@
+"""The base class of a physical effect and the plug-in points it may act on.
+
+An effect is a short class: its parameters (with units and bounds), a
+docstring on its physics, a ``signature`` (what it changes in measured
+data, used by ``diagnose``) and one or more hooks below. Every hook has a
+neutral default, so a model with no effects is exactly the paper's model.
+
+Plug-in points (see :class:`groanmeter.model.system.ModelSystem`):
+
+- ``friction_coefficient(v, mu_k, mu_s)``: the sliding friction law mu(v);
+- ``friction_torque(v, fn, rb)``: an extra friction torque while slipping (N m);
+- ``normal_force(t, fn)``: the path from commanded to actual normal force (N);
+- ``drive_torque(t, td)``: the drive torque history (N m);
+- ``extra_dofs(params)``: extra degrees of freedom attached to the model;
+- ``nonlinear_force(theta, omega, params)``: state-dependent generalized forces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from groanmeter.errors import ModelError
+
+
+@dataclass(frozen=True)
+class EffectParam:
+    """One effect parameter: default, plausible bounds, unit and meaning."""
+
+    default: float
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class ExtraDof:
+    """An extra rotational degree of freedom attached to model coordinate ``attach``.
+
+    Adds a coordinate of inertia ``inertia`` (kg m^2) joined to ``attach``
+    (one of ``d``, ``r``, ``b``, ``t``) by ``stiffness`` (N m/rad) and
+    ``damping`` (N m s/rad), optionally grounded by ``ground_stiffness`` and
+    ``ground_damping``.
+    """
+
+    name: str
+    inertia: float
+    attach: str
+    stiffness: float
+    damping: float = 0.0
+    ground_stiffness: float = 0.0
+    ground_damping: float = 0.0
+
+
+class Effect:
+    """A physical effect the paper's model lacks. Subclass and set the class attributes.
+
+    Parameters are given as keyword arguments; omitted ones take their
+    default, values outside ``[lo, hi]`` are an error.
+    """
+
+    name: ClassVar[str] = ""
+    parameters: ClassVar[dict[str, EffectParam]] = {}
+    #: What the effect changes in a recording, in words (for ``diagnose``).
+    signature: ClassVar[str] = ""
+    #: False when the effect cannot be seen in acceleration/sound channels alone.
+    identifiable_from_acceleration: ClassVar[bool] = True
+
+    def __init__(self, **values: float):
+        unknown = sorted(set(values) - set(self.parameters))
+        if unknown:
+            raise ModelError(
+                f"effect {self.name!r} has no parameter(s) {', '.join(unknown)}; "
+                f"it has {', '.join(self.parameters) or 'none'}"
+            )
+        self.values: dict[str, float] = {}
+        for key, spec in self.parameters.items():
+            value = float(values.get(key, spec.default))
+            if not (spec.lo <= value <= spec.hi):
+                raise ModelError(
+                    f"effect {self.name!r}: {key}={value:g} {spec.unit} outside "
+                    f"[{spec.lo:g}, {spec.hi:g}]"
+                )
+            self.values[key] = value
+
+    def __getattr__(self, key: str) -> float:
+        values = self.__dict__.get("values", {})
+        if key in values:
+            return values[key]
+        raise AttributeError(key)
+
+    def __repr__(self) -> str:
+        args = ",".join(f"{k}={v:g}" for k, v in self.values.items())
+        return f"{self.name}:{args}" if args else self.name
+
+    def describe(self) -> dict:
+        return {"effect": self.name, "params": dict(self.values)}
+
+    # -- plug-in points (neutral defaults) ----------------------------------
+    def friction_coefficient(
+        self, slip_speed: np.ndarray | float, mu_k: float, mu_s: float
+    ) -> np.ndarray | float | None:
+        """Sliding friction coefficient mu(|v|) (-) at slip speed |v| (rad/s), or None.
+
+        None keeps the paper's constant mu_k. At most one effect may set it.
+        """
+        return None
+
+    def friction_torque(
+        self, slip_speed: np.ndarray | float, normal_force: np.ndarray | float, rb: float
+    ) -> np.ndarray | float | None:
+        """Extra friction torque magnitude (N m) opposing the slip at |v| (rad/s), or None."""
+        return None
+
+    def normal_force(self, time_s: np.ndarray, force_n: np.ndarray) -> np.ndarray | None:
+        """Actual normal force (N) on a uniform time grid from the commanded one, or None."""
+        return None
+
+    def drive_torque(self, time_s: np.ndarray, torque_nm: np.ndarray) -> np.ndarray | None:
+        """Drive torque (N m) on a time grid from the nominal one, or None."""
+        return None
+
+    def extra_dofs(self, params) -> list[ExtraDof]:
+        """Extra degrees of freedom this effect adds to the model."""
+        return []
+
+    def nonlinear_force(self, theta: np.ndarray, omega: np.ndarray, params) -> np.ndarray | None:
+        """Generalized forces (N m) on all coordinates from state, or None.
+
+        ``theta``, ``omega`` are the full coordinate vectors (4 + extra DOFs).
+        """
+        return None

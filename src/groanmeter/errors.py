@@ -1,0 +1,22 @@
+"""Errors that reach the user as one line: ``<file>: <problem>``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class GroanmeterError(Exception):
+    """A problem the user can fix; the CLI prints it as one line and exits 1."""
+
+
+class RecordingError(GroanmeterError):
+    """A recording cannot be read or is not valid; the message names the file."""
+
+    def __init__(self, path: str | Path | None, problem: str):
+        self.path = None if path is None else str(path)
+        self.problem = problem
+        super().__init__(problem if path is None else f"{path}: {problem}")
+
+
+class ModelError(GroanmeterError):
+    """A model parameter, effect or forcing is not physical or not known."""

@@ -1,0 +1,59 @@
+"""Open any recording by its file suffix: one registry of readers.
+
+Built-in: ``.wav``, ``.flac`` (soundfile + JSON sidecar) and ``.h5``/``.hdf5``
+(h5py). Readers for test-bench formats (MDF4, TDMS, UFF58, MAT) register here
+too; they import their optional dependency lazily and name the extra to
+install when it is missing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from groanmeter.errors import RecordingError
+from groanmeter.io.recording import Recording
+
+ReaderFactory = Callable[[Path], Recording]
+_READERS: dict[str, ReaderFactory] = {}
+
+
+def register_reader(suffixes: tuple[str, ...], factory: ReaderFactory) -> None:
+    """Make ``open_recording`` use ``factory`` for files ending in ``suffixes``."""
+    for suffix in suffixes:
+        _READERS[suffix.lower()] = factory
+
+
+def reader_suffixes() -> list[str]:
+    return sorted(_READERS)
+
+
+def open_recording(path: str | Path) -> Recording:
+    """Open a recording for lazy reading; raise RecordingError naming the file."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(path, "no such file")
+    if path.is_dir():
+        raise RecordingError(path, "is a directory, not a recording")
+    factory = _READERS.get(path.suffix.lower())
+    if factory is None:
+        raise RecordingError(
+            path, f"unknown recording format {path.suffix!r}; known: {', '.join(reader_suffixes())}"
+        )
+    return factory(path)
+
+
+def _soundfile(path: Path) -> Recording:
+    from groanmeter.io.soundfile_reader import SoundFileRecording
+
+    return SoundFileRecording(path)
+
+
+def _hdf5(path: Path) -> Recording:
+    from groanmeter.io.hdf5 import HDF5Recording
+
+    return HDF5Recording(path)
+
+
+register_reader((".wav", ".flac"), _soundfile)
+register_reader((".h5", ".hdf5"), _hdf5)
