@@ -1,0 +1,246 @@
+"""Short-time spectra over an event: waterfall and dominant-frequency track (paper Fig. 15).
+
+The paper builds its waterfall from short records of T = 0.2 s, Hann
+window, zero-padded to 2^16 points at 48 kHz (df = 0.732 Hz), with a lower
+cut-off of 50 Hz that removes the engine-idle content; through each groan
+event the dominant energy stays in a narrow band around 76 Hz.
+
+Each frame is scaled as :func:`groanmeter.analysis.spectra.narrowband`'s
+``amplitude``: peak amplitude in the channel's unit (a sine of amplitude A
+reads A). At other sample rates the same df is kept (next fast FFT length
+>= fs / df). The matrix covers ``low_cut_hz`` <= f <= ``max_hz`` only, so its
+size is n_frames x (max_hz - low_cut_hz) / df, and frequencies below the
+cut-off never become the dominant frequency.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sp_fft
+from scipy import signal
+
+from groanmeter.analysis.spectra import fft_length, parabolic_peak
+from groanmeter.errors import GroanmeterError
+from groanmeter.io.recording import Recording
+
+#: The paper's waterfall spacing, Hz: 48 kHz zero-padded to 2^16 points.
+WATERFALL_DF_HZ = 48000.0 / 2**16
+#: Short record length, s (paper T = 0.2 s).
+DEFAULT_RECORD_S = 0.2
+#: Lower cut-off, Hz (paper: 50 Hz, removes engine idle).
+DEFAULT_LOW_CUT_HZ = 50.0
+#: Highest frequency kept in the matrix, Hz.
+DEFAULT_MAX_HZ = 1000.0
+#: Fraction of a record shared with the next one.
+DEFAULT_OVERLAP = 0.75
+#: Longest window a waterfall covers, s (bounds the matrix in memory).
+MAX_WINDOW_S = 120.0
+
+
+@dataclass(frozen=True)
+class Waterfall:
+    """Short-time amplitude spectra of one channel.
+
+    Attributes
+    ----------
+    times_s : (n_frames,) array
+        Centre time of each short record in the recording, s.
+    freqs_hz : (n_freqs,) array
+        Bin frequencies from ``low_cut_hz`` to ``max_hz``, Hz.
+    amplitude : (n_frames, n_freqs) array
+        Peak amplitude per bin and frame, unit.
+    dominant_hz : (n_frames,) array
+        Frequency of the largest bin above the cut-off, refined by parabolic
+        interpolation of the log amplitude, Hz.
+    dominant_amplitude : (n_frames,) array
+        Its amplitude, unit.
+    fs_hz, record_s, overlap, low_cut_hz : float
+    n_fft : int
+    unit, channel : str
+    """
+
+    times_s: np.ndarray
+    freqs_hz: np.ndarray
+    amplitude: np.ndarray
+    dominant_hz: np.ndarray
+    dominant_amplitude: np.ndarray
+    fs_hz: float
+    record_s: float
+    overlap: float
+    low_cut_hz: float
+    n_fft: int
+    unit: str = ""
+    channel: str = ""
+
+    @property
+    def df_hz(self) -> float:
+        """Frequency spacing fs / n_fft, Hz."""
+        return self.fs_hz / self.n_fft
+
+    def track(self) -> list[dict]:
+        """The dominant-frequency track: one dict (time_s, frequency_hz, amplitude) per frame."""
+        return [
+            {"time_s": float(t), "frequency_hz": float(f), "amplitude": float(a)}
+            for t, f, a in zip(self.times_s, self.dominant_hz, self.dominant_amplitude, strict=True)
+        ]
+
+
+def waterfall(
+    x: np.ndarray,
+    fs_hz: float,
+    *,
+    record_s: float = DEFAULT_RECORD_S,
+    resolution_hz: float | None = None,
+    overlap: float = DEFAULT_OVERLAP,
+    low_cut_hz: float = DEFAULT_LOW_CUT_HZ,
+    max_hz: float = DEFAULT_MAX_HZ,
+    start_s: float = 0.0,
+    unit: str = "",
+    channel: str = "",
+) -> Waterfall:
+    """Hann-windowed short-time spectra of ``x`` (paper section 3, Fig. 15).
+
+    Parameters
+    ----------
+    x : (N,) array
+        Samples in physical units; N >= one short record.
+    fs_hz : float
+        Sample rate, Hz.
+    record_s : float
+        Short record length T, s (default 0.2 s).
+    resolution_hz : float, optional
+        Frequency spacing, Hz; default 48000 / 2^16 = 0.732 Hz.
+    overlap : float
+        Fraction 0 <= overlap < 1 of each record shared with the next
+        (default 0.75: a frame every 0.05 s).
+    low_cut_hz, max_hz : float
+        Frequency range kept and searched for the dominant frequency, Hz
+        (default 50-1000 Hz).
+    start_s : float
+        Time of ``x[0]`` in the recording, s (offsets ``times_s``).
+    unit, channel : str
+        Carried into the result.
+
+    Returns
+    -------
+    Waterfall
+    """
+    x = np.asarray(x, dtype=float)
+    if not 0 <= overlap < 1:
+        raise ValueError(f"{overlap=} must be in [0, 1)")
+    if not 0 <= low_cut_hz < max_hz:
+        raise ValueError(f"{low_cut_hz=} and {max_hz=} need 0 <= low_cut < max")
+    n_rec = int(round(record_s * fs_hz))
+    if n_rec < 4:
+        raise ValueError(f"{record_s=} s is shorter than 4 samples at {fs_hz:g} Hz")
+    if x.ndim != 1 or x.size < n_rec:
+        raise GroanmeterError(
+            f"a waterfall needs at least one {record_s:g} s record ({n_rec} samples), "
+            f"got {x.size} samples"
+        )
+    n_fft = fft_length(fs_hz, WATERFALL_DF_HZ if resolution_hz is None else resolution_hz, n_rec)
+    hop = max(1, int(round(n_rec * (1.0 - overlap))))
+    starts = np.arange(0, x.size - n_rec + 1, hop)
+    df = fs_hz / n_fft
+    i_lo = int(np.ceil(low_cut_hz / df - 1e-9))
+    i_hi = min(int(np.floor(max_hz / df + 1e-9)), n_fft // 2)
+    if i_hi <= i_lo:
+        raise ValueError(f"no bins between {low_cut_hz=} and {max_hz=} Hz")
+    window = signal.get_window("hann", n_rec, fftbins=False)
+    gain = 2.0 / float(np.sum(window))
+    amplitude = np.empty((starts.size, i_hi - i_lo + 1))
+    chunk = max(1, 2**24 // n_fft)  # frames per FFT call: bounds the complex buffer
+    for c0 in range(0, starts.size, chunk):
+        idx = starts[c0 : c0 + chunk, None] + np.arange(n_rec)[None, :]
+        spec = sp_fft.rfft(x[idx] * window, n=n_fft, axis=1)
+        amplitude[c0 : c0 + chunk] = gain * np.abs(spec[:, i_lo : i_hi + 1])
+    freqs = np.arange(i_lo, i_hi + 1) * df
+    dominant_hz = np.empty(starts.size)
+    dominant_amp = np.empty(starts.size)
+    tiny = 1e-300
+    for j, row in enumerate(amplitude):
+        i = int(np.argmax(row))
+        offset, log_peak = parabolic_peak(np.log(np.maximum(row, tiny)), i)
+        dominant_hz[j] = freqs[i] + offset * df
+        dominant_amp[j] = np.exp(log_peak)
+    return Waterfall(
+        times_s=start_s + (starts + n_rec / 2) / fs_hz,
+        freqs_hz=freqs,
+        amplitude=amplitude,
+        dominant_hz=dominant_hz,
+        dominant_amplitude=dominant_amp,
+        fs_hz=float(fs_hz),
+        record_s=n_rec / fs_hz,
+        overlap=float(overlap),
+        low_cut_hz=float(low_cut_hz),
+        n_fft=n_fft,
+        unit=unit,
+        channel=channel,
+    )
+
+
+def recording_waterfall(
+    recording: Recording,
+    channel: str | int,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    **options,
+) -> Waterfall:
+    """:func:`waterfall` of one channel over ``[start_s, end_s)``, reading only that slice.
+
+    Defaults to the whole record. Windows longer than :data:`MAX_WINDOW_S`
+    (120 s) are refused so the matrix stays bounded in memory.
+    """
+    start = 0.0 if start_s is None else float(start_s)
+    end = recording.duration_s if end_s is None else min(float(end_s), recording.duration_s)
+    if start < 0 or not end > start:
+        raise GroanmeterError(
+            f"{recording.label}: window {start:g}-{end:g} s is empty or outside the record "
+            f"(0-{recording.duration_s:g} s)"
+        )
+    if end - start > MAX_WINDOW_S:
+        raise GroanmeterError(
+            f"{recording.label}: window of {end - start:g} s is longer than {MAX_WINDOW_S:g} s; "
+            "choose an event or a shorter start-end window"
+        )
+    ch = recording.channel(channel)
+    first = recording.seconds_to_index(start)
+    x = recording.read(channel, first, recording.seconds_to_index(end))
+    try:
+        return waterfall(
+            x,
+            recording.sample_rate_hz,
+            start_s=first / recording.sample_rate_hz,
+            unit=ch.unit,
+            channel=ch.name,
+            **options,
+        )
+    except GroanmeterError as exc:
+        raise GroanmeterError(f"{recording.label}: {exc}") from None
+
+
+def write_waterfall_hdf5(wf: Waterfall, path: str) -> None:
+    """Write the matrix and track to HDF5 atomically.
+
+    Datasets ``times_s``, ``freqs_hz``, ``amplitude`` (n_frames x n_freqs, in
+    ``unit``), ``dominant_hz``, ``dominant_amplitude``; attributes ``fs_hz``,
+    ``record_s``, ``overlap``, ``low_cut_hz``, ``n_fft``, ``df_hz``, ``unit``,
+    ``channel``.
+    """
+    import h5py
+
+    from groanmeter.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as fh:
+            for name in ("times_s", "freqs_hz", "dominant_hz", "dominant_amplitude"):
+                fh.create_dataset(name, data=getattr(wf, name))
+            ds = fh.create_dataset("amplitude", data=wf.amplitude, compression="gzip")
+            ds.attrs["unit"] = wf.unit
+            for name in ("fs_hz", "record_s", "overlap", "low_cut_hz", "n_fft", "df_hz"):
+                fh.attrs[name] = getattr(wf, name)
+            fh.attrs["unit"] = wf.unit
+            fh.attrs["channel"] = wf.channel
