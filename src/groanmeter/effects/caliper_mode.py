@@ -1,0 +1,77 @@
+"""A second brake-side inertia on the caliper: an extra mode the paper's 4-DOF model lacks.
+
+The paper lumps caliper, knuckle and strut into one inertia Jb on the
+stiffness kb (paper Fig. 1, slipping mode sqrt(kb/Jb)/2pi = 95.4 Hz, Table 3).
+A real corner has more structure: the knuckle/strut (or the caliper
+bracket) is a second inertia Jc joined to the caliper b by a stiffness kc
+and damping cc. This effect adds that coordinate ``c`` through the
+``extra_dofs`` plug-in point, so the matrices of eq. (3) grow by one row:
+
+    Jc c'' + cc (c' - b') + kc (c - b) = 0,
+    Jb b'' + cb b' + kb b + cc (b' - c') + kc (b - c) = +Tb.
+
+While slipping, b and c form a two-inertia subsystem grounded through kb;
+its undamped frequencies are the roots of
+
+    Jb Jc w^4 - (Jc (kb + kc) + Jb kc) w^2 + kb kc = 0,
+
+The two uncoupled frequencies, sqrt(kb / Jb)/2pi (the paper's brake mode) and
+sqrt(kc / Jc)/2pi (Jc on a fixed caliper), repel each other; for a weakly
+grounded caliper (kb << kc) the upper root tends to sqrt(kc / Jc_eff)/2pi with
+Jc_eff = Jb Jc / (Jb + Jc). With the defaults (Jc = 0.06 kg m^2, kc = 52 kN m/rad:
+95.4 Hz and 148 Hz uncoupled) the slipping system has modes near 79 Hz and 178 Hz.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groanmeter.effects.base import Effect, EffectParam, ExtraDof
+
+
+class CaliperMode(Effect):
+    """Extra caliper-side inertia ``Jc`` on a spring ``kc`` and damper ``cc`` to the caliper b.
+
+    Parameters
+    ----------
+    Jc : float
+        Second brake-side inertia (knuckle, strut or bracket), kg m^2.
+    kc : float
+        Stiffness joining it to the caliper coordinate b, N m/rad.
+    cc : float
+        Damping of that joint, N m s/rad.
+    """
+
+    name = "caliper_mode"
+    parameters = {
+        "Jc": EffectParam(0.06, 1e-3, 1.0, "kg m^2", "second brake-side inertia"),
+        "kc": EffectParam(52000.0, 1e3, 1e7, "N m/rad", "stiffness from caliper b to Jc"),
+        "cc": EffectParam(2.0, 0.0, 200.0, "N m s/rad", "damping from caliper b to Jc"),
+    }
+    signature = (
+        "an extra resonance in the caliper acceleration: each slip-onset impulse rings "
+        "at the new brake-side mode (near the roots of Jb Jc w^4 - (Jc (kb+kc) + Jb kc) w^2 "
+        "+ kb kc = 0, ~178 Hz with the defaults) and the paper's 95.4 Hz brake mode moves; "
+        "the phase-averaged stick-slip cycle changes shape while the stick-slip frequency "
+        "moves comparatively little"
+    )
+    identifiable_from_acceleration = True
+
+    def extra_dofs(self, params) -> list[ExtraDof]:
+        """One coordinate ``c`` of inertia Jc joined to the caliper ``b`` by kc and cc."""
+        return [ExtraDof("c", self.Jc, "b", self.kc, self.cc)]
+
+    def slip_frequencies_hz(self, params) -> tuple[float, float]:
+        """Undamped frequencies (Hz) of the slipping caliper pair (b, c), lower first.
+
+        Roots of Jb Jc w^4 - (Jc (kb + kc) + Jb kc) w^2 + kb kc = 0 (module
+        docstring); while slipping, b couples to the driveline only through
+        friction, so these are modes of the whole slipping system.
+        """
+        jb, kb = params.Jb, params.kb
+        a = jb * self.Jc
+        b = self.Jc * (kb + self.kc) + jb * self.kc
+        c = kb * self.kc
+        root = np.sqrt(b * b - 4 * a * c)
+        w2 = ((b - root) / (2 * a), (b + root) / (2 * a))
+        return tuple(float(np.sqrt(w) / (2 * np.pi)) for w in w2)
