@@ -1,0 +1,669 @@
+"""Groan and creak events: significant spikes, impulses and their grouping.
+
+The paper (section 3, Table 1 and the definition of Q3) calls an
+acceleration sample a *significant spike* when its magnitude exceeds a cutoff
+of about 12.5 % of the steady-groan peak-to-peak range (strut +-0.25 g,
+caliper +-0.5 g); an event runs from its first to its last significant spike.
+Short *creak* events are one or two impulses and a decay; sustained *groan*
+events repeat the stick-slip impulse at a steady rate (about 75-76 Hz).
+
+Detection, per channel (:func:`detect_events`):
+
+1. **Cutoff.** ``cutoff`` given (physical units) is used as is. Otherwise
+   ``cutoff = cutoff_fraction * reference_range`` (default fraction 0.125).
+   The reference range is given, or found automatically: the record is cut
+   into windows of :data:`WINDOW_S` (50 ms); the reference is the
+   :data:`REFERENCE_RANK`-th largest window peak-to-peak range (a robust
+   maximum: 0.25 s worth of windows must reach it), which for a record with
+   groan is the steady-groan peak-to-peak. The automatic cutoff is guarded by
+   the noise floor: it is never below ``floor_factor`` (:data:`FLOOR_FACTOR`,
+   3) times the background half-range, the 25th percentile of the window
+   peak-to-peak ranges divided by 2. A record without groan (engine idle and
+   noise only) therefore gives no events; the guard assumes groan fills less
+   than 75 % of the record.
+2. **Spikes and events.** Samples with ``|x| > cutoff`` are spikes; spikes
+   less than ``max_gap_s`` (default 0.15 s, about 11 stick-slip cycles at
+   76 Hz) apart belong to one event. Start and end are the first and last
+   spike (Q3 of the paper).
+3. **Impulses** (one per stick-slip cycle). Candidates are the local extrema
+   beyond the cutoff with the polarity of the event's largest spike. In time
+   order a candidate closer than ``impulse_spacing_s`` (default 6 ms) to the
+   last impulse replaces it when larger; a later one is a new impulse when it
+   reaches ``impulse_ratio`` (default 0.7) of the last impulse's magnitude,
+   otherwise it is part of that impulse's decay.
+4. **Kind.** ``groan``: at least 3 impulses at a steady rate (median absolute
+   deviation of the impulse intervals at most :data:`STEADY_TOLERANCE` = 25 %
+   of their median); otherwise ``creak``. A groan's ``impulse_rate_hz`` is
+   1 / median interval.
+
+Everything is computed block by block (``Recording.blocks``) in two passes
+(statistics, then spikes), so a 1 h record is never loaded whole; the result
+is identical to processing the whole array at once (block boundaries are
+carried exactly).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from groanmeter.analysis.filters import bandpass_blocks
+from groanmeter.errors import GroanmeterError
+from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
+
+#: Quantities detected by default (sensors that see groan).
+DETECT_QUANTITIES = ("acceleration", "sound_pressure")
+
+#: Default cutoff as a fraction of the reference peak-to-peak range (paper: ~12.5 %).
+CUTOFF_FRACTION = 0.125
+
+#: Spikes closer than this (s) belong to one event.
+MAX_GAP_S = 0.15
+
+#: Extrema closer than this (s) to an impulse belong to it.
+IMPULSE_SPACING_S = 0.006
+
+#: A later extremum is a new impulse if it reaches this fraction of the last impulse.
+IMPULSE_RATIO = 0.7
+
+#: Window (s) for the peak-to-peak statistics behind the automatic cutoff.
+WINDOW_S = 0.05
+
+#: The reference range is the k-th largest window range, k = 0.25 s / WINDOW_S.
+REFERENCE_RANK = 5
+
+#: Percentile of window ranges taken as the background (noise floor).
+FLOOR_PERCENTILE = 25.0
+
+#: The automatic cutoff is at least FLOOR_FACTOR x the background half-range.
+FLOOR_FACTOR = 3.0
+
+#: Max relative median absolute deviation of impulse intervals for a steady groan.
+STEADY_TOLERANCE = 0.25
+
+#: Minimum number of impulses of a groan.
+GROAN_MIN_IMPULSES = 3
+
+Kind = Literal["creak", "groan"]
+
+
+@dataclass(frozen=True)
+class Event:
+    """One creak or groan event on one channel.
+
+    Attributes
+    ----------
+    id : int
+        1-based number over the whole record, in start order.
+    channel : str
+        Channel it was found on (``"strut+caliper"`` after :func:`merge_events`).
+    start_s, end_s : float
+        Time of the first and last significant spike, s (paper Q3).
+    n_impulses : int
+        Stick-slip impulses counted in the event.
+    kind : "creak" or "groan"
+    impulse_times_s : tuple of float
+        Time of each impulse peak, s.
+    impulse_rate_hz : float or None
+        1 / median impulse interval (Hz) for groans, None for creaks.
+    peak_abs : float
+        Largest ``|x|`` in the event, physical units of the channel.
+    """
+
+    id: int
+    channel: str
+    start_s: float
+    end_s: float
+    n_impulses: int
+    kind: Kind
+    impulse_times_s: tuple[float, ...] = field(repr=False)
+    impulse_rate_hz: float | None
+    peak_abs: float
+
+    @property
+    def duration_s(self) -> float:
+        """Event length ``end_s - start_s`` in s (the paper's Q3)."""
+        return self.end_s - self.start_s
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["impulse_times_s"] = list(self.impulse_times_s)
+        d["duration_s"] = self.duration_s
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Event:
+        try:
+            rate = d.get("impulse_rate_hz")
+            return cls(
+                id=int(d["id"]),
+                channel=str(d["channel"]),
+                start_s=float(d["start_s"]),
+                end_s=float(d["end_s"]),
+                n_impulses=int(d["n_impulses"]),
+                kind=str(d["kind"]),
+                impulse_times_s=tuple(float(t) for t in d.get("impulse_times_s", ())),
+                impulse_rate_hz=None if rate is None else float(rate),
+                peak_abs=float(d["peak_abs"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GroanmeterError(f"invalid event {d!r}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class ChannelDetection:
+    """How one channel was detected.
+
+    Attributes
+    ----------
+    name, quantity, unit : str
+    cutoff : float
+        Spike threshold on ``|x|`` in the channel's unit.
+    cutoff_source : str
+        ``"given"``, ``"fraction of given reference"``, ``"fraction of
+        automatic reference"`` or ``"noise-floor guard"``.
+    reference_range : float or None
+        Reference peak-to-peak range (unit), None when the cutoff was given.
+    reference_source : str or None
+        ``"given"`` or ``"automatic"``.
+    noise_floor : float or None
+        Background half-range (unit): 25th percentile of 50 ms window
+        peak-to-peak ranges / 2; None when no statistics pass was needed.
+    n_events : int
+    """
+
+    name: str
+    quantity: str
+    unit: str
+    cutoff: float
+    cutoff_source: str
+    reference_range: float | None
+    reference_source: str | None
+    noise_floor: float | None
+    n_events: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> ChannelDetection:
+        try:
+            return cls(**{k: d[k] for k in cls.__dataclass_fields__})
+        except (KeyError, TypeError) as exc:
+            raise GroanmeterError(f"invalid channel detection {d!r}: {exc}") from None
+
+
+@dataclass
+class Detection:
+    """Everything :func:`detect_events` found; ``to_dict`` is ``detect --json``.
+
+    Attributes
+    ----------
+    events : list of Event, in start order
+    channels : list of ChannelDetection
+    settings : dict
+        The detection parameters used.
+    recording : str or None
+        Absolute path of the recording (None for in-memory recordings).
+    sample_rate_hz, duration_s : float
+    """
+
+    events: list[Event]
+    channels: list[ChannelDetection]
+    settings: dict
+    recording: str | None = None
+    sample_rate_hz: float = float("nan")
+    duration_s: float = float("nan")
+
+    def events_on(self, channel: str) -> list[Event]:
+        return [e for e in self.events if e.channel.lower() == channel.lower()]
+
+    def event(self, event_id: int) -> Event:
+        for e in self.events:
+            if e.id == event_id:
+                return e
+        ids = ", ".join(str(e.id) for e in self.events) or "none"
+        raise GroanmeterError(f"no event {event_id}; events are {ids}")
+
+    def to_dict(self) -> dict:
+        return {
+            "recording": self.recording,
+            "sample_rate_hz": self.sample_rate_hz,
+            "duration_s": self.duration_s,
+            "settings": dict(self.settings),
+            "channels": [c.to_dict() for c in self.channels],
+            "events": [e.to_dict() for e in self.events],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Detection:
+        if not isinstance(d, Mapping) or "events" not in d:
+            raise GroanmeterError("not a detection: expected a JSON object with 'events'")
+        return cls(
+            events=[Event.from_dict(e) for e in d["events"]],
+            channels=[ChannelDetection.from_dict(c) for c in d.get("channels", [])],
+            settings=dict(d.get("settings", {})),
+            recording=d.get("recording"),
+            sample_rate_hz=float(d.get("sample_rate_hz", float("nan"))),
+            duration_s=float(d.get("duration_s", float("nan"))),
+        )
+
+
+# -- helpers ------------------------------------------------------------------
+def default_channels(recording: Recording) -> list[str]:
+    """Channels detected by default: quantity acceleration or sound_pressure."""
+    return [c.name for c in recording.channels if c.quantity in DETECT_QUANTITIES]
+
+
+def _per_channel(value: float | Mapping[str, float] | None, name: str, what: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, Mapping):
+        lowered = {str(k).lower(): v for k, v in value.items()}
+        value = lowered.get(name.lower())
+        if value is None:
+            return None
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise GroanmeterError(f"{what} {value!r} for channel {name!r} must be finite and > 0")
+    return value
+
+
+def _blocks(
+    recording: Recording,
+    names: Sequence[str],
+    band_hz: tuple[float, float] | None,
+    block_samples: int,
+) -> Iterator[tuple[int, np.ndarray]]:
+    if band_hz is None:
+        return recording.blocks(names, block_samples=block_samples)
+    return bandpass_blocks(recording, names, band_hz, block_samples=block_samples)
+
+
+class _WindowStats:
+    """Peak-to-peak range of consecutive fixed windows, fed block by block."""
+
+    def __init__(self, n_channels: int, window: int):
+        self.window = window
+        self.carry = np.zeros((0, n_channels))
+        self.ranges: list[np.ndarray] = []
+
+    def feed(self, block: np.ndarray) -> None:
+        data = np.concatenate([self.carry, block]) if len(self.carry) else block
+        n_full = len(data) // self.window
+        if n_full:
+            win = data[: n_full * self.window].reshape(n_full, self.window, -1)
+            self.ranges.append(win.max(axis=1) - win.min(axis=1))
+        self.carry = data[n_full * self.window :]
+
+    def finish(self) -> np.ndarray:
+        """(n_windows, n_channels) ranges; a short tail counts as one window."""
+        if len(self.carry) or not self.ranges:
+            tail = self.carry if len(self.carry) else np.zeros((1, self.carry.shape[1]))
+            self.ranges.append((tail.max(axis=0) - tail.min(axis=0))[None, :])
+        return np.concatenate(self.ranges)
+
+
+class _ChannelDetector:
+    """Streaming spike -> event grouping and impulse candidates for one channel.
+
+    Extrema need both neighbours, so the last sample of a block is examined
+    with the next block; extrema wait in ``pending`` until the event that
+    contains them closes. Only the open event's extrema are ever held.
+    """
+
+    def __init__(self, cutoff: float, max_gap: int, spacing: int, ratio: float):
+        self.cutoff = cutoff
+        self.max_gap = max_gap
+        self.spacing = spacing
+        self.ratio = ratio
+        self.tail = np.zeros(0)  # last two samples of the previous block
+        self.open: list | None = None  # [start, end, peak] of the current event
+        self.pending_idx: list[np.ndarray] = []
+        self.pending_val: list[np.ndarray] = []
+        self.done: list[tuple[int, int, float, np.ndarray]] = []
+
+    def feed(self, first: int, x: np.ndarray) -> None:
+        c = self.cutoff
+        buf = np.concatenate([self.tail, x])
+        base = first - len(self.tail)
+        if len(buf) >= 3:
+            mid, left, right = buf[1:-1], buf[:-2], buf[2:]
+            is_max = (mid > c) & (mid > left) & (mid >= right)
+            is_min = (mid < -c) & (mid < left) & (mid <= right)
+            ext = np.flatnonzero(is_max | is_min) + 1
+            if ext.size:
+                self.pending_idx.append(ext + base)
+                self.pending_val.append(buf[ext])
+        self.tail = buf[-2:]
+        spikes = np.flatnonzero(np.abs(x) > c)
+        if spikes.size == 0:
+            return
+        idx = spikes + first
+        mag = np.abs(x[spikes])
+        splits = np.flatnonzero(np.diff(idx) > self.max_gap) + 1
+        for k, piece in enumerate(np.split(np.arange(idx.size), splits)):
+            s, e = int(idx[piece[0]]), int(idx[piece[-1]])
+            peak = float(mag[piece].max())
+            if k == 0 and self.open is not None and s - self.open[1] <= self.max_gap:
+                self.open[1] = e
+                self.open[2] = max(self.open[2], peak)
+                continue
+            self._close()
+            self.open = [s, e, peak]
+
+    def _close(self) -> None:
+        if self.open is None:
+            return
+        start, end, peak = self.open
+        if self.pending_idx:
+            cand_idx = np.concatenate(self.pending_idx)
+            cand_val = np.concatenate(self.pending_val)
+        else:
+            cand_idx, cand_val = np.zeros(0, dtype=np.int64), np.zeros(0)
+        mine = cand_idx <= end
+        later = ~mine
+        self.pending_idx = [cand_idx[later]] if later.any() else []
+        self.pending_val = [cand_val[later]] if later.any() else []
+        keep = mine & (cand_idx >= start)
+        impulses = find_impulses(cand_idx[keep], cand_val[keep], self.spacing, self.ratio)
+        self.done.append((start, end, peak, impulses))
+        self.open = None
+
+    def finish(self) -> list[tuple[int, int, float, np.ndarray]]:
+        """Close the last event; (start, end, peak_abs, impulse indices) per event."""
+        self._close()
+        return self.done
+
+
+def find_impulses(
+    index: np.ndarray, value: np.ndarray, spacing: int, ratio: float = IMPULSE_RATIO
+) -> np.ndarray:
+    """Impulse sample indices from the extrema of one event.
+
+    Parameters
+    ----------
+    index : (n,) int array
+        Sample index of each extremum beyond the cutoff, increasing.
+    value : (n,) array
+        Signed sample value at each extremum.
+    spacing : int
+        Samples within which an extremum belongs to the last impulse.
+    ratio : float
+        Fraction of the last impulse's magnitude a later extremum must reach to
+        be a new impulse (a smaller one is that impulse's decay).
+
+    Returns
+    -------
+    (m,) int array of impulse peak indices.
+    """
+    if index.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    sign = np.sign(value[np.argmax(np.abs(value))])
+    mask = np.sign(value) == sign
+    idx, mag = index[mask], np.abs(value[mask])
+    out_idx: list[int] = [int(idx[0])]
+    out_mag: list[float] = [float(mag[0])]
+    for i, m in zip(idx[1:].tolist(), mag[1:].tolist(), strict=True):
+        if i - out_idx[-1] < spacing:
+            if m > out_mag[-1]:
+                out_idx[-1], out_mag[-1] = i, m
+        elif m >= ratio * out_mag[-1]:
+            out_idx.append(i)
+            out_mag.append(m)
+    return np.asarray(out_idx, dtype=np.int64)
+
+
+def classify(impulse_times_s: Sequence[float]) -> tuple[Kind, float | None]:
+    """Kind and repetition rate (Hz) of an event from its impulse times (s).
+
+    ``groan`` when there are at least :data:`GROAN_MIN_IMPULSES` impulses and
+    the median absolute deviation of their intervals is at most
+    :data:`STEADY_TOLERANCE` of the median interval; the rate is then
+    1 / median interval. Otherwise ``creak`` with rate None.
+    """
+    t = np.asarray(impulse_times_s, dtype=float)
+    if t.size < GROAN_MIN_IMPULSES:
+        return "creak", None
+    intervals = np.diff(t)
+    median = float(np.median(intervals))
+    if median <= 0:
+        return "creak", None
+    spread = float(np.median(np.abs(intervals - median)))
+    if spread > STEADY_TOLERANCE * median:
+        return "creak", None
+    return "groan", 1.0 / median
+
+
+# -- the detector -------------------------------------------------------------
+def detect_events(
+    recording: Recording,
+    channels: Sequence[str | int] | None = None,
+    *,
+    cutoff: float | Mapping[str, float] | None = None,
+    cutoff_fraction: float = CUTOFF_FRACTION,
+    reference_range: float | Mapping[str, float] | None = None,
+    max_gap_s: float = MAX_GAP_S,
+    impulse_spacing_s: float = IMPULSE_SPACING_S,
+    impulse_ratio: float = IMPULSE_RATIO,
+    floor_factor: float = FLOOR_FACTOR,
+    band_hz: tuple[float, float] | None = None,
+    block_samples: int = DEFAULT_BLOCK_SAMPLES,
+) -> Detection:
+    """Find creak and groan events on each channel (see the module docstring).
+
+    Parameters
+    ----------
+    recording : Recording
+    channels : names or indices, optional
+        Default: channels with quantity acceleration or sound_pressure.
+    cutoff : float or {channel: float}, optional
+        Spike threshold on ``|x|`` in physical units; overrides the fraction.
+    cutoff_fraction : float
+        Cutoff as a fraction of the reference peak-to-peak range (0.125).
+    reference_range : float or {channel: float}, optional
+        Reference (steady-groan) peak-to-peak range in physical units; default
+        found automatically per channel (guarded by the noise floor).
+    max_gap_s : float
+        Spikes closer than this (s) are one event (0.15 s).
+    impulse_spacing_s : float
+        Extrema closer than this (s) to an impulse belong to it (6 ms).
+    impulse_ratio : float
+        A later extremum reaching this fraction of the last impulse is a new
+        impulse (0.7).
+    floor_factor : float
+        The automatic cutoff is at least this times the background half-range (3).
+    band_hz : (lo, hi), optional
+        Zero-phase band-pass (Hz) before detection, e.g. (50, 250) for
+        microphones, whose raw signal is dominated by engine idle.
+    block_samples : int
+        Samples read at a time.
+
+    Returns
+    -------
+    Detection
+    """
+    if not 0 < cutoff_fraction <= 1:
+        raise GroanmeterError(f"{cutoff_fraction=} must be in (0, 1]")
+    for name, value in (("max_gap_s", max_gap_s), ("impulse_spacing_s", impulse_spacing_s)):
+        if not value > 0:
+            raise GroanmeterError(f"{name}={value!r} must be > 0 s")
+    if not 0 < impulse_ratio <= 1:
+        raise GroanmeterError(f"{impulse_ratio=} must be in (0, 1]")
+    if block_samples < 1:
+        raise GroanmeterError(f"{block_samples=} must be >= 1")
+    if channels is None or len(channels) == 0:
+        names = default_channels(recording)
+        if not names:
+            raise GroanmeterError(
+                f"{recording.label}: no acceleration or sound_pressure channel; "
+                f"name one with --channel (channels are {', '.join(recording.channel_names)})"
+            )
+    else:
+        names = [recording.channels[recording.channel_index(c)].name for c in channels]
+    fs = recording.sample_rate_hz
+    given_cutoff = [_per_channel(cutoff, n, "cutoff") for n in names]
+    given_ref = [_per_channel(reference_range, n, "reference range") for n in names]
+
+    # pass 1: window statistics (skipped when every cutoff is given)
+    floors: list[float | None] = [None] * len(names)
+    auto_ref: list[float | None] = [None] * len(names)
+    if any(c is None for c in given_cutoff):
+        window = max(2, round(WINDOW_S * fs))
+        stats = _WindowStats(len(names), window)
+        for _, block in _blocks(recording, names, band_hz, block_samples):
+            stats.feed(block)
+        ranges = stats.finish()
+        rank = min(REFERENCE_RANK, len(ranges))
+        for j in range(len(names)):
+            floors[j] = float(np.percentile(ranges[:, j], FLOOR_PERCENTILE)) / 2.0
+            auto_ref[j] = float(np.sort(ranges[:, j])[-rank])
+
+    cutoffs, sources, refs, ref_sources = [], [], [], []
+    for j in range(len(names)):
+        if given_cutoff[j] is not None:
+            cutoffs.append(given_cutoff[j])
+            sources.append("given")
+            refs.append(given_ref[j])
+            ref_sources.append("given" if given_ref[j] is not None else None)
+            continue
+        if given_ref[j] is not None:
+            cutoffs.append(cutoff_fraction * given_ref[j])
+            sources.append("fraction of given reference")
+            refs.append(given_ref[j])
+            ref_sources.append("given")
+            continue
+        from_ref = cutoff_fraction * auto_ref[j]
+        guard = floor_factor * floors[j]
+        refs.append(auto_ref[j])
+        ref_sources.append("automatic")
+        if guard > from_ref:
+            cutoffs.append(guard)
+            sources.append("noise-floor guard")
+        else:
+            cutoffs.append(from_ref)
+            sources.append("fraction of automatic reference")
+        if cutoffs[-1] <= 0:
+            cutoffs[-1] = math.ulp(1.0)  # an all-zero channel: any sample != 0 is a spike
+
+    # pass 2: spikes, events, impulses
+    detectors = [
+        _ChannelDetector(
+            c,
+            max_gap=max(1, round(max_gap_s * fs)),
+            spacing=max(1, round(impulse_spacing_s * fs)),
+            ratio=impulse_ratio,
+        )
+        for c in cutoffs
+    ]
+    for first, block in _blocks(recording, names, band_hz, block_samples):
+        for j, det in enumerate(detectors):
+            det.feed(first, block[:, j])
+
+    raw_events: list[tuple[int, str, Event]] = []
+    for name, det in zip(names, detectors, strict=True):
+        for s, e, peak, impulses in det.finish():
+            times = tuple(float(i) / fs for i in impulses)
+            kind, rate = classify(times)
+            raw_events.append(
+                (
+                    s,
+                    name,
+                    Event(0, name, s / fs, e / fs, len(times), kind, times, rate, peak),
+                )
+            )
+    raw_events.sort(key=lambda item: (item[0], names.index(item[1])))
+    events = [_renumber(ev, k + 1) for k, (_, _, ev) in enumerate(raw_events)]
+
+    channel_info = [
+        ChannelDetection(
+            name=name,
+            quantity=recording.channel(name).quantity,
+            unit=recording.channel(name).unit,
+            cutoff=cutoffs[j],
+            cutoff_source=sources[j],
+            reference_range=refs[j],
+            reference_source=ref_sources[j],
+            noise_floor=floors[j],
+            n_events=sum(1 for e in events if e.channel == name),
+        )
+        for j, name in enumerate(names)
+    ]
+    settings = {
+        "cutoff": dict(cutoff) if isinstance(cutoff, Mapping) else cutoff,
+        "cutoff_fraction": cutoff_fraction,
+        "reference_range": (
+            dict(reference_range) if isinstance(reference_range, Mapping) else reference_range
+        ),
+        "max_gap_s": max_gap_s,
+        "impulse_spacing_s": impulse_spacing_s,
+        "impulse_ratio": impulse_ratio,
+        "floor_factor": floor_factor,
+        "floor_percentile": FLOOR_PERCENTILE,
+        "window_s": WINDOW_S,
+        "reference_rank": REFERENCE_RANK,
+        "band_hz": None if band_hz is None else list(band_hz),
+        "block_samples": block_samples,
+    }
+    path = None if recording.path is None else str(recording.path.resolve())
+    return Detection(
+        events=events,
+        channels=channel_info,
+        settings=settings,
+        recording=path,
+        sample_rate_hz=fs,
+        duration_s=recording.duration_s,
+    )
+
+
+def _renumber(event: Event, new_id: int) -> Event:
+    return Event(
+        new_id,
+        event.channel,
+        event.start_s,
+        event.end_s,
+        event.n_impulses,
+        event.kind,
+        event.impulse_times_s,
+        event.impulse_rate_hz,
+        event.peak_abs,
+    )
+
+
+def merge_events(events: Iterable[Event]) -> list[Event]:
+    """Unite events of different channels that overlap in time.
+
+    The merged event spans the union of the windows; its channel is the
+    channels joined by ``+``; impulses, kind and rate are those of the member
+    with the most impulses; ``peak_abs`` is that member's (units differ
+    between channels). Merged events are renumbered 1, 2, ... in start order.
+    """
+    ordered = sorted(events, key=lambda e: (e.start_s, e.id))
+    groups: list[list[Event]] = []
+    for ev in ordered:
+        if groups and ev.start_s <= max(g.end_s for g in groups[-1]):
+            groups[-1].append(ev)
+        else:
+            groups.append([ev])
+    merged = []
+    for k, group in enumerate(groups):
+        lead = max(group, key=lambda e: (e.n_impulses, e.peak_abs))
+        channels = list(dict.fromkeys(e.channel for e in group))
+        merged.append(
+            Event(
+                k + 1,
+                "+".join(channels),
+                min(e.start_s for e in group),
+                max(e.end_s for e in group),
+                lead.n_impulses,
+                lead.kind,
+                lead.impulse_times_s,
+                lead.impulse_rate_hz,
+                lead.peak_abs,
+            )
+        )
+    return merged
