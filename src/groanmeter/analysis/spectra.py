@@ -260,6 +260,69 @@ def analysis_window(
     return start, end
 
 
+@dataclass(frozen=True)
+class Window:
+    """An analysis window in a recording: [start_s, end_s) and how it was chosen."""
+
+    start_s: float
+    end_s: float
+    source: str
+
+    def to_dict(self) -> dict:
+        return {"start_s": self.start_s, "end_s": self.end_s, "source": self.source}
+
+
+def select_window(
+    recording: Recording,
+    *,
+    event: int | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    default_s: float | None = DEFAULT_RECORD_S,
+) -> Window:
+    """The window a command analyses: an event, explicit bounds, or a default span.
+
+    Parameters
+    ----------
+    recording : Recording
+    event : int, optional
+        Id of an event found by :func:`groanmeter.analysis.events.detect_events`
+        with its default settings; its [start_s, end_s] is the window.
+    start_s, end_s : float, optional
+        Explicit bounds, s; a missing end is ``start_s + default_s`` (or the
+        record's end when ``default_s`` is None).
+    default_s : float or None
+        Span from the start when no end is given, s; None means to the end
+        of the record. Default 1 s (the paper's T).
+
+    Raises
+    ------
+    GroanmeterError
+        The event does not exist (the message lists the ids) or the window
+        is empty.
+    """
+    if event is not None:
+        from groanmeter.analysis.events import detect_events
+
+        events = detect_events(recording).events
+        for ev in events:
+            if ev.id == event:
+                return Window(float(ev.start_s), float(ev.end_s), f"event {ev.id} ({ev.channel})")
+        ids = ", ".join(str(ev.id) for ev in events) or "none found"
+        raise GroanmeterError(f"{recording.label}: no event {event}; events are {ids}")
+    span = recording.duration_s if default_s is None else default_s
+    start, end = analysis_window(recording, start_s, end_s, span)
+    if start_s is None and end_s is None:
+        source = (
+            "whole record"
+            if end >= recording.duration_s and start == 0
+            else (f"default: first {end - start:g} s")
+        )
+    else:
+        source = "start-end"
+    return Window(start, end, source)
+
+
 # -- band-limited mean square ---------------------------------------------------
 @dataclass(frozen=True)
 class BandSpectrum:
@@ -586,3 +649,114 @@ def find_orders(
         method = "harmonic fit"
     orders = [peak(k) for k in range(1, n_orders + 1)]
     return Orders(f0, orders, (lo, hi), method, unit)
+
+
+# -- per-recording report (what ``groanmeter spectrum`` prints) -------------------
+@dataclass(frozen=True)
+class ChannelSpectrum:
+    """Everything the spectrum command reports for one channel."""
+
+    spectrum: Spectrum
+    bands: BandSpectrum
+    orders: Orders
+
+    @property
+    def area_50_250(self) -> float:
+        """:func:`area_50_250` of the spectrum, unit^2."""
+        return area_50_250(self.spectrum)
+
+    @property
+    def band_levels_db(self) -> np.ndarray | None:
+        """Band levels dB re (20 uPa)^2 for sound pressure, else None."""
+        return level_db(self.bands.mean_square) if self.spectrum.is_sound_pressure else None
+
+    @property
+    def area_level_db(self) -> float | None:
+        """Level of the 50-250 Hz mean square, dB re (20 uPa)^2, for sound pressure."""
+        return level_db(self.area_50_250) if self.spectrum.is_sound_pressure else None
+
+    def to_dict(self, *, bands_max_hz: float | None = None) -> dict:
+        s, b = self.spectrum, self.bands
+        keep = slice(None)
+        if bands_max_hz is not None:
+            keep = b.upper_hz <= bands_max_hz + 1e-9
+        levels = self.band_levels_db
+        area = self.area_50_250
+        return {
+            "channel": s.channel,
+            "quantity": s.quantity,
+            "unit": s.unit,
+            "start_s": s.start_s,
+            "record_s": s.record_s,
+            "df_hz": s.df_hz,
+            "n_fft": s.n_fft,
+            "mean_square": s.mean_square,
+            "record_mean_square": s.record_mean_square,
+            **self.orders.to_dict(),
+            "bands": {
+                "m_bins": b.m_bins,
+                "band_hz": b.band_hz,
+                "centre_hz": b.centre_hz[keep],
+                "psi_ms": b.psi_ms[keep],
+                "mean_square": b.mean_square[keep],
+                "level_db": None if levels is None else levels[keep],
+                "total_mean_square": float(b.mean_square.sum()),
+            },
+            "area_50_250": {
+                "mean_square": area,
+                "rms": area**0.5,
+                "level_db": self.area_level_db,
+            },
+        }
+
+
+@dataclass(frozen=True)
+class SpectraReport:
+    """Spectra of several channels over one window of a recording."""
+
+    label: str
+    sample_rate_hz: float
+    window: Window
+    channels: list[ChannelSpectrum]
+
+    def to_dict(self, *, bands_max_hz: float | None = None) -> dict:
+        return {
+            "recording": self.label,
+            "sample_rate_hz": self.sample_rate_hz,
+            "window": self.window.to_dict(),
+            "channels": [c.to_dict(bands_max_hz=bands_max_hz) for c in self.channels],
+        }
+
+
+def spectra_report(
+    recording: Recording,
+    *,
+    channels: list[str | int] | None = None,
+    event: int | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    m_bins: int | None = None,
+    n_orders: int = 11,
+    search_hz: tuple[float, float] = DEFAULT_SEARCH_HZ,
+    resolution_hz: float | None = None,
+) -> SpectraReport:
+    """Narrowband spectrum, bands and orders of each channel over one window.
+
+    The window is chosen by :func:`select_window` (event, bounds, or the
+    first 1 s); each channel reads only that slice.
+    """
+    window = select_window(recording, event=event, start_s=start_s, end_s=end_s)
+    keys = list(range(len(recording.channels))) if channels is None else channels
+    rows = []
+    for key in keys:
+        spec = recording_spectrum(
+            recording, key, start_s=window.start_s, end_s=window.end_s, resolution_hz=resolution_hz
+        )
+        rows.append(
+            ChannelSpectrum(
+                spec,
+                band_mean_square(spec, m_bins=m_bins),
+                find_orders(spec, search_hz=search_hz, n_orders=n_orders),
+            )
+        )
+    return SpectraReport(recording.label, recording.sample_rate_hz, window, rows)
