@@ -39,7 +39,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import ndimage, signal
 
-from groanmeter.errors import GroanmeterError
+from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io.recording import Recording
 
 #: The paper's frequency spacing, Hz: 48 kHz zero-padded to 2^18 points.
@@ -262,14 +262,23 @@ def analysis_window(
 
 @dataclass(frozen=True)
 class Window:
-    """An analysis window in a recording: [start_s, end_s) and how it was chosen."""
+    """An analysis window in a recording: [start_s, end_s) and how it was chosen.
+
+    ``channel`` is the channel an event was detected on (None otherwise).
+    """
 
     start_s: float
     end_s: float
     source: str
+    channel: str | None = None
 
     def to_dict(self) -> dict:
-        return {"start_s": self.start_s, "end_s": self.end_s, "source": self.source}
+        return {
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "source": self.source,
+            "channel": self.channel,
+        }
 
 
 def select_window(
@@ -304,12 +313,15 @@ def select_window(
     if event is not None:
         from groanmeter.analysis.events import detect_events
 
-        events = detect_events(recording).events
-        for ev in events:
-            if ev.id == event:
-                return Window(float(ev.start_s), float(ev.end_s), f"event {ev.id} ({ev.channel})")
-        ids = ", ".join(str(ev.id) for ev in events) or "none found"
-        raise GroanmeterError(f"{recording.label}: no event {event}; events are {ids}")
+        try:
+            ev = detect_events(recording).event(event)
+        except RecordingError:
+            raise
+        except GroanmeterError as exc:
+            raise GroanmeterError(f"{recording.label}: {exc}") from None
+        return Window(
+            float(ev.start_s), float(ev.end_s), f"event {ev.id} ({ev.channel})", ev.channel
+        )
     span = recording.duration_s if default_s is None else default_s
     start, end = analysis_window(recording, start_s, end_s, span)
     if start_s is None and end_s is None:

@@ -50,6 +50,7 @@ def plot_waterfall(
     colors = plt.cm.viridis(np.linspace(0, 1, wf.times_s[::step].size))
     for t, row, color in zip(wf.times_s[::step], amp[::step], colors, strict=True):
         ax3.plot(freqs, np.full(freqs.size, t), row, lw=0.7, color=color)
+    ax3.set_xlim(freqs[0], freqs[-1])
     ax3.set_xlabel("frequency (Hz)")
     ax3.set_ylabel("time (s)")
     ax3.set_zlabel(f"amplitude ({unit}, peak)")
