@@ -53,7 +53,7 @@ P_REF_PA = 20e-6
 #: Lowest stick-slip fundamental searched in measured data, Hz (engine idle lies below).
 DEFAULT_SEARCH_HZ = (50.0, 200.0)
 #: An order counts as discernible when its peak is this far above the local floor, dB.
-DISCERNIBLE_DB = 6.0
+DISCERNIBLE_DB = 10.0
 
 
 def fft_length(fs_hz: float, resolution_hz: float | None = None, n_samples: int = 0) -> int:
@@ -509,7 +509,7 @@ class Orders:
 
     @property
     def n_discernible(self) -> int:
-        """How many orders stand out of the floor by >= 6 dB."""
+        """How many orders stand out of the floor by >= DISCERNIBLE_DB (10 dB)."""
         return sum(o.discernible for o in self.orders)
 
     def to_dict(self) -> dict:
@@ -580,7 +580,7 @@ def find_orders(
     -------
     Orders
         ``fundamental_hz`` is None when the best candidate's median order
-        prominence is below 6 dB (no harmonic series).
+        prominence is below 10 dB (no harmonic series).
     """
     lo, hi = float(search_hz[0]), float(search_hz[1])
     if not 0 < lo < hi:
