@@ -1,0 +1,355 @@
+"""The phase-averaged stick-slip cycle of an acceleration record (paper sections 5-7).
+
+In the paper's model the caliper is locked to the rotor while sticking and
+released at breakaway (eq. 7): the friction torque on the caliper drops from
+the sticking torque Tb_ST ~ rb mu_s Fn to rb mu_k Fn (eq. 6), so the caliper
+acceleration rb theta_b'' / g *jumps* by about rb^2 (mu_s - mu_k) Fn / (Jb g)
+(~1.5 g with the paper's values) at every stick -> slip transition. At the
+re-stick (eq. 9) the caliper joins the rotor's acceleration again: a second,
+smaller jump. A measured caliper accelerometer shows both as impulses in the
+first difference of the signal (the paper's Figs. 6-9: "impulses repeating at
+the stick-slip frequency").
+
+:func:`phase_averaged_cycle` finds those impulses, cuts the record at the
+slip-onset impulses, resamples every cycle to a fixed number of points over
+the phase 0..1 (0 = slip onset) and averages them. The average, normalized by
+its RMS, is a signature of the orbit that does not depend on the gain or on
+the phase drift between two records (DISCOVERY-NOTES.md: comparing cycles,
+not raw time series); per-cycle period, stick and slip durations and the
+cycle-to-cycle spread come with it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, signal
+
+from groanmeter.errors import GroanmeterError
+
+#: Slip-onset and re-stick impulses are at least this far apart, s.
+MIN_IMPULSE_SPACING_S = 0.0008
+#: Lowest stick-slip frequency the impulse search assumes, Hz (paper: 25-95 Hz orbits).
+MIN_STICK_SLIP_HZ = 15.0
+#: A candidate impulse is at least this fraction of the typical slip-onset jump.
+CANDIDATE_FRACTION = 0.3
+#: Cycles whose period is within this fraction of the median count as steady.
+STEADY_TOLERANCE = 0.1
+#: Fewest cycles a phase average is made of.
+MIN_CYCLES = 3
+
+
+@dataclass(frozen=True)
+class Impulses:
+    """Stick-slip transitions estimated from the acceleration jumps.
+
+    Attributes
+    ----------
+    slip_onset_s : array
+        Estimated stick -> slip times, s from the record's first sample
+        (midway between the two samples that straddle the jump).
+    restick_s : array
+        Estimated slip -> stick times, s; NaN for a cycle without a
+        distinguishable re-stick jump. ``restick_s[i]`` lies between
+        ``slip_onset_s[i]`` and ``slip_onset_s[i + 1]``.
+    slip_onset_index : array of int
+        Index of the first sample after each slip-onset jump.
+    jump_slip, jump_restick : arrays
+        Size of the jumps, in the signal's unit per sample.
+    """
+
+    slip_onset_s: np.ndarray
+    restick_s: np.ndarray
+    slip_onset_index: np.ndarray
+    jump_slip: np.ndarray
+    jump_restick: np.ndarray
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A phase-averaged steady stick-slip cycle and its per-cycle statistics.
+
+    Attributes
+    ----------
+    phase : (n_points,) array
+        Phase 0 .. 1 (exclusive); 0 is the slip onset, the slip phase is
+        [0, ``slip_fraction``) and the stick phase [``slip_fraction``, 1).
+    waveform : (n_points,) array
+        Mean of the resampled cycles, in the signal's unit (g).
+    std : (n_points,) array
+        Cycle-to-cycle standard deviation at each phase, same unit.
+    normalized : (n_points,) array
+        ``waveform`` divided by its RMS (unit-free), so that an unknown
+        sensor gain or forcing level matters less.
+    rms : float
+        RMS of ``waveform``, signal unit.
+    periods_s, stick_s, slip_s : arrays
+        Per-cycle stick-slip period, sticking and slipping durations (s) of
+        the cycles averaged; ``stick_s``/``slip_s`` are NaN where no re-stick
+        impulse was found.
+    cycle_start_s : array
+        Slip-onset time of each averaged cycle, s from the record start.
+    impulses : Impulses
+        Every transition found in the record (also outside the steady run).
+    """
+
+    phase: np.ndarray
+    waveform: np.ndarray
+    std: np.ndarray
+    normalized: np.ndarray
+    rms: float
+    periods_s: np.ndarray
+    stick_s: np.ndarray
+    slip_s: np.ndarray
+    cycle_start_s: np.ndarray
+    impulses: Impulses
+
+    @property
+    def n_cycles(self) -> int:
+        return int(self.periods_s.size)
+
+    @property
+    def period_s(self) -> float:
+        """Mean stick-slip period, s."""
+        return float(np.mean(self.periods_s))
+
+    @property
+    def frequency_hz(self) -> float:
+        """Stick-slip frequency 1 / mean period, Hz."""
+        return 1.0 / self.period_s
+
+    @property
+    def spread(self) -> float:
+        """Cycle-to-cycle spread std / mean of the period (-)."""
+        return float(np.std(self.periods_s) / np.mean(self.periods_s))
+
+    @property
+    def mean_stick_s(self) -> float:
+        """Mean sticking duration, s (NaN without re-stick impulses)."""
+        return _nanmean(self.stick_s)
+
+    @property
+    def mean_slip_s(self) -> float:
+        """Mean slipping duration, s (NaN without re-stick impulses)."""
+        return _nanmean(self.slip_s)
+
+    @property
+    def slip_fraction(self) -> float:
+        """Mean slip duration / mean period (-): where the slip phase ends."""
+        return self.mean_slip_s / self.period_s
+
+    @property
+    def start_s(self) -> float:
+        """Start of the steady run (first averaged slip onset), s."""
+        return float(self.cycle_start_s[0])
+
+    @property
+    def end_s(self) -> float:
+        """End of the steady run (slip onset after the last averaged cycle), s."""
+        return float(self.cycle_start_s[-1] + self.periods_s[-1])
+
+    def to_dict(self) -> dict:
+        return {
+            "n_cycles": self.n_cycles,
+            "frequency_hz": self.frequency_hz,
+            "period_s": self.period_s,
+            "stick_s": self.mean_stick_s,
+            "slip_s": self.mean_slip_s,
+            "slip_fraction": self.slip_fraction,
+            "spread": self.spread,
+            "rms": self.rms,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "phase": self.phase.tolist(),
+            "waveform": self.waveform.tolist(),
+            "normalized": self.normalized.tolist(),
+        }
+
+
+def _nanmean(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.mean(finite)) if finite.size else float("nan")
+
+
+def _jump_side(x: np.ndarray, peaks: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Which side of the local mean each jump lands on: > 0 slip onset, < 0 re-stick.
+
+    At a slip onset the caliper leaves the small sticking acceleration and
+    lands on its extreme slipping value in the direction of the jump, so
+    the jump's midpoint lies on the jump's side of the local mean; at a
+    re-stick it leaves the opposite extreme and lands near the sticking
+    value, so the midpoint lies on the other side. Returns
+    (midpoint - local mean) * sign(jump) / |jump| for each jump at
+    ``peaks`` (the jump is x[p + 1] - x[p]).
+    """
+    window = max(3, int(round(fs_hz / MIN_STICK_SLIP_HZ)))
+    local_mean = ndimage.uniform_filter1d(x, size=window, mode="nearest")
+    before = x[np.clip(peaks - 1, 0, x.size - 1)]
+    after = x[np.clip(peaks + 2, 0, x.size - 1)]
+    step = after - before
+    midpoint = 0.5 * (before + after) - local_mean[peaks]
+    return midpoint * np.sign(step) / np.maximum(np.abs(step), 1e-300)
+
+
+def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None = None) -> Impulses:
+    """Slip-onset and re-stick times from the jumps of an acceleration record.
+
+    Method: the first difference |x[k] - x[k-1]| holds one spike per
+    transition (module docstring). Its peaks at least
+    :data:`MIN_IMPULSE_SPACING_S` apart and above :data:`CANDIDATE_FRACTION`
+    of the typical largest jump (the median of the ``15 Hz * T`` largest
+    peaks, at least 3) are candidates. A candidate is a slip onset when the
+    jump lands on its own side of the local mean and a re-stick when it
+    leaves from it (:func:`_jump_side`): the slip jump starts from the small
+    sticking acceleration, the re-stick jump ends on it. The largest
+    re-stick candidate between two slip onsets is that cycle's re-stick.
+
+    Parameters
+    ----------
+    x : (N,) array
+        Caliper (or rotor) acceleration, any unit.
+    fs_hz : float
+        Sample rate, Hz.
+    slip_onset_s : array, optional
+        Known slip-onset times, s; then only the re-sticks are searched.
+
+    Returns
+    -------
+    Impulses
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size < 8:
+        raise GroanmeterError(f"a stick-slip cycle needs a 1-D record of >= 8 samples, {x.shape=}")
+    jump = np.abs(np.diff(x))
+    spacing = max(2, int(round(MIN_IMPULSE_SPACING_S * fs_hz)))
+    peaks, props = signal.find_peaks(jump, distance=spacing, height=0.0)
+    heights = props["peak_heights"]
+    if peaks.size < 2:
+        raise GroanmeterError("no stick-slip impulses in the record")
+    n_top = max(3, math.ceil(MIN_STICK_SLIP_HZ * x.size / fs_hz))
+    typical = float(np.median(np.sort(heights)[-n_top:]))
+    keep = heights >= CANDIDATE_FRACTION * typical
+    peaks, heights = peaks[keep], heights[keep]
+    if slip_onset_s is not None:
+        onset_index = np.round(np.asarray(slip_onset_s, dtype=float) * fs_hz + 0.5).astype(int)
+        onset_index = onset_index[(onset_index >= 1) & (onset_index < x.size)]
+        near = np.abs(peaks[:, None] + 1 - onset_index[None, :]).min(axis=1) <= spacing // 2
+        is_slip = near
+    else:
+        is_slip = _jump_side(x, peaks, fs_hz) > 0
+        onset_index = peaks[is_slip] + 1
+    restick_peaks, restick_heights = peaks[~is_slip], heights[~is_slip]
+    onset_index = np.asarray(onset_index, dtype=int)
+    restick = np.full(onset_index.size, np.nan)
+    jump_restick = np.full(onset_index.size, np.nan)
+    bounds = np.append(onset_index, x.size + 1)
+    for i in range(onset_index.size):
+        inside = (restick_peaks + 1 > bounds[i]) & (restick_peaks + 1 < bounds[i + 1])
+        if inside.any():
+            j = np.flatnonzero(inside)[np.argmax(restick_heights[inside])]
+            restick[i] = (restick_peaks[j] + 0.5) / fs_hz
+            jump_restick[i] = restick_heights[j]
+    return Impulses(
+        slip_onset_s=(onset_index - 0.5) / fs_hz,
+        restick_s=restick,
+        slip_onset_index=onset_index,
+        jump_slip=jump[np.clip(onset_index - 1, 0, jump.size - 1)],
+        jump_restick=jump_restick,
+    )
+
+
+def steady_run(periods_s: np.ndarray, tolerance: float = STEADY_TOLERANCE) -> slice:
+    """The longest run of consecutive cycles within ``tolerance`` of the median period."""
+    if periods_s.size == 0:
+        return slice(0, 0)
+    median = float(np.median(periods_s))
+    ok = np.abs(periods_s - median) <= tolerance * median
+    best, start = (0, 0), None
+    for i, flag in enumerate(np.append(ok, False)):
+        if flag and start is None:
+            start = i
+        elif not flag and start is not None:
+            if i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    return slice(*best)
+
+
+def phase_averaged_cycle(
+    x: np.ndarray,
+    fs_hz: float,
+    impulse_times_s: np.ndarray | None = None,
+    *,
+    n_points: int = 200,
+    steady: bool = True,
+) -> Cycle:
+    """Cut at the slip-onset impulses, resample each cycle to ``n_points``, average.
+
+    Parameters
+    ----------
+    x : (N,) array
+        Caliper acceleration (g), the steady part of a groan event or more.
+    fs_hz : float
+        Sample rate, Hz.
+    impulse_times_s : array, optional
+        Slip-onset times (s from ``x[0]``); found by :func:`find_impulses`
+        when not given.
+    n_points : int
+        Points per resampled cycle.
+    steady : bool
+        Average only the longest run of cycles whose periods are within
+        :data:`STEADY_TOLERANCE` of the median (the steady orbit); else every
+        complete cycle.
+
+    Returns
+    -------
+    Cycle
+
+    Raises
+    ------
+    GroanmeterError
+        Fewer than :data:`MIN_CYCLES` complete (steady) cycles.
+    """
+    if n_points < 8:
+        raise ValueError(f"{n_points=} must be >= 8")
+    x = np.asarray(x, dtype=float)
+    impulses = find_impulses(x, fs_hz, impulse_times_s)
+    onsets = impulses.slip_onset_index
+    if onsets.size < MIN_CYCLES + 1:
+        raise GroanmeterError(
+            f"only {max(onsets.size - 1, 0)} stick-slip cycles found; need >= {MIN_CYCLES}"
+        )
+    periods = np.diff(impulses.slip_onset_s)
+    run = steady_run(periods) if steady else slice(0, periods.size)
+    if run.stop - run.start < MIN_CYCLES:
+        raise GroanmeterError(
+            f"only {run.stop - run.start} steady stick-slip cycles found; need >= {MIN_CYCLES}"
+        )
+    phase = np.arange(n_points) / n_points
+    index = np.arange(x.size)
+    cycles = np.array(
+        [
+            np.interp(onsets[i] + phase * (onsets[i + 1] - onsets[i]), index, x)
+            for i in range(run.start, run.stop)
+        ]
+    )
+    waveform = cycles.mean(axis=0)
+    rms = float(np.sqrt(np.mean(waveform**2)))
+    if not rms > 0:
+        raise GroanmeterError("the phase-averaged cycle is zero")
+    slip = impulses.restick_s[run] - impulses.slip_onset_s[run]
+    per = periods[run]
+    return Cycle(
+        phase=phase,
+        waveform=waveform,
+        std=cycles.std(axis=0),
+        normalized=waveform / rms,
+        rms=rms,
+        periods_s=per,
+        stick_s=per - slip,
+        slip_s=slip,
+        cycle_start_s=impulses.slip_onset_s[run],
+        impulses=impulses,
+    )
