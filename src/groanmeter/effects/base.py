@@ -13,6 +13,11 @@ Plug-in points (see :class:`groanmeter.model.system.ModelSystem`):
 - ``drive_torque(t, td)``: the drive torque history (N m);
 - ``extra_dofs(params)``: extra degrees of freedom attached to the model;
 - ``nonlinear_force(theta, omega, params)``: state-dependent generalized forces.
+
+The fast solver evaluates the three state-dependent hooks (friction
+coefficient, friction torque, nonlinear force) along each step; an effect
+may name a compiled kernel (``kernel`` + ``kernel_params``) so this runs at
+compiled speed, otherwise its Python hooks are called (slower, same result).
 """
 
 from __future__ import annotations
@@ -68,6 +73,11 @@ class Effect:
     signature: ClassVar[str] = ""
     #: False when the effect cannot be seen in acceleration/sound channels alone.
     identifiable_from_acceleration: ClassVar[bool] = True
+    #: Optional compiled twin of the state-dependent hooks for the fast solver: the
+    #: name of a kernel in ``groanmeter.sim._kernels.KERNELS`` (with
+    #: :meth:`kernel_params` giving its parameter row). It must compute exactly what
+    #: the Python hooks compute; effects without one run on the slower Python path.
+    kernel: ClassVar[str | None] = None
 
     def __init__(self, **values: float):
         unknown = sorted(set(values) - set(self.parameters))
@@ -98,6 +108,10 @@ class Effect:
 
     def describe(self) -> dict:
         return {"effect": self.name, "params": dict(self.values)}
+
+    def kernel_params(self, system) -> np.ndarray:
+        """Parameter row (at most 4 floats) of :attr:`kernel` for ``system`` (a ModelSystem)."""
+        raise NotImplementedError(f"effect {self.name!r} declares no compiled kernel")
 
     # -- plug-in points (neutral defaults) ----------------------------------
     def friction_coefficient(

@@ -86,6 +86,18 @@ class ModelSystem:
         """True when each phase is linear with time-only inputs (exact fast path)."""
         return self._friction_law is None and not self._friction_extra and not self._nonlinear
 
+    @property
+    def state_effects(self) -> tuple[Effect, ...]:
+        """Effects whose hooks depend on the state (friction law/torque, nonlinear force)."""
+        law = () if self._friction_law is None else (self._friction_law,)
+        chosen = {id(e) for e in (*law, *self._friction_extra, *self._nonlinear)}
+        return tuple(e for e in self.effects if id(e) in chosen)
+
+    @property
+    def friction_law(self) -> Effect | None:
+        """The effect that sets mu(|v|), or None for the paper's constant mu_k."""
+        return self._friction_law
+
     def _tabulate(self, effects, nominal, hook):
         if not effects:
             return None
@@ -182,8 +194,10 @@ class ModelSystem:
                 th = lock @ qq
                 return lock.T @ self.applied_force(0.0, th, np.zeros(n))
 
-            q = fsolve(residual, q, xtol=1e-13)
-            theta = lock @ q
+            # a nonlinear force that vanishes at the linear equilibrium leaves it as is
+            if np.max(np.abs(residual(q))) > 1e-9 * max(abs(load[0]), 1.0):
+                q = fsolve(residual, q, xtol=1e-13)
+                theta = lock @ q
         return np.concatenate([theta, np.zeros(n)])
 
     # -- energy -----------------------------------------------------------------
