@@ -1,0 +1,293 @@
+"""The fast event-located stick-slip solver (the default ``solver="fast"``).
+
+Each phase of the paper's model is linear between events (eqs. 3-5 slipping,
+eq. 14 sticking), x' = A x + B u(t), with time-only inputs u = [Td(t), Fn(t)]
+(the slipping friction torque is direction * rb mu_k Fn, eq. 6). So instead
+of a general-purpose integrator the solver
+
+1. precomputes, per phase (stick, slip v > 0, slip v < 0), the exact discrete
+   propagator of one internal step h for an input that is quadratic over the
+   step (augmented matrix exponential: ``Phi``, ``E0``, ``E1``, ``E2``);
+2. steps sample by sample in a numba-compiled loop
+   (:func:`groanmeter.sim._kernels.march`), testing the guards at each
+   sample: sticking breaks when |Tb_ST| > rb mu_s Fn (eqs. 7, 16); slipping
+   ends when v = r' - b' crosses zero, and re-sticks if |Tb_ST| <= rb mu_s Fn
+   there (eq. 9), else slips on in the direction of Tb_ST (eq. 17);
+3. on a sign change re-solves that step from its start with the exact power
+   series of the linear ODE, bisects the guard polynomial to ~1e-15 s, and
+   restarts the new phase at the event time.
+
+The input is the quadratic through Fn at t_k, t_k + h/2 and t_k + h; its
+error (``quality["input_interp_error_n"]``, measured here at the quarter
+points) is ~1e-8 N for the paper's tanh forcing at 48 kHz.
+
+State-dependent effects (friction law, extra friction torque, nonlinear
+forces) enter as an extra input linear over each step, by a
+predictor-corrector (exact in the linear part, second order in the effect
+forces). Built-in effects run compiled through the kernel protocol of
+:class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
+any other effect runs through its Python hooks in the same march, uncompiled
+(about two orders of magnitude slower, see docs/design/fast-solver.md).
+"""
+
+from __future__ import annotations
+
+import time
+import types
+
+import numpy as np
+from scipy.linalg import expm
+
+from groanmeter.effects.base import Effect
+from groanmeter.errors import ModelError
+from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
+from groanmeter.sim import _kernels
+from groanmeter.sim.result import SimResult, Transition
+
+STICK, SLIP_POSITIVE, SLIP_NEGATIVE = 0, 1, 2
+#: Width of a compiled effect's parameter row.
+KERNEL_PARAM_WIDTH = 4
+
+
+def phase_matrices(system: ModelSystem) -> tuple[np.ndarray, np.ndarray]:
+    """State and input matrices of the three phases, (3, 2n, 2n) and (3, 2n, 3 + n).
+
+    Phase 0 sticking (r and b share one acceleration, eq. 14), 1 and 2
+    slipping with v > 0 / v < 0 (eq. 3 with Tb = +-rb mu_k Fn, eq. 6).
+    Inputs [Td (N m), Fn (N), dTb (N m), w_0..w_{n-1} (N m)].
+    """
+    n = system.n_dof
+    p = system.params
+    inertia = system.inertia
+    A = np.zeros((3, 2 * n, 2 * n))
+    B = np.zeros((3, 2 * n, 3 + n))
+    friction = np.zeros(n)
+    friction[ROTOR], friction[CALIPER] = -1.0, 1.0  # -Tb on the rotor, +Tb on the caliper
+    for phase in (STICK, SLIP_POSITIVE, SLIP_NEGATIVE):
+        L = np.diag(1.0 / inertia)
+        if phase == STICK:
+            locked = np.zeros(n)
+            locked[[ROTOR, CALIPER]] = 1.0 / (inertia[ROTOR] + inertia[CALIPER])
+            L[ROTOR] = L[CALIPER] = locked
+        A[phase, :n, n:] = np.eye(n)
+        A[phase, n:, :n] = -L @ system.K
+        A[phase, n:, n:] = -L @ system.C
+        B[phase, n:, 0] = L[:, 0]
+        if phase != STICK:
+            direction = 1.0 if phase == SLIP_POSITIVE else -1.0
+            B[phase, n:, 1] = L @ friction * direction * p.rb * p.mu_k
+            B[phase, n:, 2] = L @ friction
+        B[phase, n:, 3:] = L
+    return A, B
+
+
+def propagators(A: np.ndarray, B: np.ndarray, h_s: float) -> tuple[np.ndarray, ...]:
+    """Exact one-step propagators for inputs quadratic over a step of ``h_s`` s.
+
+    x(h) = Phi x(0) + E0 u(0) + E1 u'(0) + E2 u''(0), from the matrix
+    exponential of [[A, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] h.
+    """
+    phases, dim, m = B.shape
+    Phi = np.empty_like(A)
+    E = np.empty((3, phases, dim, m))
+    for k in range(phases):
+        size = dim + 3 * m
+        Z = np.zeros((size, size))
+        Z[:dim, :dim] = A[k]
+        Z[:dim, dim : dim + m] = B[k]
+        Z[dim : dim + m, dim + m : dim + 2 * m] = np.eye(m)
+        Z[dim + m : dim + 2 * m, dim + 2 * m :] = np.eye(m)
+        M = expm(Z * h_s)
+        Phi[k] = M[:dim, :dim]
+        for j in range(3):
+            E[j, k] = M[:dim, dim + j * m : dim + (j + 1) * m]
+    return Phi, E[0], E[1], E[2]
+
+
+def sticking_torque_row(system: ModelSystem) -> np.ndarray:
+    """Weights s with Tb_ST = s . x for the linear forces (eq. 16 generalized), N m."""
+    jr, jb = system.inertia[ROTOR], system.inertia[CALIPER]
+    rows = np.hstack([-system.K, -system.C])
+    return (jb * rows[ROTOR] - jr * rows[CALIPER]) / (jr + jb)
+
+
+def _compiled_effects(system: ModelSystem) -> tuple[np.ndarray, np.ndarray] | None:
+    """(codes, parameter rows) when every state-dependent effect has a kernel, else None."""
+    effects = system.state_effects
+    codes = np.zeros(len(effects), dtype=np.int64)
+    params = np.zeros((len(effects), KERNEL_PARAM_WIDTH))
+    for i, effect in enumerate(effects):
+        if effect.kernel is None or effect.kernel not in _kernels.KERNELS:
+            return None
+        codes[i] = _kernels.KERNELS[effect.kernel]
+        row = np.asarray(effect.kernel_params(system), dtype=float)
+        params[i, : row.size] = row
+    return codes, params
+
+
+def _python_forces(system: ModelSystem):
+    """The effect forces [dTb, w] from the effects' Python hooks (the generic path)."""
+    p = system.params
+    law = system.friction_law
+    extras = [e for e in system.state_effects if _overrides(e, "friction_torque")]
+    forces = [e for e in system.state_effects if _overrides(e, "nonlinear_force")]
+
+    def wfun(t, x, fn, direction, sticking, n, codes, params, out):
+        out[:] = 0.0
+        theta, omega = x[:n], x[n:]
+        for effect in forces:
+            out[1:] += np.asarray(effect.nonlinear_force(theta, omega, p), dtype=float)
+        if not sticking:
+            speed = abs(omega[ROTOR] - omega[CALIPER])
+            mu = p.mu_k if law is None else float(law.friction_coefficient(speed, p.mu_k, p.mu_s))
+            torque = p.rb * (mu - p.mu_k) * fn
+            for effect in extras:
+                torque += float(effect.friction_torque(speed, fn, p.rb))
+            out[0] = direction * torque
+
+    return wfun
+
+
+def _overrides(effect: Effect, hook: str) -> bool:
+    return getattr(type(effect), hook) is not getattr(Effect, hook)
+
+
+def _python_march():
+    """The same march, uncompiled where it calls back into Python effect hooks."""
+    namespace = dict(vars(_kernels))
+    namespace["_evaluate_w"] = _kernels._evaluate_w.py_func
+    return types.FunctionType(_kernels.march.py_func.__code__, namespace, "march")
+
+
+def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int = 1) -> SimResult:
+    """Integrate ``system`` over [0, duration_s] with events located exactly.
+
+    Parameters
+    ----------
+    system : ModelSystem
+        Parameters, forcing and effects.
+    fs_hz : float
+        Output sample rate (Hz); samples at k / fs_hz, k = 0 .. round(duration fs).
+    substeps : int
+        Internal steps per output sample (default 1). Only state-dependent
+        effects gain from more; the linear phases are exact at any step.
+
+    Returns
+    -------
+    SimResult
+        States, accelerations, sticking flags and every transition; transitions
+        are located to ~1e-12 s or better.
+    """
+    if substeps < 1 or int(substeps) != substeps:
+        raise ModelError(f"{substeps=} must be a whole number >= 1")
+    start = time.perf_counter()
+    n = system.n_dof
+    n_out = int(round(system.duration_s * fs_hz))
+    if n_out < 1:
+        raise ModelError(f"duration {system.duration_s:g} s is shorter than one sample")
+    h = 1.0 / (fs_hz * substeps)
+    n_steps = n_out * substeps
+    A, B = phase_matrices(system)
+    Phi, E0, E1, E2 = propagators(A, B, h)
+    t_half = np.arange(2 * n_steps + 1) * (0.5 * h)
+    fn_half = np.ascontiguousarray(system.normal_force(t_half), dtype=float)
+    td_half = np.ascontiguousarray(system.drive_torque(t_half), dtype=float)
+    if not (np.all(np.isfinite(fn_half)) and np.all(np.isfinite(td_half))):
+        raise ModelError("the normal force or drive torque is not finite over the run")
+
+    compiled = _compiled_effects(system)
+    has_effects = bool(system.state_effects)
+    if compiled is not None or not has_effects:
+        codes, params = compiled or (np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH)))
+        march, wfun, path = _kernels.march, _kernels.effect_forces, "compiled"
+    else:
+        codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))
+        march, wfun, path = _python_march(), _python_forces(system), "python"
+
+    theta = np.empty((n_out + 1, n))
+    omega = np.empty((n_out + 1, n))
+    accel = np.empty((n_out + 1, n))
+    sticking = np.empty(n_out + 1, dtype=np.bool_)
+    capacity = n_steps + 64
+    ev_time = np.empty(capacity)
+    ev_kind = np.empty(capacity, dtype=np.int8)
+    ev_dir = np.empty(capacity, dtype=np.int8)
+    p = system.params
+    status, n_events = march(
+        n,
+        h,
+        n_steps,
+        substeps,
+        A,
+        B,
+        Phi,
+        E0,
+        E1,
+        E2,
+        td_half,
+        fn_half,
+        sticking_torque_row(system),
+        system.inertia[ROTOR],
+        system.inertia[CALIPER],
+        p.rb * p.mu_s,
+        np.ascontiguousarray(system.initial_state(), dtype=float),
+        STICK,
+        has_effects,
+        wfun,
+        codes,
+        params,
+        theta,
+        omega,
+        accel,
+        sticking,
+        ev_time,
+        ev_kind,
+        ev_dir,
+    )
+    if status == _kernels.CHATTER:
+        raise ModelError(
+            f"stick-slip chatter: more than {_kernels.MAX_EVENTS_PER_STEP} transitions "
+            f"within one step near t = {ev_time[n_events - 1]:.6f} s"
+        )
+    if status == _kernels.SERIES_DIVERGED:
+        raise ModelError(
+            "the exact sub-step series did not converge: a mode is too stiff for the "
+            f"step {h:g} s; raise fs or substeps"
+        )
+    if status != _kernels.OK:
+        raise ModelError(f"fast solver failed (status {status})")
+    transitions = [
+        Transition(float(ev_time[i]), "slip" if ev_kind[i] == 1 else "stick", int(ev_dir[i]))
+        for i in range(n_events)
+    ]
+    time_s = np.arange(n_out + 1) / fs_hz
+    quality = {
+        "internal_step_s": h,
+        "substeps": int(substeps),
+        "effects_path": path if has_effects else "none",
+        "input_interp_error_n": _interp_error(system, h, fn_half),
+    }
+    return SimResult(
+        system=system,
+        time_s=time_s,
+        theta=theta,
+        omega=omega,
+        accel=accel,
+        sticking=sticking,
+        normal_force_n=fn_half[:: 2 * substeps].copy(),
+        transitions=transitions,
+        solver="fast",
+        wall_time_s=time.perf_counter() - start,
+        quality=quality,
+    )
+
+
+def _interp_error(system: ModelSystem, h: float, fn_half: np.ndarray) -> float:
+    """Largest |Fn - quadratic input| (N) at the quarter points of every step."""
+    a, mid, b = fn_half[:-2:2], fn_half[1:-1:2], fn_half[2::2]
+    quarter = np.arange(a.size) * h + 0.25 * h
+    exact = system.normal_force(np.concatenate([quarter, quarter + 0.5 * h]))
+    # quadratic through (0, a), (h/2, mid), (h, b) at s = h/4 and 3h/4
+    q1 = 0.375 * a + 0.75 * mid - 0.125 * b
+    q3 = -0.125 * a + 0.75 * mid + 0.375 * b
+    return float(np.max(np.abs(exact - np.concatenate([q1, q3]))))
