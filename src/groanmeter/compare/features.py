@@ -1,0 +1,429 @@
+"""What ``compare``, ``fit`` and ``diagnose`` measure the same way on a measured and a
+simulated recording.
+
+Features must not depend on the brake input: the driver's pedal is not
+measured, so the start, length and energy of an event say more about the
+driver than about the brake. Every feature is therefore taken over the
+*steady part* of each groan event: the longest run of stick-slip cycles
+whose periods stay within 10 % of their median (:func:`groanmeter.compare.cycle.steady_run`).
+Per segment:
+
+- Q1-Q4 and sqrt(Q4) of the paper (MODEL.md section 1) over the steady part
+  (Q3 and Q4 grow with its length: reported, not compared);
+- the stick-slip frequency from the cycles (1 / mean period) and from the
+  spectrum's fundamental (``analysis.spectra.find_orders``, searched within
+  +-25 % of the cycle frequency);
+- the amplitudes of orders 1..6 relative to the fundamental (the paper's
+  orders at 76, 152, 226, ... Hz);
+- the band-limited spectrum psi_ms(n) (paper section 3, 10 Hz bands) over
+  50-500 Hz, normalized to unit sum (engine idle lies below 50 Hz);
+- mean stick and slip durations, slip fraction and the cycle-to-cycle spread
+  std/mean of the period;
+- the phase-averaged cycle normalized by its RMS.
+
+The ``overall`` features pool the events whose stick-slip frequency is
+within 10 % of the event with the most steady cycles (events on another
+orbit would blur the pooled cycle), weighted by their number of cycles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groanmeter.analysis.events import Event, detect_events
+from groanmeter.analysis.metrics import METRIC_KEYS, q_metrics
+from groanmeter.analysis.spectra import Spectrum, band_mean_square, find_orders, narrowband
+from groanmeter.compare.cycle import Cycle, phase_averaged_cycle
+from groanmeter.errors import GroanmeterError
+from groanmeter.io.recording import Recording
+
+#: Orders of the stick-slip fundamental whose relative amplitudes are features.
+N_ORDERS = 6
+#: Frequency range of the normalized band-limited spectrum, Hz.
+BAND_RANGE_HZ = (50.0, 500.0)
+#: Width of one band of the band-limited spectrum, Hz (paper: m df ~ 10 Hz).
+BAND_WIDTH_HZ = 10.0
+#: Points per phase-averaged cycle.
+CYCLE_POINTS = 200
+#: Events pooled into ``overall`` are within this fraction of the leading event's frequency.
+POOL_TOLERANCE = 0.1
+#: Quantities accepted as the measured brake input.
+FORCE_QUANTITIES = ("force",)
+#: The force history kept per event starts this long before the event, s.
+FORCE_PRE_ROLL_S = 0.5
+
+
+@dataclass
+class SegmentFeatures:
+    """Features of the steady part of one event (or of a window, or pooled).
+
+    Attributes
+    ----------
+    label : str
+        ``"event 3"``, ``"window"`` or ``"overall"``.
+    event_id : int or None
+    start_s, end_s : float
+        Steady part used, s from the start of the recording.
+    n_cycles : int
+        Stick-slip cycles in the steady part.
+    q : dict
+        Q1 (g), Q2 (g^2), Q3 (s), Q4 (g^2 s), sqrt_Q4 (g s^0.5) over the steady part.
+    frequency_hz : float
+        Stick-slip frequency 1 / mean period, Hz.
+    spectral_frequency_hz : float
+        Fundamental of the narrowband spectrum, Hz (NaN when no harmonic series).
+    order_ratios : (N_ORDERS,) array
+        Amplitude of order k / amplitude of order 1 (order 1 is 1; NaN when missing).
+    band_centre_hz, band_share : arrays
+        Centres of the 10 Hz bands in 50-500 Hz and each band's share of
+        their summed mean square (sums to 1).
+    stick_s, slip_s, slip_fraction, spread : float
+        Mean sticking and slipping durations (s), slip / period (-) and
+        std / mean of the period (-).
+    cycle_phase, cycle_normalized, cycle_waveform, cycle_std : arrays
+        The phase-averaged cycle (0 = slip onset): normalized by its RMS,
+        in the channel's unit, and its cycle-to-cycle std (unit).
+    cycle_rms : float
+        RMS of ``cycle_waveform`` (unit).
+    cycle : Cycle or None
+        The full cycle analysis (per event; None when pooled).
+    spectrum : Spectrum or None
+        The narrowband spectrum of the steady part (per event; None when pooled).
+    force_time_s, force_n : arrays or None
+        Measured normal force (N) from ``FORCE_PRE_ROLL_S`` before the event to
+        its end, time in s from the start of the recording, when the
+        recording has a force channel.
+    """
+
+    label: str
+    event_id: int | None
+    start_s: float
+    end_s: float
+    n_cycles: int
+    q: dict[str, float]
+    frequency_hz: float
+    spectral_frequency_hz: float
+    order_ratios: np.ndarray
+    band_centre_hz: np.ndarray
+    band_share: np.ndarray
+    stick_s: float
+    slip_s: float
+    slip_fraction: float
+    spread: float
+    cycle_phase: np.ndarray
+    cycle_normalized: np.ndarray
+    cycle_waveform: np.ndarray
+    cycle_std: np.ndarray
+    cycle_rms: float
+    cycle: Cycle | None = field(default=None, repr=False)
+    spectrum: Spectrum | None = field(default=None, repr=False)
+    force_time_s: np.ndarray | None = field(default=None, repr=False)
+    force_n: np.ndarray | None = field(default=None, repr=False)
+
+    def scalars(self) -> dict[str, float]:
+        """The scalar features by name (for tables and discrepancies)."""
+        out = {
+            "frequency_hz": self.frequency_hz,
+            "spectral_frequency_hz": self.spectral_frequency_hz,
+            "stick_s": self.stick_s,
+            "slip_s": self.slip_s,
+            "slip_fraction": self.slip_fraction,
+            "spread": self.spread,
+            "cycle_rms": self.cycle_rms,
+        }
+        out.update(self.q)
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "label": self.label,
+            "event_id": self.event_id,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "n_cycles": self.n_cycles,
+            **self.scalars(),
+            "order_ratios": self.order_ratios.tolist(),
+            "band_centre_hz": self.band_centre_hz.tolist(),
+            "band_share": self.band_share.tolist(),
+            "cycle_phase": self.cycle_phase.tolist(),
+            "cycle_normalized": self.cycle_normalized.tolist(),
+            "cycle_waveform": self.cycle_waveform.tolist(),
+        }
+
+
+@dataclass
+class Features:
+    """Features of a recording: one :class:`SegmentFeatures` per steady groan event + pooled.
+
+    Attributes
+    ----------
+    source : str
+        Recording label (path or ``<memory>``).
+    channel : str
+    unit : str
+    sample_rate_hz : float
+    events : list of SegmentFeatures
+    overall : SegmentFeatures
+    skipped : list of str
+        Events that gave no steady stick-slip cycles, and why.
+    """
+
+    source: str
+    channel: str
+    unit: str
+    sample_rate_hz: float
+    events: list[SegmentFeatures]
+    overall: SegmentFeatures
+    skipped: list[str] = field(default_factory=list)
+
+    @property
+    def has_force(self) -> bool:
+        """True when every event carries a measured normal force."""
+        return all(e.force_n is not None for e in self.events)
+
+    def event(self, event_id: int) -> SegmentFeatures:
+        for e in self.events:
+            if e.event_id == event_id:
+                return e
+        ids = ", ".join(str(e.event_id) for e in self.events) or "none"
+        raise GroanmeterError(f"no steady groan event {event_id}; events with features: {ids}")
+
+    def to_dict(self) -> dict:
+        return {
+            "source": self.source,
+            "channel": self.channel,
+            "unit": self.unit,
+            "sample_rate_hz": self.sample_rate_hz,
+            "overall": self.overall.to_dict(),
+            "events": [e.to_dict() for e in self.events],
+            "skipped": list(self.skipped),
+        }
+
+
+def band_shares(spectrum: Spectrum) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (Hz) and normalized shares of the 10 Hz bands within :data:`BAND_RANGE_HZ`.
+
+    The band-limited mean square psi_ms(n) (paper section 3) with fb ~ 10 Hz;
+    the bands whose centre lies in 50-500 Hz, each divided by their sum.
+    """
+    bands = band_mean_square(spectrum, band_hz=BAND_WIDTH_HZ)
+    lo, hi = BAND_RANGE_HZ
+    inside = (bands.centre_hz >= lo) & (bands.centre_hz < hi)
+    share = bands.mean_square[inside]
+    total = float(share.sum())
+    return bands.centre_hz[inside], share / total if total > 0 else share
+
+
+def segment_features(
+    x: np.ndarray,
+    fs_hz: float,
+    *,
+    offset_s: float = 0.0,
+    label: str = "window",
+    event_id: int | None = None,
+    unit: str = "g",
+) -> SegmentFeatures:
+    """Features of the steady part of one record ``x`` (see the module docstring).
+
+    Parameters
+    ----------
+    x : (N,) array
+        Caliper acceleration over an event or window, in ``unit``.
+    fs_hz : float
+        Sample rate, Hz.
+    offset_s : float
+        Time of ``x[0]`` in the recording, s.
+    label, event_id :
+        Carried into the result.
+    unit : str
+        The channel's unit (for the spectrum).
+
+    Raises
+    ------
+    GroanmeterError
+        Fewer than 3 steady stick-slip cycles.
+    """
+    cycle = phase_averaged_cycle(x, fs_hz, n_points=CYCLE_POINTS)
+    first = int(round(cycle.start_s * fs_hz + 0.5))
+    last = int(round(cycle.end_s * fs_hz + 0.5))
+    steady = x[first:last]
+    spectrum = narrowband(steady, fs_hz, unit=unit, channel=label, start_s=offset_s + first / fs_hz)
+    f_cycle = cycle.frequency_hz
+    orders = find_orders(
+        spectrum, search_hz=(0.75 * f_cycle, 1.25 * f_cycle), n_orders=N_ORDERS, n_score=N_ORDERS
+    )
+    ratios = np.full(N_ORDERS, np.nan)
+    if orders.fundamental_hz is not None and orders.orders[0].amplitude > 0:
+        ratios = np.array([o.amplitude for o in orders.orders]) / orders.orders[0].amplitude
+    centres, shares = band_shares(spectrum)
+    q = q_metrics(steady, fs_hz)
+    return SegmentFeatures(
+        label=label,
+        event_id=event_id,
+        start_s=offset_s + cycle.start_s,
+        end_s=offset_s + cycle.end_s,
+        n_cycles=cycle.n_cycles,
+        q={k: float(q[k]) for k in METRIC_KEYS},
+        frequency_hz=f_cycle,
+        spectral_frequency_hz=(
+            float("nan") if orders.fundamental_hz is None else float(orders.fundamental_hz)
+        ),
+        order_ratios=ratios,
+        band_centre_hz=centres,
+        band_share=shares,
+        stick_s=cycle.mean_stick_s,
+        slip_s=cycle.mean_slip_s,
+        slip_fraction=cycle.slip_fraction,
+        spread=cycle.spread,
+        cycle_phase=cycle.phase,
+        cycle_normalized=cycle.normalized,
+        cycle_waveform=cycle.waveform,
+        cycle_std=cycle.std,
+        cycle_rms=cycle.rms,
+        cycle=cycle,
+        spectrum=spectrum,
+    )
+
+
+def _weighted(values: Sequence[float], weights: np.ndarray) -> float:
+    v = np.asarray(values, dtype=float)
+    ok = np.isfinite(v)
+    return float(np.sum(v[ok] * weights[ok]) / np.sum(weights[ok])) if ok.any() else float("nan")
+
+
+def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
+    """The ``overall`` features: events on the leading orbit, weighted by cycle count."""
+    if not segments:
+        raise GroanmeterError("no steady groan events to pool")
+    lead = max(segments, key=lambda s: s.n_cycles)
+    chosen = [
+        s
+        for s in segments
+        if abs(s.frequency_hz - lead.frequency_hz) <= POOL_TOLERANCE * lead.frequency_hz
+    ]
+    if len(chosen) == 1:
+        return dataclasses.replace(chosen[0], label="overall")
+    w = np.array([s.n_cycles for s in chosen], dtype=float)
+    mean = lambda name: _weighted([getattr(s, name) for s in chosen], w)  # noqa: E731
+
+    def mean_array(name: str) -> np.ndarray:
+        stack = np.array([getattr(s, name) for s in chosen])
+        ok = np.isfinite(stack)
+        total = np.sum(np.where(ok, w[:, None], 0.0), axis=0)
+        summed = np.sum(np.where(ok, stack * w[:, None], 0.0), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(total > 0, summed / np.maximum(total, 1e-300), np.nan)
+
+    waveform = mean_array("cycle_waveform")
+    normalized = mean_array("cycle_normalized")
+    normalized = normalized / np.sqrt(np.mean(normalized**2))
+    shares = mean_array("band_share")
+    return SegmentFeatures(
+        label="overall",
+        event_id=None,
+        start_s=min(s.start_s for s in chosen),
+        end_s=max(s.end_s for s in chosen),
+        n_cycles=int(w.sum()),
+        q={k: _weighted([s.q[k] for s in chosen], w) for k in METRIC_KEYS},
+        frequency_hz=mean("frequency_hz"),
+        spectral_frequency_hz=mean("spectral_frequency_hz"),
+        order_ratios=mean_array("order_ratios"),
+        band_centre_hz=lead.band_centre_hz,
+        band_share=shares / shares.sum(),
+        stick_s=mean("stick_s"),
+        slip_s=mean("slip_s"),
+        slip_fraction=mean("slip_fraction"),
+        spread=mean("spread"),
+        cycle_phase=lead.cycle_phase,
+        cycle_normalized=normalized,
+        cycle_waveform=waveform,
+        cycle_std=mean_array("cycle_std"),
+        cycle_rms=float(np.sqrt(np.mean(waveform**2))),
+    )
+
+
+def _force_channel(recording: Recording) -> str | None:
+    for c in recording.channels:
+        if c.quantity in FORCE_QUANTITIES:
+            return c.name
+    return None
+
+
+def extract_features(
+    recording: Recording,
+    *,
+    channel: str = "caliper",
+    events: Sequence[Event] | None = None,
+    window: tuple[float, float] | None = None,
+) -> Features:
+    """Features of the steady groan in ``recording`` (see the module docstring).
+
+    Parameters
+    ----------
+    recording : Recording
+        Measured or simulated (``SimResult.to_recording()``).
+    channel : str
+        The acceleration channel to analyse (caliper tangential, g).
+    events : sequence of Event, optional
+        Events to analyse; default ``detect_events`` on ``channel``, groans only.
+    window : (start_s, end_s), optional
+        Analyse this one window instead of events (e.g. a simulation after
+        its transient).
+
+    Returns
+    -------
+    Features
+
+    Raises
+    ------
+    RecordingError
+        Unknown channel.
+    GroanmeterError
+        No event with at least 3 steady stick-slip cycles.
+    """
+    info = recording.channel(channel)
+    fs = recording.sample_rate_hz
+    if window is not None:
+        spans = [("window", None, float(window[0]), float(window[1]))]
+    else:
+        if events is None:
+            detection = detect_events(recording, [info.name])
+            events = [e for e in detection.events_on(info.name) if e.kind == "groan"]
+        spans = [(f"event {e.id}", e.id, e.start_s, e.end_s) for e in events]
+    if not spans:
+        raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
+    force_name = _force_channel(recording)
+    segments, skipped = [], []
+    for label, event_id, start_s, end_s in spans:
+        first, last = recording.seconds_to_index(start_s), recording.seconds_to_index(end_s)
+        x = recording.read(info.name, first, last)
+        try:
+            seg = segment_features(
+                x, fs, offset_s=first / fs, label=label, event_id=event_id, unit=info.unit
+            )
+        except GroanmeterError as exc:
+            skipped.append(f"{label}: {exc}")
+            continue
+        if force_name is not None:
+            f0 = recording.seconds_to_index(start_s - FORCE_PRE_ROLL_S)
+            seg.force_n = recording.read(force_name, f0, last)
+            seg.force_time_s = (f0 + np.arange(seg.force_n.size)) / fs
+        segments.append(seg)
+    if not segments:
+        why = "; ".join(skipped)
+        raise GroanmeterError(
+            f"{recording.label}: no steady stick-slip cycles on {info.name!r} ({why})"
+        )
+    return Features(
+        source=recording.label,
+        channel=info.name,
+        unit=info.unit,
+        sample_rate_hz=fs,
+        events=segments,
+        overall=pool(segments),
+        skipped=skipped,
+    )
