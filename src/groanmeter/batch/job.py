@@ -1,0 +1,375 @@
+"""What a campaign batch does, described apart from where it runs (STYLE.md item 10).
+
+A :class:`BatchJob` is the list of recordings, the :class:`AnalysisSettings`
+and the per-recording analysis function. It expands into picklable
+:class:`RecordingTask` objects; an executor (``executors.py``) runs
+:func:`run_task` on each, serially, in local processes or on a Dask cluster,
+and the parent process alone writes the outcomes to the store
+(``store.py``).
+
+A task's ``key`` is the SHA-256 of the recording's bytes (plus its JSON
+sidecar) combined with the hash of the settings (and the analysis function's
+name and :data:`SCHEMA_VERSION`), so a rerun skips exactly the recordings
+already analysed the same way.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import os
+import resource
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from groanmeter.errors import GroanmeterError
+from groanmeter.io.readers import open_recording, reader_suffixes
+from groanmeter.io.recording import Recording
+
+#: Bumped whenever the stored result layout or the default analysis changes meaning.
+SCHEMA_VERSION = 1
+
+#: Highest band centre of the band-limited mean squares kept per event, Hz
+#: (the paper's Figs. 13-14 show the stick-slip orders up to about 500 Hz).
+DEFAULT_SPECTRUM_MAX_HZ = 1000.0
+
+#: ``ru_maxrss`` unit on Linux (kibibytes); macOS reports bytes.
+_MAXRSS_BYTES = 1 if sys.platform == "darwin" else 1024
+
+#: Suffixes that describe a recording rather than being one.
+_SIDECAR_SUFFIXES = (".json",)
+
+
+@dataclass(frozen=True)
+class AnalysisSettings:
+    """Everything that changes a recording's results (and so the resume key).
+
+    Attributes
+    ----------
+    band_hz : (lo, hi) or None
+        Band-pass in Hz applied before the Q1-Q4 metrics (paper: 50-250 Hz
+        for sound pressure); None for the raw signal.
+    detect_band_hz : (lo, hi) or None
+        Band-pass in Hz applied before event detection; None for the raw signal.
+    channels : tuple of str or None
+        Channels to analyse (names, case-insensitive); None for all.
+    cutoff_fraction : float
+        Significant-spike cutoff as a fraction of the channel's steady groan
+        peak-to-peak range (paper: 12.5 %).
+    spectrum_max_hz : float
+        Highest band centre of the band-limited mean squares stored per event, Hz.
+    """
+
+    band_hz: tuple[float, float] | None = None
+    detect_band_hz: tuple[float, float] | None = None
+    channels: tuple[str, ...] | None = None
+    cutoff_fraction: float = 0.125
+    spectrum_max_hz: float = DEFAULT_SPECTRUM_MAX_HZ
+
+    def __post_init__(self) -> None:
+        for name in ("band_hz", "detect_band_hz"):
+            band = getattr(self, name)
+            if band is None:
+                continue
+            try:
+                lo, hi = (float(v) for v in band)
+            except (TypeError, ValueError):
+                raise GroanmeterError(f"{name}={band!r} is not a pair (lo, hi) in Hz") from None
+            if not 0 <= lo < hi:
+                raise GroanmeterError(f"{name}={band!r} needs 0 <= lo < hi")
+            object.__setattr__(self, name, (lo, hi))
+        if self.channels is not None:
+            object.__setattr__(self, "channels", tuple(str(c) for c in self.channels))
+        if not 0 < self.cutoff_fraction < 1:
+            raise GroanmeterError(f"cutoff_fraction={self.cutoff_fraction!r} must be in (0, 1)")
+        if not self.spectrum_max_hz > 0:
+            raise GroanmeterError(f"spectrum_max_hz={self.spectrum_max_hz!r} must be > 0")
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        for name in ("band_hz", "detect_band_hz"):
+            out[name] = None if getattr(self, name) is None else list(getattr(self, name))
+        out["channels"] = None if self.channels is None else list(self.channels)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> AnalysisSettings:
+        known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
+        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise GroanmeterError(
+                f"unknown analysis setting(s) {', '.join(unknown)}; "
+                f"known: {', '.join(cls.__dataclass_fields__)}"
+            )
+        for name in ("band_hz", "detect_band_hz"):
+            if known.get(name) is not None:
+                known[name] = tuple(known[name])
+        if known.get("channels") is not None:
+            known["channels"] = tuple(known["channels"])
+        return cls(**known)
+
+
+@dataclass
+class RecordingResult:
+    """What the analysis of one recording produced, in store-ready form.
+
+    Attributes
+    ----------
+    tables : dict of str -> list of dict
+        Row tables (``events``, ``metrics``, ``spectrum``); every value a
+        str, bool, int, float or None.
+    arrays : dict of str -> ndarray
+        Numeric arrays (ragged impulse times, band-limited mean squares).
+    attrs : dict of str -> scalar or str
+        Facts about the recording (sample rate, duration, channels).
+    """
+
+    tables: dict[str, list[dict]] = field(default_factory=dict)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    attrs: dict[str, object] = field(default_factory=dict)
+
+
+#: The per-recording analysis: (opened recording, settings) -> result.
+AnalyzeFunction = Callable[[Recording, AnalysisSettings], RecordingResult]
+
+
+def function_name(function: Callable) -> str:
+    """``module:qualname`` of a function, part of the settings hash."""
+    return f"{function.__module__}:{function.__qualname__}"
+
+
+def settings_hash(settings: AnalysisSettings, analyze: Callable) -> str:
+    """SHA-256 (hex) of the settings, the analysis function's name and the schema."""
+    payload = {
+        "settings": settings.to_dict(),
+        "analyze": function_name(analyze),
+        "schema": SCHEMA_VERSION,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def sidecars(path: Path) -> list[Path]:
+    """Files that describe ``path`` and so belong to its content hash (the JSON sidecar)."""
+    return [s for s in (path.with_suffix(x) for x in _SIDECAR_SUFFIXES) if s.is_file()]
+
+
+def content_hash(path: str | Path) -> str:
+    """SHA-256 (hex) of the file's bytes followed by its sidecars' bytes.
+
+    Raises
+    ------
+    GroanmeterError
+        The file cannot be read.
+    """
+    path = Path(path)
+    digest = hashlib.sha256()
+    try:
+        for part in [path, *sidecars(path)]:
+            with open(part, "rb") as fh:
+                digest.update(hashlib.file_digest(fh, "sha256").digest())
+    except OSError as exc:
+        raise GroanmeterError(f"{path}: unreadable ({exc.strerror or exc})") from None
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class RecordingTask:
+    """One recording to analyse: everything a worker needs, nothing it must look up.
+
+    Attributes
+    ----------
+    path : str
+    content_hash : str
+        SHA-256 of file + sidecar, or "" when the file could not be read
+        (``error`` then says why and the task fails without running).
+    settings : AnalysisSettings
+    analyze : AnalyzeFunction
+    settings_hash : str
+    error : str
+        Set when the task is known to fail before it runs.
+    """
+
+    path: str
+    content_hash: str
+    settings: AnalysisSettings
+    analyze: AnalyzeFunction
+    settings_hash: str
+    error: str = ""
+
+    @property
+    def key(self) -> str:
+        """Resume key: content hash and settings hash (hex prefixes, file-name safe)."""
+        return f"{self.content_hash[:32]}-{self.settings_hash[:32]}"
+
+
+@dataclass
+class TaskOutcome:
+    """What came back from a worker for one task.
+
+    Attributes
+    ----------
+    path, key, content_hash, settings_hash : str
+    ok : bool
+    error : str
+        One line, ``""`` when ``ok``.
+    result : RecordingResult or None
+    elapsed_s : float
+        Wall time of the analysis on the worker, s (not stored: results must
+        not depend on timing).
+    worker_pid : int
+    worker_peak_rss_bytes : int
+        Peak resident memory of the worker process so far, bytes.
+    """
+
+    path: str
+    key: str
+    content_hash: str
+    settings_hash: str
+    ok: bool
+    error: str = ""
+    result: RecordingResult | None = None
+    elapsed_s: float = 0.0
+    worker_pid: int = 0
+    worker_peak_rss_bytes: int = 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if isinstance(exc, GroanmeterError):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def run_task(task: RecordingTask) -> TaskOutcome:
+    """Open and analyse one recording; never raises for a bad file.
+
+    Any exception from reading or analysing the recording becomes the
+    outcome's one-line ``error`` (a bad file must not stop the campaign);
+    the message names the file.
+    """
+    started = time.perf_counter()
+    outcome = TaskOutcome(
+        path=task.path,
+        key=task.key,
+        content_hash=task.content_hash,
+        settings_hash=task.settings_hash,
+        ok=False,
+        error=task.error,
+        worker_pid=os.getpid(),
+    )
+    if not task.error:
+        try:
+            with open_recording(task.path) as recording:
+                outcome.result = task.analyze(recording, task.settings)
+            outcome.ok = True
+        except Exception as exc:  # noqa: BLE001 - isolate every bad file, see docstring
+            message = _one_line(exc)
+            outcome.error = message if task.path in message else f"{task.path}: {message}"
+    outcome.elapsed_s = time.perf_counter() - started
+    outcome.worker_peak_rss_bytes = (
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * _MAXRSS_BYTES
+    )
+    return outcome
+
+
+def _is_hidden(path: Path) -> bool:
+    return any(part.startswith(".") for part in path.parts if part not in (".", ".."))
+
+
+def discover(inputs: Iterable[str | Path], *, exclude: Iterable[str | Path] = ()) -> list[Path]:
+    """Recordings named by files, folders (recursively, by known suffix) and globs.
+
+    Sidecars (``.json``), hidden files and anything under ``exclude`` (the
+    results store and its parts directory) are skipped. An explicitly named
+    file is kept whatever its suffix, so an unknown format is reported as a
+    failed recording rather than silently dropped. The result is sorted and
+    free of duplicates, so recording order is reproducible.
+
+    Raises
+    ------
+    GroanmeterError
+        An input is neither a file, a folder nor a glob that matches anything.
+    """
+    suffixes = set(reader_suffixes())
+    excluded = [Path(p).resolve() for p in exclude]
+
+    def keep(path: Path) -> bool:
+        resolved = path.resolve()
+        return not any(resolved == e or e in resolved.parents for e in excluded)
+
+    found: set[Path] = set()
+    for item in inputs:
+        item = Path(item)
+        if item.is_file():
+            if keep(item):
+                found.add(item)
+            continue
+        if item.is_dir():
+            candidates = [p for p in item.rglob("*") if p.is_file()]
+            relative = item
+        else:
+            matches = glob.glob(str(item), recursive=True)
+            if not matches:
+                raise GroanmeterError(f"{item}: no such file or folder, and no file matches it")
+            candidates = [Path(m) for m in matches if Path(m).is_file()]
+            relative = None
+        for path in candidates:
+            rel = path.relative_to(relative) if relative is not None else Path(path.name)
+            if (
+                path.suffix.lower() in suffixes
+                and path.suffix.lower() not in _SIDECAR_SUFFIXES
+                and not _is_hidden(rel)
+                and keep(path)
+            ):
+                found.add(path)
+    return sorted(found)
+
+
+@dataclass
+class BatchJob:
+    """A campaign: recordings, settings and the per-recording analysis.
+
+    Attributes
+    ----------
+    paths : list of Path
+        Recordings in campaign order (the order of the history chart).
+    settings : AnalysisSettings
+    analyze : AnalyzeFunction
+        Default :func:`groanmeter.batch.analysis.analyze_recording`; tests
+        and users may inject their own (it must be picklable by reference
+        for process and Dask executors).
+    """
+
+    paths: list[Path]
+    settings: AnalysisSettings = field(default_factory=AnalysisSettings)
+    analyze: AnalyzeFunction | None = None
+
+    def __post_init__(self) -> None:
+        if self.analyze is None:
+            from groanmeter.batch.analysis import analyze_recording
+
+            self.analyze = analyze_recording
+
+    @property
+    def settings_hash(self) -> str:
+        return settings_hash(self.settings, self.analyze)
+
+    def tasks(self) -> list[RecordingTask]:
+        """One task per recording, with its content hash (computed here, in the parent)."""
+        digest = self.settings_hash
+        tasks = []
+        for path in self.paths:
+            try:
+                chash, error = content_hash(path), ""
+            except GroanmeterError as exc:
+                chash, error = "", str(exc)
+            tasks.append(
+                RecordingTask(str(path), chash, self.settings, self.analyze, digest, error)
+            )
+        return tasks

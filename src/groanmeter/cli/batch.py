@@ -1,0 +1,233 @@
+"""``groanmeter batch``: detect, metrics and spectrum over a whole test campaign.
+
+Exit status: 0 all recordings analysed and no ``--fail-if`` tripped;
+1 a recording failed (or a runtime error); 2 bad usage;
+3 (:data:`EXIT_GATE`) every recording analysed but a ``--fail-if`` condition
+was true for some event. Failures win over the gate.
+"""
+
+from __future__ import annotations
+
+import logging
+import tomllib
+from pathlib import Path
+
+import click
+
+from groanmeter.cli.options import band_option, echo_json, json_option, parse_band, progress_enabled
+from groanmeter.errors import GroanmeterError
+
+log = logging.getLogger("groanmeter.batch")
+
+#: Exit status when every recording was analysed but a --fail-if condition tripped.
+EXIT_GATE = 3
+#: Exit status when any recording failed (or the run stopped at one, --fail-fast).
+EXIT_FAILED = 1
+
+_CONFIG_BATCH_KEYS = {
+    "jobs",
+    "scheduler",
+    "band",
+    "detect_band",
+    "channels",
+    "cutoff_fraction",
+    "spectrum_max_hz",
+    "output",
+    "summary",
+    "keep_going",
+}
+
+
+def _band(value: object, name: str) -> tuple[float, float] | None:
+    if value is None or isinstance(value, list | tuple):
+        return None if value is None else tuple(float(v) for v in value)
+    try:
+        return parse_band(str(value))
+    except click.BadParameter as exc:
+        raise GroanmeterError(f"config {name}: {exc.message}") from None
+
+
+def load_config(path: Path) -> dict:
+    """The ``[batch]`` and ``[gate]`` tables of a TOML config, checked for unknown keys."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise GroanmeterError(f"{path}: unreadable config ({exc})") from None
+    unknown_tables = sorted(set(data) - {"batch", "gate"})
+    if unknown_tables:
+        raise GroanmeterError(f"{path}: unknown table(s) {unknown_tables}; known: batch, gate")
+    batch = data.get("batch", {})
+    unknown = sorted(set(batch) - _CONFIG_BATCH_KEYS)
+    if unknown:
+        raise GroanmeterError(
+            f"{path}: unknown [batch] key(s) {unknown}; known: {sorted(_CONFIG_BATCH_KEYS)}"
+        )
+    gate = data.get("gate", {})
+    if set(gate) - {"fail_if"}:
+        raise GroanmeterError(f"{path}: [gate] takes only fail_if (a list of expressions)")
+    fail_if = gate.get("fail_if", [])
+    if isinstance(fail_if, str):
+        fail_if = [fail_if]
+    return {"batch": batch, "fail_if": list(fail_if)}
+
+
+@click.command("batch")
+@click.argument("paths", nargs=-1, required=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Campaign results store (HDF5). Default campaign.h5.",
+)
+@click.option(
+    "--jobs",
+    "-j",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Local worker processes. Default: one per CPU; 1 runs in this process.",
+)
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    default=None,
+    help="Run on an existing Dask cluster, e.g. tcp://host:8786 (groanmeter[dask]).",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="TOML file with [batch] settings and [gate] fail_if.",
+)
+@band_option
+@click.option(
+    "--channel",
+    "channels",
+    multiple=True,
+    metavar="NAME",
+    help="Channel to analyse; repeat for several. Default: accelerations and sound pressures.",
+)
+@click.option(
+    "--fail-if",
+    "fail_if",
+    multiple=True,
+    metavar="EXPR",
+    help="Exit 3 when EXPR is true for any event, e.g. 'sqrt_Q4 > 0.3'; repeatable.",
+)
+@click.option(
+    "--keep-going/--fail-fast",
+    default=None,
+    help="Analyse every recording despite failures (default), or stop at the first.",
+)
+@click.option(
+    "--summary",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Per-recording summary file, .csv or .json.",
+)
+@json_option
+def command(
+    paths,
+    output,
+    jobs,
+    scheduler,
+    config_path,
+    band,
+    channels,
+    fail_if,
+    keep_going,
+    summary,
+    as_json,
+):
+    """Analyse every recording under PATH... (files, folders, globs) into one store.
+
+    Each recording is detected, rated (Q1-Q4) and its event spectra searched
+    for the stick-slip fundamental; results go to one HDF5 store with a group
+    per recording. A rerun skips recordings already analysed with the same
+    settings (same file bytes and sidecar), also after a killed run. Bad
+    files are listed with their error and the others still analysed.
+
+    Exit status: 0 ok, 1 some recording failed, 3 a --fail-if tripped.
+    """
+    from groanmeter.batch.executors import make_executor
+    from groanmeter.batch.gate import Gate
+    from groanmeter.batch.job import AnalysisSettings, BatchJob, discover
+    from groanmeter.batch.report import write_summary
+    from groanmeter.batch.run import run_batch
+    from groanmeter.batch.stats import campaign_stats, event_rows, known_names
+    from groanmeter.batch.store import CampaignStore, open_campaign
+
+    config = load_config(config_path) if config_path else {"batch": {}, "fail_if": []}
+    cfg = config["batch"]
+    output = output or Path(cfg.get("output", "campaign.h5"))
+    summary = summary or (Path(cfg["summary"]) if cfg.get("summary") else None)
+    keep_going = cfg.get("keep_going", True) if keep_going is None else keep_going
+    settings = AnalysisSettings(
+        band_hz=band if band is not None else _band(cfg.get("band"), "band"),
+        detect_band_hz=_band(cfg.get("detect_band"), "detect_band"),
+        channels=tuple(channels) or (tuple(cfg["channels"]) if cfg.get("channels") else None),
+        **{k: cfg[k] for k in ("cutoff_fraction", "spectrum_max_hz") if k in cfg},
+    )
+    gate = Gate([*config["fail_if"], *fail_if])
+
+    store = CampaignStore(output)
+    recordings = discover(paths, exclude=[store.path, store.parts_dir])
+    if not recordings:
+        raise GroanmeterError(f"no recordings found under {', '.join(paths)}")
+    job = BatchJob(paths=recordings, settings=settings)
+
+    show = progress_enabled()
+    stderr = click.get_text_stream("stderr")
+    with make_executor(jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler")) as executor:
+        log.info("analysing %d recordings on %s", len(recordings), executor.description)
+        if show:
+            with click.progressbar(length=len(recordings), label="batch", file=stderr) as bar:
+                run = run_batch(
+                    job,
+                    store.path,
+                    executor,
+                    fail_fast=not keep_going,
+                    on_outcome=lambda _: bar.update(1),
+                )
+        else:
+            run = run_batch(job, store.path, executor, fail_fast=not keep_going)
+
+    campaign = open_campaign(store.path)
+    rows = event_rows(campaign)
+    violations = gate.check(rows, known_names(rows)) if gate else []
+    stats = campaign_stats(campaign)
+    if summary is not None:
+        write_summary(summary, stats, violations)
+
+    failed = run.failed
+    code = EXIT_FAILED if failed or run.pending else (EXIT_GATE if violations else 0)
+    if as_json:
+        echo_json(
+            {
+                "store": str(store.path),
+                "n_recordings": len(run.entries),
+                "n_analysed": len(run.outcomes),
+                "n_skipped": run.n_skipped,
+                "n_failed": len(failed),
+                "n_pending": len(run.pending),
+                "failed": [{"recording": e.path, "error": e.error} for e in failed],
+                "violations": [v.to_dict() for v in violations],
+                "totals": stats.totals,
+                "occurrence": stats.occurrence,
+                "exit_code": code,
+            }
+        )
+    else:
+        for entry in failed:
+            click.echo(f"FAILED {entry.error}")
+        for violation in violations:
+            click.echo(f"GATE {violation.line()}")
+        occurrence = stats.occurrence["fraction_of_recordings"]
+        click.echo(
+            f"{len(run.entries)} recordings: {len(run.entries) - len(failed) - len(run.pending)} "
+            f"ok ({run.n_skipped} already done), {len(failed)} failed, "
+            f"{len(run.pending)} not run; {stats.totals['n_events']} events, groan in "
+            + ("-" if occurrence is None else f"{100 * occurrence:.0f} %")
+            + f" of recordings; {len(violations)} gate violations -> {store.path}"
+        )
+    click.get_current_context().exit(code)
