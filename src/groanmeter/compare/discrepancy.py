@@ -1,0 +1,386 @@
+"""How far a model is from a measurement, feature by feature, and where it fails.
+
+Point-by-point waveform error over many stick-slip cycles is the wrong
+measure: a tiny change of a parameter shifts the phase of the orbit and,
+after a few cycles, two nearly equal models differ by the full signal
+amplitude (DISCOVERY-NOTES.md). The discrepancy is therefore built from the
+pedal-independent features of :mod:`groanmeter.compare.features`. Each
+component k has a dimensionless error e_k and a weight w_k:
+
+==================== ======================================================= =====
+component            e_k                                                     w_k
+==================== ======================================================= =====
+cycle                RMS(c_m - c_s) / RMS(c_m) of the RMS-normalized         4
+                     phase-averaged cycles, best circular alignment
+frequency_hz         (f_s - f_m) / f_m, stick-slip frequency from cycles     4
+slip_fraction        s_s - s_m (slip duration / period)                      1
+band_share           Hellinger distance of the normalized 10 Hz band         1
+                     spectra over 50-500 Hz, sqrt(0.5 sum (sqrt p - sqrt q)^2)
+order_ratios         RMS over k = 2..6 of ln(a_k,s / a_k,m) (a_k = order k   0.5
+                     amplitude / order 1)
+spectral_frequency   (f_s - f_m) / f_m of the spectral fundamental           0.5
+Q1                   ln(Q1_s / Q1_m) (peak-to-peak, g)                       0.25
+Q2                   0.5 ln(Q2_s / Q2_m) (an RMS ratio)                      0.25
+spread               (spread_s - spread_m) / max(spread_m, 0.01)             0.25
+==================== ======================================================= =====
+
+Q3, Q4 and sqrt(Q4) grow with the length of the steady part, i.e. with the
+driver's pedal: they are reported but not weighted. The overall error is
+
+    E = sqrt( sum_k w_k e_k^2 / sum_k w_k ),
+
+over the components the measurement has (a component the simulation lacks
+while the measurement has it, e.g. no spectral fundamental, counts e_k = 1).
+The cycle residual and the frequency carry 8 of the 11.75 weight units, so
+they dominate. :attr:`Discrepancy.residual_vector` r holds every component's
+elements scaled by sqrt(w_k / sum w) so that sum(r^2) = E^2 (the cycle gives
+its n_points differences, the bands their sqrt-share differences, the orders
+their five log ratios): least-squares fitting of r minimizes E, and
+:attr:`Discrepancy.n_observations` (the number of elements) feeds
+information criteria.
+
+Where the model fails: the worst components by share of E^2; the part of the
+cycle (slip phase [0, s_m), stick phase [s_m, 1) of the measured cycle) that
+holds the cycle residual, with the dominant frequency of the residual in
+each part; and the 10 Hz bands with the largest spectral difference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groanmeter.compare.features import Features, SegmentFeatures
+from groanmeter.errors import GroanmeterError
+
+#: Weight of each discrepancy component (module docstring).
+WEIGHTS: dict[str, float] = {
+    "cycle": 4.0,
+    "frequency_hz": 4.0,
+    "slip_fraction": 1.0,
+    "band_share": 1.0,
+    "order_ratios": 0.5,
+    "spectral_frequency_hz": 0.5,
+    "Q1": 0.25,
+    "Q2": 0.25,
+    "spread": 0.25,
+}
+#: Reported but not weighted: they depend on the unknown pedal.
+UNWEIGHTED = ("Q3", "Q4", "sqrt_Q4", "stick_s", "slip_s", "cycle_rms")
+#: Error of a component the measurement has and the simulation lacks.
+MISSING_ERROR = 1.0
+#: Smallest spread used as the scale of the spread difference (-).
+SPREAD_FLOOR = 0.01
+#: Bands reported under "where it fails".
+N_WORST_BANDS = 3
+
+
+@dataclass(frozen=True)
+class Component:
+    """One feature's discrepancy.
+
+    Attributes
+    ----------
+    name : str
+    error : float
+        e_k (dimensionless, signed for scalar features).
+    weight : float
+        w_k (0 for reported-only features).
+    measured, simulated : float or None
+        The feature values (None for vector features).
+    share : float
+        w_k e_k^2 / sum(w e^2): the part of E^2 this component holds.
+    """
+
+    name: str
+    error: float
+    weight: float
+    measured: float | None
+    simulated: float | None
+    share: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "error": self.error,
+            "weight": self.weight,
+            "measured": self.measured,
+            "simulated": self.simulated,
+            "share": self.share,
+        }
+
+
+@dataclass
+class Discrepancy:
+    """Measured vs simulated features: per component, overall, and where it fails.
+
+    Attributes
+    ----------
+    components : dict name -> Component
+    error : float
+        The overall error E (module docstring).
+    cycle_residual : float
+        RMS of the difference of the aligned normalized cycles / RMS of the
+        measured normalized cycle (-).
+    alignment : float
+        Circular shift applied to the simulated cycle, fraction of a cycle.
+    residual_vector : array
+        r with sum(r^2) = E^2.
+    n_observations : int
+        Elements of ``residual_vector`` that the measurement defines.
+    cycle_phase, measured_cycle, simulated_cycle, cycle_difference : arrays
+        Normalized cycles (simulated aligned) and their difference c_m - c_s.
+    cycle_parts : dict
+        ``slip`` and ``stick``: phase range, share of the squared residual,
+        share per unit phase (``density``) and the residual's dominant
+        frequency (Hz) in that part.
+    bands : list of dict
+        The bands with the largest spectral difference: centre_hz,
+        measured and simulated share, ``model`` "too much"/"too little".
+    """
+
+    components: dict[str, Component]
+    error: float
+    cycle_residual: float
+    alignment: float
+    residual_vector: np.ndarray
+    n_observations: int
+    cycle_phase: np.ndarray
+    measured_cycle: np.ndarray
+    simulated_cycle: np.ndarray
+    cycle_difference: np.ndarray
+    cycle_parts: dict
+    bands: list[dict] = field(default_factory=list)
+
+    @property
+    def worst(self) -> list[str]:
+        """Weighted components, largest share of E^2 first."""
+        ranked = sorted(
+            (c for c in self.components.values() if c.weight > 0),
+            key=lambda c: c.share,
+            reverse=True,
+        )
+        return [c.name for c in ranked]
+
+    @property
+    def failing_part(self) -> str:
+        """``"slip"`` or ``"stick"``: the phase where the cycle residual is densest."""
+        parts = self.cycle_parts
+        return max(("slip", "stick"), key=lambda k: parts[k]["density"])
+
+    def where_it_fails(self) -> list[str]:
+        """Plain-language findings: worst features, cycle part, spectral bands."""
+        lines = []
+        for name in self.worst[:3]:
+            c = self.components[name]
+            if c.share < 0.05:
+                break
+            detail = ""
+            if c.measured is not None and c.simulated is not None:
+                detail = f" (measured {c.measured:.4g}, model {c.simulated:.4g})"
+            lines.append(f"{name}: {100 * c.share:.0f} % of the error{detail}")
+        part = self.failing_part
+        info = self.cycle_parts[part]
+        lines.append(
+            f"cycle residual {100 * self.cycle_residual:.1f} % of the cycle RMS, "
+            f"{100 * info['share']:.0f} % of it while {_gerund(part)} "
+            f"({100 * (info['phase'][1] - info['phase'][0]):.0f} % of the cycle)"
+            + (
+                f", residual peak at {info['peak_hz']:.0f} Hz while {_gerund(part)}"
+                if np.isfinite(info["peak_hz"])
+                else ""
+            )
+        )
+        for band in self.bands:
+            lines.append(
+                f"{band['centre_hz']:.0f} Hz band: model has {band['model']} "
+                f"({100 * band['simulated']:.1f} % vs measured {100 * band['measured']:.1f} %)"
+            )
+        return lines
+
+    def to_dict(self) -> dict:
+        return {
+            "error": self.error,
+            "cycle_residual": self.cycle_residual,
+            "alignment": self.alignment,
+            "n_observations": self.n_observations,
+            "components": {k: c.to_dict() for k, c in self.components.items()},
+            "worst": self.worst,
+            "failing_part": self.failing_part,
+            "cycle_parts": self.cycle_parts,
+            "bands": self.bands,
+            "where_it_fails": self.where_it_fails(),
+        }
+
+
+def _gerund(part: str) -> str:
+    return {"slip": "slipping", "stick": "sticking"}[part]
+
+
+def _segment(features: Features | SegmentFeatures) -> SegmentFeatures:
+    return features.overall if isinstance(features, Features) else features
+
+
+def align_cycles(measured: np.ndarray, simulated: np.ndarray) -> tuple[np.ndarray, int]:
+    """``simulated`` circularly shifted to best match ``measured`` (max cross-correlation)."""
+    corr = np.fft.irfft(np.fft.rfft(measured) * np.conj(np.fft.rfft(simulated)), n=measured.size)
+    shift = int(np.argmax(corr))
+    return np.roll(simulated, shift), shift
+
+
+def _peak_hz(difference: np.ndarray, mask: np.ndarray, period_s: float) -> float:
+    """Dominant frequency (Hz) of the residual inside one phase part (zero elsewhere)."""
+    part = np.where(mask, difference, 0.0)
+    if not np.any(part):
+        return float("nan")
+    n_fft = 16 * part.size
+    spec = np.abs(np.fft.rfft(part - part[mask].mean() * mask, n=n_fft))
+    freqs = np.fft.rfftfreq(n_fft, d=period_s / part.size)
+    above = freqs >= 1.0 / period_s  # below the stick-slip fundamental is the part's length
+    return float(freqs[above][np.argmax(spec[above])]) if above.any() else float("nan")
+
+
+def _scalar(name: str, m: float, s: float) -> float:
+    if name in ("frequency_hz", "spectral_frequency_hz", "stick_s", "slip_s", "cycle_rms"):
+        return (s - m) / m
+    if name == "slip_fraction":
+        return s - m
+    if name in ("Q1", "Q3", "sqrt_Q4"):
+        return float(np.log(s / m))
+    if name in ("Q2", "Q4"):
+        return float(0.5 * np.log(s / m))
+    if name == "spread":
+        return (s - m) / max(m, SPREAD_FLOOR)
+    raise KeyError(name)
+
+
+def compare_features(
+    measured: Features | SegmentFeatures, simulated: Features | SegmentFeatures
+) -> Discrepancy:
+    """The discrepancy of ``simulated`` from ``measured`` (module docstring).
+
+    Parameters
+    ----------
+    measured, simulated : Features (their ``overall``) or SegmentFeatures (one event)
+
+    Returns
+    -------
+    Discrepancy
+    """
+    m, s = _segment(measured), _segment(simulated)
+    if m.cycle_normalized.size != s.cycle_normalized.size:
+        raise GroanmeterError(
+            f"cycles of different length ({m.cycle_normalized.size} vs {s.cycle_normalized.size})"
+        )
+    elements: dict[str, np.ndarray] = {}
+    errors: dict[str, tuple[float, float | None, float | None]] = {}
+
+    # the cycle (both normalized to unit RMS)
+    aligned, shift = align_cycles(m.cycle_normalized, s.cycle_normalized)
+    difference = m.cycle_normalized - aligned
+    cycle_residual = float(
+        np.sqrt(np.mean(difference**2)) / np.sqrt(np.mean(m.cycle_normalized**2))
+    )
+    elements["cycle"] = difference / np.sqrt(difference.size)
+    errors["cycle"] = (cycle_residual, None, None)
+
+    # scalar features
+    ms, ss = m.scalars(), s.scalars()
+    for name in ("frequency_hz", "spectral_frequency_hz", "slip_fraction", "spread", "Q1", "Q2"):
+        value_m, value_s = ms[name], ss[name]
+        if not np.isfinite(value_m) or (name.startswith("Q") and value_m <= 0):
+            continue
+        ok = np.isfinite(value_s) and not (name.startswith("Q") and value_s <= 0)
+        e = _scalar(name, value_m, value_s) if ok else MISSING_ERROR
+        elements[name] = np.array([e])
+        errors[name] = (e, value_m, value_s if ok else None)
+    for name in UNWEIGHTED:
+        value_m, value_s = ms[name], ss[name]
+        if np.isfinite(value_m) and np.isfinite(value_s) and value_m > 0 and value_s > 0:
+            errors[name] = (_scalar(name, value_m, value_s), value_m, value_s)
+
+    # band shares: Hellinger distance
+    p, q = m.band_share, s.band_share
+    if q.size and (q.size != p.size or np.max(np.abs(s.band_centre_hz - m.band_centre_hz)) > 1.0):
+        q = np.interp(m.band_centre_hz, s.band_centre_hz, q)  # other sample rate: other fb
+        q = q / q.sum()
+    if p.size and np.all(np.isfinite(p)):
+        d = (np.sqrt(p) - np.sqrt(np.nan_to_num(q))) / np.sqrt(2.0)
+        elements["band_share"] = d
+        errors["band_share"] = (float(np.sqrt(np.sum(d**2))), None, None)
+
+    # order ratios k = 2..6
+    rm, rs = m.order_ratios[1:], s.order_ratios[1:]
+    have = np.isfinite(rm) & (rm > 0)
+    if have.any():
+        both = have & np.isfinite(rs) & (rs > 0)
+        logs = np.where(both, np.log(np.where(both, rs, 1.0) / np.where(have, rm, 1.0)), 0.0)
+        logs = np.where(have & ~both, MISSING_ERROR, logs)[have]
+        elements["order_ratios"] = logs / np.sqrt(logs.size)
+        errors["order_ratios"] = (float(np.sqrt(np.mean(logs**2))), None, None)
+
+    total_weight = sum(WEIGHTS[k] for k in elements)
+    weighted = {k: WEIGHTS[k] * errors[k][0] ** 2 for k in elements}
+    error_sq = sum(weighted.values()) / total_weight
+    residual = np.concatenate(
+        [np.sqrt(WEIGHTS[k] / total_weight) * elements[k] for k in WEIGHTS if k in elements]
+    )
+    components = {
+        name: Component(
+            name=name,
+            error=float(e),
+            weight=WEIGHTS.get(name, 0.0) if name in elements else 0.0,
+            measured=None if vm is None else float(vm),
+            simulated=None if vs is None else float(vs),
+            share=weighted.get(name, 0.0) / (error_sq * total_weight) if error_sq > 0 else 0.0,
+        )
+        for name, (e, vm, vs) in errors.items()
+    }
+
+    # where in the cycle
+    slip_end = m.slip_fraction if np.isfinite(m.slip_fraction) else 0.0
+    slip_mask = m.cycle_phase < slip_end
+    total_sq = float(np.sum(difference**2)) or 1.0
+    period_s = 1.0 / m.frequency_hz
+    parts = {}
+    for part, mask, span in (
+        ("slip", slip_mask, (0.0, slip_end)),
+        ("stick", ~slip_mask, (slip_end, 1.0)),
+    ):
+        share = float(np.sum(difference[mask] ** 2) / total_sq)
+        width = span[1] - span[0]
+        parts[part] = {
+            "phase": [float(span[0]), float(span[1])],
+            "share": share,
+            "density": share / width if width > 0 else 0.0,
+            "peak_hz": _peak_hz(difference, mask, period_s),
+        }
+
+    bands = []
+    if "band_share" in elements:
+        d = elements["band_share"]
+        for i in np.argsort(-np.abs(d))[:N_WORST_BANDS]:
+            bands.append(
+                {
+                    "centre_hz": float(m.band_centre_hz[i]),
+                    "measured": float(p[i]),
+                    "simulated": float(q[i]),
+                    "model": "too much" if q[i] > p[i] else "too little",
+                }
+            )
+
+    return Discrepancy(
+        components=components,
+        error=float(np.sqrt(error_sq)),
+        cycle_residual=cycle_residual,
+        alignment=shift / difference.size,
+        residual_vector=residual,
+        n_observations=int(residual.size),
+        cycle_phase=m.cycle_phase,
+        measured_cycle=m.cycle_normalized,
+        simulated_cycle=aligned,
+        cycle_difference=difference,
+        cycle_parts=parts,
+        bands=bands,
+    )
