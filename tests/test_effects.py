@@ -5,13 +5,12 @@ points and the documented user example ``examples/my_effect.py``). The
 physics tests check that each of caliper_mode, hydraulic_lag and
 torque_ripple changes what its physics says it changes, and that
 ModelSystem applies the hooks exactly (no effects: bit-for-bit the paper's
-model). Simulations use the fast solver when it is installed, otherwise the
-paper's reference RK23 path.
+model). Simulations use the fast solver; the paper's reference RK45 path is
+held to it on the first transitions with each of these effects.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
 import math
 from pathlib import Path
@@ -34,7 +33,7 @@ from groanmeter.sim import simulate
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_effect.py"
 load_effect_file(EXAMPLE)
 EFFECTS = sorted(available_effects())
-SOLVER = "fast" if importlib.util.find_spec("groanmeter.sim.fast") else "paper-rk23"
+SOLVER = "fast"
 FS_HZ = 8192.0
 HOOKS = (
     "friction_coefficient",
@@ -154,6 +153,18 @@ def test_short_case_ii_run_differs_from_baseline(name, baseline_short):
     span = np.ptp(base_theta, axis=0) + np.abs(base_theta).max(axis=0)
     angle_change = (np.abs(result.theta[:, :4] - base_theta).max(axis=0) / span).max()
     assert max(accel_change, angle_change) > 1e-3
+
+
+@pytest.mark.parametrize(
+    "name", ["caliper_mode", "hydraulic_lag", "torque_ripple", "pad_temperature"]
+)
+def test_fast_and_reference_solvers_agree_on_the_first_transitions(name):
+    system = case_ii([parse_effect(name)], duration_s=0.04)
+    fast = run(system).transitions[:2]
+    reference = simulate(system, fs_hz=FS_HZ, solver="paper-rk45").transitions[:2]
+    assert [t.kind for t in fast] == [t.kind for t in reference] == ["slip", "stick"]
+    for ours, theirs in zip(fast, reference, strict=True):
+        assert theirs.time_s == pytest.approx(ours.time_s, abs=6e-5)  # ~2 paper steps of 2^-15 s
 
 
 # -- ModelSystem applies the hooks exactly ----------------------------------------
@@ -366,19 +377,27 @@ def test_torque_ripple_of_zero_amplitude_changes_nothing(baseline_short):
     assert np.array_equal(result.accel_g(CALIPER), baseline_short.accel_g(CALIPER))
 
 
-def test_torque_ripple_adds_a_weak_line_at_the_firing_frequency():
+def _line_prominence(signal: np.ndarray, f0_hz: float) -> tuple[float, float]:
+    """(|X| at f0 / median |X| 1.5-6 Hz either side, |X| at f0 / spectral peak)."""
+    f, spectrum = power_spectrum(signal, FS_HZ)
+    amplitude = np.sqrt(spectrum)
+    at_line = amplitude[np.abs(f - f0_hz) < 0.3].max()
+    ring = amplitude[(np.abs(f - f0_hz) < 6.0) & (np.abs(f - f0_hz) > 1.5)]
+    return at_line / np.median(ring), at_line / amplitude.max()
+
+
+def test_torque_ripple_adds_a_line_at_f_that_barely_reaches_the_caliper():
+    """A clear line at f on the drive side (rotor); in the caliper well under 1 % of the peak."""
     ripple = TorqueRipple()
     lines = {}
     for key, effects in (("base", []), ("ripple", [ripple])):
         result = run(case_ii(effects, duration_s=2.0))
-        steady = result.accel_g(CALIPER)[result.time_s >= 1.0]
-        f, spectrum = power_spectrum(steady, FS_HZ)
-        near = np.abs(f - ripple.f_hz) < 2.0
-        at_line = np.sqrt(spectrum[near].max())
-        lines[key] = (at_line / np.sqrt(spectrum.max()), f[near][np.argmax(spectrum[near])])
-    ratio, where = lines["ripple"]
-    assert where == pytest.approx(ripple.f_hz, abs=0.3)
-    assert ratio > 3.0 * lines["base"][0]
-    # it barely shows: a few tenths of a percent of the stick-slip peak (not identifiable)
-    assert ratio < 0.01
+        steady = result.time_s >= 1.0
+        lines[key] = (
+            _line_prominence(result.accel_g(ROTOR)[steady], ripple.f_hz),
+            _line_prominence(result.accel_g(CALIPER)[steady], ripple.f_hz),
+        )
+    (rotor, caliper), (base_rotor, _) = lines["ripple"], lines["base"]
+    assert rotor[0] > 10.0 and rotor[0] > 5.0 * base_rotor[0]
+    assert caliper[1] < 0.01  # it barely shows where a measurement has its sensor
     assert TorqueRipple.identifiable_from_acceleration is False

@@ -43,11 +43,12 @@ class TorqueRipple(Effect):
         "phase_rad": EffectParam(0.0, -np.pi, np.pi, "rad", "ripple phase at t = 0"),
     }
     signature = (
-        "a weak line at the firing frequency f_hz in the caliper acceleration (about 0.1 % "
-        "of the stick-slip peak for a = 0.35 at 24 Hz) and a slightly wider spread of the "
-        "stick-slip cycle period; the driveline's 4.6 Hz mode filters the ripple and the "
-        "line sits where engine idle vibration is anyway, so acceleration channels alone "
-        "do not identify it (a drive-torque, engine-speed or strut channel may)"
+        "a line at the firing frequency f_hz on the drive side (rotor, wheel speed, drive "
+        "torque), but only a few tenths of a percent of the stick-slip peak in the caliper "
+        "acceleration, where engine idle vibration sits anyway; a slightly wider spread of "
+        "the stick-slip period; a ripple close to the stick-slip frequency can entrain it, "
+        "and the ripple can decide which of coexisting orbits is reached. Not identifiable "
+        "from caliper/strut acceleration alone (a drive-torque or engine-speed channel may)"
     )
     identifiable_from_acceleration = False
 
