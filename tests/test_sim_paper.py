@@ -141,3 +141,35 @@ def test_bad_method_and_tolerance():
         simulate_paper(case_i_system(duration_s=0.01), method="RK4")
     with pytest.raises(ModelError, match="must be > 0"):
         simulate_paper(case_i_system(duration_s=0.01), rtol=0.0)
+
+
+# -- held to the fast event-located solver (the plain reference twin, STYLE.md 5) --------------
+
+
+def steady_frequency_hz(result, lo_s=0.6, hi_s=1.9):
+    """Mean stick-slip frequency (Hz) from the slips in [lo_s, hi_s]."""
+    slips = result.transition_times("slip")
+    slips = slips[(slips > lo_s) & (slips < hi_s)]
+    return (len(slips) - 1) / (slips[-1] - slips[0])
+
+
+def test_paper_and_fast_agree_on_case_i(case_i):
+    from groanmeter.sim.fast import simulate_fast
+
+    fast = simulate_fast(case_i_system(), fs_hz=48000.0)
+    assert len(fast.transitions) == len(case_i.transitions)
+    assert [t.kind for t in fast.transitions] == [t.kind for t in case_i.transitions]
+    # the paper's algorithm switches on the step after a crossing: up to one step late
+    lag = case_i.transition_times()[:4] - fast.transition_times()[:4]
+    assert np.all((lag > -PAPER_MAX_STEP_S) & (lag < 2 * PAPER_MAX_STEP_S))
+    assert steady_frequency_hz(case_i) == pytest.approx(steady_frequency_hz(fast), rel=1e-3)
+
+
+def test_paper_converges_to_fast_transitions_with_smaller_steps():
+    from groanmeter.sim.fast import simulate_fast
+
+    fast = simulate_fast(case_i_system(duration_s=0.2), fs_hz=48000.0).transition_times()
+    fine = simulate_paper(case_i_system(duration_s=0.2), fs_hz=4000.0, max_step_s=2.0**-17)
+    times = fine.transition_times()
+    assert len(times) == len(fast)
+    np.testing.assert_allclose(times, fast, atol=1e-5)  # pairwise, through one grazing stick
