@@ -45,7 +45,10 @@ class HDF5Recording(Recording):
         group = self._file[group_name]
         if "sample_rate" not in group.attrs:
             raise RecordingError(self.path, f"group {group_name!r} has no 'sample_rate' attribute")
-        rate = float(np.asarray(group.attrs["sample_rate"]).ravel()[0])
+        rate_attr = np.asarray(group.attrs["sample_rate"]).ravel()
+        if rate_attr.size != 1 or rate_attr.dtype.kind not in "iuf":
+            raise RecordingError(self.path, f"sample_rate {rate_attr.tolist()!r} is not a number")
+        rate = float(rate_attr[0])
         if not np.isfinite(rate) or rate <= 0:
             raise RecordingError(self.path, f"sample_rate {rate!r} Hz must be > 0")
         self.sample_rate_hz = rate
@@ -57,6 +60,8 @@ class HDF5Recording(Recording):
             )
         if not names:
             raise RecordingError(self.path, "no channel datasets (1-D with a 'quantity' attribute)")
+        if len({n.lower() for n in names}) != len(names):
+            raise RecordingError(self.path, f"duplicate channel names {names}")
         channels, datasets = [], []
         for name in names:
             if name not in group or not isinstance(group[name], h5py.Dataset):
@@ -69,12 +74,17 @@ class HDF5Recording(Recording):
                 raise RecordingError(
                     self.path, f"channel {name!r} has unknown quantity {quantity!r}"
                 )
+            scale = float(ds.attrs.get("scale", 1.0))
+            if not np.isfinite(scale) or scale == 0:
+                raise RecordingError(
+                    self.path, f"channel {name!r} scale {scale!r} must be finite and non-zero"
+                )
             channels.append(
                 Channel(
                     name=name,
                     quantity=quantity,
                     unit=_text(ds.attrs.get("unit", "")),
-                    scale=float(ds.attrs.get("scale", 1.0)),
+                    scale=scale,
                     description=_text(ds.attrs.get("description", "")),
                 )
             )
