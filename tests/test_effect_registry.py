@@ -1,0 +1,147 @@
+"""The effect registry: built-ins, user files and entry points under one case-insensitive name."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from groanmeter.effects import registry
+from groanmeter.effects.base import Effect
+from groanmeter.effects.caliper_mode import CaliperMode
+from groanmeter.effects.registry import (
+    ENTRY_POINT_GROUP,
+    available_effects,
+    get_effect,
+    load_effect_file,
+    parse_effect,
+)
+from groanmeter.errors import ModelError
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_effect.py"
+
+PLUGIN_SOURCE = textwrap.dedent(
+    '''
+    """A tiny installed plug-in effect for the registry tests."""
+
+    from groanmeter.effects.base import Effect, EffectParam
+
+
+    class RotorRunout(Effect):
+        """Normal force modulated once per wheel revolution by rotor thickness variation."""
+
+        name = "{name}"
+        parameters = {{"depth": EffectParam(0.02, 0.0, 0.2, "-", "relative force modulation")}}
+        signature = "a slow modulation of the groan level at the wheel rotation rate"
+
+        def normal_force(self, time_s, force_n):
+            """Fn (N) times (1 + depth sin(2 pi t / 2 s))."""
+            import numpy as np
+
+            return force_n * (1.0 + self.depth * np.sin(np.pi * time_s))
+    '''
+)
+
+
+@pytest.fixture
+def clean_user_registry(monkeypatch):
+    """Isolate the user-file registry so one test's files do not leak into another."""
+    monkeypatch.setattr(registry, "_USER", {})
+
+
+def _install_plugin(root: Path, name: str, monkeypatch, value: str | None = None) -> None:
+    """A minimal installed distribution in ``root`` with one ``groanmeter.effects`` entry point."""
+    module = f"{name}_plugin"
+    (root / f"{module}.py").write_text(PLUGIN_SOURCE.format(name=name))
+    info = root / f"{module}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {module}\nVersion: 1.0\n")
+    target = value or f"{module}:RotorRunout"
+    (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{name} = {target}\n")
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.delitem(sys.modules, module, raising=False)
+
+
+def test_lookup_is_case_insensitive():
+    assert get_effect("caliper_mode") is CaliperMode
+    assert get_effect("Caliper_Mode") is CaliperMode
+    assert get_effect("  CALIPER_MODE ") is CaliperMode
+    assert type(parse_effect("CALIPER_MODE:kc=60000")) is CaliperMode
+
+
+def test_unknown_name_lists_the_choices():
+    with pytest.raises(ModelError) as info:
+        get_effect("flux_capacitor")
+    message = str(info.value)
+    assert "flux_capacitor" in message
+    for name in ("caliper_mode", "hydraulic_lag", "torque_ripple"):
+        assert name in message
+
+
+def test_parse_effect_reads_values_and_rejects_bad_text():
+    effect = parse_effect("hydraulic_lag: tau_h = 0.1")
+    assert effect.tau_h == 0.1
+    with pytest.raises(ModelError, match="not key=value"):
+        parse_effect("hydraulic_lag:tau_h")
+    with pytest.raises(ModelError, match="not a number"):
+        parse_effect("hydraulic_lag:tau_h=fast")
+    with pytest.raises(ModelError, match="outside"):
+        parse_effect("hydraulic_lag:tau_h=5")
+
+
+def test_user_file_registers_its_effects(clean_user_registry):
+    assert "pad_temperature" not in available_effects()
+    classes = load_effect_file(EXAMPLE)
+    assert [cls.name for cls in classes] == ["pad_temperature"]
+    cls = get_effect("Pad_Temperature")
+    assert cls is classes[0] and issubclass(cls, Effect)
+    hot = parse_effect("pad_temperature:temperature_c=220,fade_per_100c=0.1")
+    assert float(hot.friction_coefficient(0.5, 0.4, 0.6)) == pytest.approx(0.4 * 0.8)
+    cold = parse_effect("pad_temperature:temperature_c=-40,fade_per_100c=0.5")
+    assert float(cold.friction_coefficient(0.5, 0.4, 0.6)) == pytest.approx(0.52)  # 0.4 (1 + 0.3)
+    capped = parse_effect("pad_temperature:temperature_c=-40,fade_per_100c=0.5")
+    assert float(capped.friction_coefficient(0.5, 0.5, 0.55)) == 0.55  # never above mu_s
+
+
+def test_user_file_errors_name_the_file(tmp_path, clean_user_registry):
+    with pytest.raises(ModelError, match="no such effect file"):
+        load_effect_file(tmp_path / "missing.py")
+    broken = tmp_path / "broken.py"
+    broken.write_text("raise RuntimeError('boom')\n")
+    with pytest.raises(ModelError, match=r"broken\.py: effect file failed to import.*boom"):
+        load_effect_file(broken)
+    empty = tmp_path / "empty.py"
+    empty.write_text("x = 1\n")
+    with pytest.raises(ModelError, match=r"empty\.py: defines no Effect subclass"):
+        load_effect_file(empty)
+
+
+def test_entry_point_effect_is_found(tmp_path, monkeypatch):
+    _install_plugin(tmp_path, "rotor_runout", monkeypatch)
+    assert "rotor_runout" in available_effects()
+    cls = get_effect("Rotor_Runout")
+    assert cls.__name__ == "RotorRunout" and issubclass(cls, Effect)
+    effect = parse_effect("rotor_runout:depth=0.1")
+    assert effect.depth == 0.1
+    assert repr(effect) == "rotor_runout:depth=0.1"
+
+
+def test_entry_point_disappears_with_its_distribution(tmp_path, monkeypatch):
+    with monkeypatch.context() as patch:
+        _install_plugin(tmp_path, "transient_plugin", patch)
+        assert "transient_plugin" in available_effects()
+    assert "transient_plugin" not in available_effects()
+
+
+def test_broken_entry_point_is_reported_not_hidden(tmp_path, monkeypatch):
+    _install_plugin(tmp_path, "broken_ep", monkeypatch, value="no_such_module_xyz:Effect")
+    with pytest.raises(ModelError, match="broken_ep.*failed to load"):
+        available_effects()
+
+
+def test_entry_point_that_is_not_an_effect_is_rejected(tmp_path, monkeypatch):
+    _install_plugin(tmp_path, "not_effect", monkeypatch, value="textwrap:dedent")
+    with pytest.raises(ModelError, match="not_effect.*not an Effect subclass"):
+        available_effects()
