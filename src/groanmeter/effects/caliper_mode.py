@@ -49,11 +49,12 @@ class CaliperMode(Effect):
         "cc": EffectParam(2.0, 0.0, 200.0, "N m s/rad", "damping from caliper b to Jc"),
     }
     signature = (
-        "an extra resonance in the caliper acceleration: each slip-onset impulse rings "
-        "at the new brake-side mode (near the roots of Jb Jc w^4 - (Jc (kb+kc) + Jb kc) w^2 "
-        "+ kb kc = 0, ~178 Hz with the defaults) and the paper's 95.4 Hz brake mode moves; "
-        "the phase-averaged stick-slip cycle changes shape while the stick-slip frequency "
-        "moves comparatively little"
+        "an extra resonance in the caliper acceleration: while slipping the caliper rings "
+        "at the two modes of the (b, c) pair instead of the paper's 95.4 Hz brake mode "
+        "(about 79 and 178 Hz with the defaults), which reshapes the phase-averaged "
+        "stick-slip cycle; on the fast, brake-mode orbit the stick-slip frequency follows "
+        "the lowered brake mode (about 90 -> 76 Hz at gamma = 300-450 N in Case II), on "
+        "the slow, driveline orbit near 35 Hz it moves by less than 15 %"
     )
     identifiable_from_acceleration = True
 
