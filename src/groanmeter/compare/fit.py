@@ -1,0 +1,567 @@
+"""Bounded calibration of model and effect parameters to measured features.
+
+The driver's pedal is not measured, so the model is driven by a steady-level
+Case II-like forcing (MODEL.md section 2, *reconstructed* Case II): Fn falls
+from Fn_hat + 10 N through the slip line within :data:`FALL_S` and settles at
+Fn_hat - gamma, where gamma = ``forcing_level`` (N below the slip line) is a
+free parameter. The lightly damped driveline modes (2.4 Hz / 9.5 %, 4.6 Hz /
+4.5 %, paper Table 3) take about a second to settle after the fall, so the
+model is simulated for :data:`SETTLE_S` + :data:`STEADY_S` and its features
+are taken over the last :data:`STEADY_S` (about 30 cycles at 37 Hz, 70 at
+90 Hz). When every measured event carries a normal force
+(:attr:`Features.has_force`), the model is instead driven by that force
+(``Tabulated``) event by event and the events' discrepancies are combined;
+``forcing_level`` is then not a parameter.
+
+The simulation runs at :data:`FIT_FS_HZ` = 16 kHz rather than 48 kHz: the
+features live below 500 Hz (bands) and in the 200-point phase-averaged cycle
+(0.05-0.14 ms per point for 37-90 Hz orbits, i.e. about one sample at 16 kHz),
+and the fast solver locates transitions between samples, so the overall
+error of a 16 kHz simulation against the same model at 48 kHz is about 0.01,
+well below the discrepancies a fit has to resolve (0.1-1).
+
+Optimizer (``scipy.optimize``): every free parameter is mapped onto [0, 1]
+(logarithmically when its bounds span a factor of 10 or more). A scrambled
+Sobol scan of the box (plus the start point) finds the basin, because
+coexisting stick-slip orbits make the error landscape discontinuous (MODEL.md:
+"the transient decides"); then ``least_squares`` (trust-region reflective,
+bounded, forward differences of 2 % of the box) refines the best two scan
+points on :attr:`Discrepancy.residual_vector`, whose squared sum is the
+overall error. The total number of simulations is capped by
+``max_evaluations``. A simulation that gives no steady stick-slip (steady
+sliding, sticking, or an unphysical parameter set) scores the residual of
+error :data:`FAILED_ERROR`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import optimize
+from scipy.stats import qmc
+
+from groanmeter.compare.discrepancy import Discrepancy, compare_features
+from groanmeter.compare.features import Features, SegmentFeatures, extract_features, pool
+from groanmeter.effects.base import Effect
+from groanmeter.effects.registry import get_effect
+from groanmeter.errors import GroanmeterError, ModelError
+from groanmeter.model.forcing import CaseI, CaseII, Constant, Forcing, Tabulated
+from groanmeter.model.parameters import ModelParams, load_params_toml
+from groanmeter.model.system import ModelSystem
+from groanmeter.sim import simulate
+
+log = logging.getLogger(__name__)
+
+#: Sample rate of the fit's simulations, Hz (module docstring).
+FIT_FS_HZ = 16000.0
+#: Fall time tau_s of the Case II-like forcing, s.
+FALL_S = 0.2
+#: Simulated time before the features window, s (driveline modes settle).
+SETTLE_S = 0.8
+#: Length of the features window at the end of the simulation, s.
+STEADY_S = 0.8
+#: Default free parameters.
+DEFAULT_FREE = ("mu_k", "kb", "forcing_level")
+#: Bounds of the forcing level gamma (N below the slip line).
+FORCING_LEVEL_BOUNDS = (5.0, 600.0)
+#: Start value of the forcing level, N.
+DEFAULT_FORCING_LEVEL = 100.0
+#: Model parameters without an explicit range are fitted within start/2 .. 2 start.
+RELATIVE_RANGE = 2.0
+#: Overall error assigned to a simulation without steady stick-slip.
+FAILED_ERROR = 3.0
+#: Default cap on the number of simulations of one fit.
+DEFAULT_MAX_EVALUATIONS = 120
+#: Forward-difference step of least_squares, fraction of each parameter's box.
+DIFF_STEP = 0.02
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """One fitted quantity: ``model.<name>``, ``<effect>.<name>`` or ``forcing_level``."""
+
+    name: str
+    lo: float
+    hi: float
+    start: float
+    log_scale: bool
+
+    def to_unit(self, value: float) -> float:
+        if self.log_scale:
+            return math.log(value / self.lo) / math.log(self.hi / self.lo)
+        return (value - self.lo) / (self.hi - self.lo)
+
+    def from_unit(self, u: float) -> float:
+        u = min(max(float(u), 0.0), 1.0)
+        if self.log_scale:
+            return self.lo * (self.hi / self.lo) ** u
+        return self.lo + u * (self.hi - self.lo)
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_model` found.
+
+    Attributes
+    ----------
+    params : ModelParams
+        Fitted model parameters.
+    effects : list of Effect
+        Fitted effect instances.
+    forcing : Forcing or None
+        The fitted Case II-like forcing (None when driven by a measured force).
+    forcing_level : float or None
+        gamma, N below the slip line (None with a measured force).
+    error_before, error_after : float
+        Overall error E at the start point and at the optimum.
+    history : list of float
+        Best error so far after each simulation.
+    n_free : int
+    free : list of str
+        Fitted names (``mu_k``, ``stribeck.vs``, ``forcing_level``...).
+    values : dict
+        Fitted value of each free name.
+    discrepancy : Discrepancy
+        At the optimum.
+    simulated : Features
+        Features of the fitted model.
+    n_evaluations : int
+    wall_time_s : float
+    """
+
+    params: ModelParams
+    effects: list[Effect]
+    forcing: Forcing | None
+    forcing_level: float | None
+    error_before: float
+    error_after: float
+    history: list[float]
+    n_free: int
+    free: list[str]
+    values: dict[str, float]
+    discrepancy: Discrepancy
+    simulated: Features
+    n_evaluations: int
+    wall_time_s: float
+    measured_force: bool = False
+
+    def to_dict(self) -> dict:
+        return {
+            "error_before": self.error_before,
+            "error_after": self.error_after,
+            "params": self.params.to_dict(),
+            "effects": {e.name: dict(e.values) for e in self.effects},
+            "forcing": None if self.forcing is None else self.forcing.describe(),
+            "forcing_level": self.forcing_level,
+            "measured_force": self.measured_force,
+            "free": list(self.free),
+            "values": dict(self.values),
+            "n_free": self.n_free,
+            "n_evaluations": self.n_evaluations,
+            "wall_time_s": self.wall_time_s,
+            "history": list(self.history),
+            "discrepancy": self.discrepancy.to_dict(),
+        }
+
+
+# -- the model the fit simulates ----------------------------------------------------
+def fit_forcing(params: ModelParams, forcing_level: float) -> CaseII:
+    """The steady-level Case II-like forcing: settles ``forcing_level`` N below the slip line."""
+    return CaseII(params.slip_line_force_n, gamma=float(forcing_level), tau_s=FALL_S)
+
+
+def simulate_features(
+    params: ModelParams,
+    effects: Sequence[Effect] = (),
+    *,
+    forcing_level: float = DEFAULT_FORCING_LEVEL,
+    fs_hz: float = FIT_FS_HZ,
+    settle_s: float = SETTLE_S,
+    steady_s: float = STEADY_S,
+) -> Features:
+    """Features of the model under the fit's steady forcing (module docstring).
+
+    Raises
+    ------
+    GroanmeterError
+        No steady stick-slip in the window (sliding, sticking, unphysical).
+    """
+    duration = settle_s + steady_s
+    system = ModelSystem(params, fit_forcing(params, forcing_level), effects, duration_s=duration)
+    result = simulate(system, fs_hz=fs_hz)
+    return extract_features(result.to_recording(), window=(settle_s, duration))
+
+
+def simulate_event_features(
+    params: ModelParams,
+    effects: Sequence[Effect],
+    event: SegmentFeatures,
+    *,
+    fs_hz: float = FIT_FS_HZ,
+) -> SegmentFeatures:
+    """Features of the model driven by one measured event's normal force (Tabulated)."""
+    if event.force_n is None or event.force_time_s is None:
+        raise GroanmeterError(f"{event.label}: no measured normal force")
+    t0 = float(event.force_time_s[0])
+    step = max(1, int(round(1.0 / ((event.force_time_s[1] - t0) * 2000.0))))
+    forcing = Tabulated(
+        event.force_time_s[::step] - t0, event.force_n[::step], source=f"{event.label} force"
+    )
+    duration = float(event.force_time_s[-1] - t0)
+    system = ModelSystem(params, forcing, effects, duration_s=duration)
+    result = simulate(system, fs_hz=fs_hz)
+    return extract_features(result.to_recording(), window=(0.0, duration)).overall
+
+
+# -- parameters ---------------------------------------------------------------------
+def free_parameters(
+    params: ModelParams,
+    effects: Sequence[Effect],
+    free: Sequence[str],
+    *,
+    forcing_level: float = DEFAULT_FORCING_LEVEL,
+    bounds: dict[str, tuple[float, float]] | None = None,
+) -> list[FreeParameter]:
+    """Resolve free names into bounded parameters.
+
+    ``mu_k``, ``kb`` ... are model parameters (bounds start/2 .. 2 start within
+    ``ModelParams.describe()``; mu_k stays below mu_s); ``stribeck.vs`` or a
+    bare effect parameter name (``vs``, when one given effect has it) are
+    effect parameters (bounds from its ``EffectParam``); ``forcing_level`` is
+    gamma (:data:`FORCING_LEVEL_BOUNDS`). ``bounds`` overrides any of them.
+    """
+    described = ModelParams.describe()
+    out: list[FreeParameter] = []
+    bounds = dict(bounds or {})
+    for name in free:
+        name = name.strip()
+        if name == "forcing_level":
+            lo, hi = FORCING_LEVEL_BOUNDS
+            start = forcing_level
+        elif name in described:
+            start = getattr(params, name)
+            spec = described[name]
+            if start > 0:
+                lo, hi = start / RELATIVE_RANGE, start * RELATIVE_RANGE
+            else:
+                lo, hi = -abs(start) - 1.0, abs(start) + 1.0
+            lo, hi = max(lo, spec["lo"]), min(hi, spec["hi"])
+            if name == "mu_k":
+                hi = min(hi, 0.99 * params.mu_s)
+            if name == "mu_s":
+                lo = max(lo, 1.01 * params.mu_k)
+        else:
+            effect, key = _effect_key(effects, name)
+            spec = effect.parameters[key]
+            lo, hi, start = spec.lo, spec.hi, effect.values[key]
+            name = f"{effect.name}.{key}"
+        lo, hi = bounds.get(name, (lo, hi))
+        if not lo < hi:
+            raise ModelError(f"free parameter {name}: empty range {lo:g} .. {hi:g}")
+        start = min(max(start, lo), hi)
+        log_scale = lo > 0 and hi / lo >= 10.0
+        out.append(FreeParameter(name, float(lo), float(hi), float(start), log_scale))
+    names = [p.name for p in out]
+    if len(set(names)) != len(names):
+        raise ModelError(f"free parameters repeat: {', '.join(names)}")
+    return out
+
+
+def _effect_key(effects: Sequence[Effect], name: str) -> tuple[Effect, str]:
+    owner, sep, key = name.partition(".")
+    if sep:
+        for effect in effects:
+            if effect.name.lower() == owner.lower() and key in effect.parameters:
+                return effect, key
+    else:
+        owners = [e for e in effects if name in e.parameters]
+        if len(owners) == 1:
+            return owners[0], name
+    known = sorted(ModelParams.names()) + ["forcing_level"]
+    known += [f"{e.name}.{k}" for e in effects for k in e.parameters]
+    raise ModelError(f"unknown free parameter {name!r}; choose from {', '.join(known)}")
+
+
+def default_free(effects: Sequence[Effect], has_force: bool = False) -> list[str]:
+    """:data:`DEFAULT_FREE` (without ``forcing_level`` under a measured force) + effect params."""
+    base = [n for n in DEFAULT_FREE if not (has_force and n == "forcing_level")]
+    return base + [f"{e.name}.{k}" for e in effects for k in e.parameters]
+
+
+def apply_values(
+    params: ModelParams, effects: Sequence[Effect], values: dict[str, float]
+) -> tuple[ModelParams, list[Effect], float | None]:
+    """Model, effects and forcing level with the free values set."""
+    model = {k: v for k, v in values.items() if k in ModelParams.names()}
+    new_params = params.replace(**model) if model else params
+    new_effects = []
+    for effect in effects:
+        own = {
+            k.split(".", 1)[1]: v for k, v in values.items() if k.split(".", 1)[0] == effect.name
+        }
+        new_effects.append(type(effect)(**{**effect.values, **own}) if own else effect)
+    return new_params, new_effects, values.get("forcing_level")
+
+
+# -- the fit -----------------------------------------------------------------------
+class _Budget(Exception):
+    """The evaluation budget is spent."""
+
+
+def fit_model(
+    measured: Features,
+    *,
+    params: ModelParams | None = None,
+    effects: Sequence[Effect] = (),
+    free: Sequence[str] | None = None,
+    bounds: dict[str, tuple[float, float]] | None = None,
+    forcing_level: float = DEFAULT_FORCING_LEVEL,
+    fs_hz: float = FIT_FS_HZ,
+    settle_s: float = SETTLE_S,
+    steady_s: float = STEADY_S,
+    max_evaluations: int = DEFAULT_MAX_EVALUATIONS,
+    n_scan: int | None = None,
+    seed: int = 0,
+    use_measured_force: bool | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> FitResult:
+    """Calibrate model and effect parameters to measured features (module docstring).
+
+    Parameters
+    ----------
+    measured : Features
+        Features of the measurement (``extract_features``).
+    params : ModelParams, optional
+        Start values and every fixed parameter; default the paper's with dt = 200
+        (Case II).
+    effects : sequence of Effect
+        Effects in the model; their parameters are free by default.
+    free : sequence of str, optional
+        Names to fit; default :func:`default_free`.
+    bounds : dict name -> (lo, hi), optional
+        Override the default bounds.
+    forcing_level : float
+        Start value of gamma, N below the slip line.
+    fs_hz, settle_s, steady_s : float
+        Simulation sample rate (Hz), settling time and features window (s).
+    max_evaluations : int
+        Cap on the number of simulations (scan + refinement).
+    n_scan : int, optional
+        Sobol scan points; default min(max(8, 4 n_free), max_evaluations / 3).
+    seed : int
+        Seed of the scrambled Sobol scan (the fit is deterministic).
+    use_measured_force : bool, optional
+        Drive the model with the measured force; default when every event has one
+        and ``forcing_level`` is not asked to be free.
+    progress : callable(n_done, n_max, best_error), optional
+        Called after every simulation.
+
+    Returns
+    -------
+    FitResult
+    """
+    started = time.perf_counter()
+    params = ModelParams(dt=200.0) if params is None else params
+    effects = list(effects)
+    if use_measured_force is None:
+        use_measured_force = measured.has_force and (free is None or "forcing_level" not in free)
+    with_force = bool(use_measured_force)
+    if with_force and not measured.has_force:
+        raise GroanmeterError(f"{measured.source}: events carry no measured normal force")
+    names = default_free(effects, with_force) if free is None else list(free)
+    if with_force and "forcing_level" in names:
+        raise ModelError("forcing_level is not free when the model is driven by a measured force")
+    space = free_parameters(params, effects, names, forcing_level=forcing_level, bounds=bounds)
+    n_free = len(space)
+    n_residual = compare_features(measured, measured).n_observations
+    n_events = len(measured.events)
+
+    def evaluate(values: dict[str, float]) -> tuple[np.ndarray, Discrepancy | None, Features]:
+        try:
+            p, e, level = apply_values(params, effects, values)
+            if with_force:
+                parts, discs, segs = [], [], []
+                for event in measured.events:
+                    seg = simulate_event_features(p, e, event, fs_hz=fs_hz)
+                    d = compare_features(event, seg)
+                    parts.append(d.residual_vector / np.sqrt(n_events))
+                    discs.append(d)
+                    segs.append(seg)
+                simulated = Features("<fit>", measured.channel, measured.unit, fs_hz, segs, segs[0])
+                residual = np.concatenate(parts)
+                overall = compare_features(measured, pool(segs))
+                return residual, overall, simulated
+            level = forcing_level if level is None else level
+            simulated = simulate_features(
+                p, e, forcing_level=level, fs_hz=fs_hz, settle_s=settle_s, steady_s=steady_s
+            )
+            d = compare_features(measured, simulated)
+            return d.residual_vector, d, simulated
+        except GroanmeterError as exc:
+            log.debug("fit: %s -> no steady stick-slip (%s)", values, exc)
+            size = n_residual * (n_events if with_force else 1)
+            return np.full(size, FAILED_ERROR / np.sqrt(size)), None, None
+
+    history: list[float] = []
+    best: dict = {"error": np.inf}
+
+    def residual_u(u: np.ndarray) -> np.ndarray:
+        if len(history) >= max_evaluations:
+            raise _Budget
+        values = {fp.name: fp.from_unit(ui) for fp, ui in zip(space, u, strict=True)}
+        r, d, simulated = evaluate(values)
+        error = float(np.sqrt(np.sum(r**2)))
+        if error < best["error"] and d is not None:
+            best.update(
+                error=error, u=np.array(u, dtype=float), values=values, disc=d, sim=simulated
+            )
+        history.append(min(error, history[-1]) if history else error)
+        if progress is not None:
+            progress(len(history), max_evaluations, history[-1])
+        log.info("fit evaluation %d: error %.4f (best %.4f)", len(history), error, history[-1])
+        return r
+
+    u0 = np.array([fp.to_unit(fp.start) for fp in space])
+    error_before = float(np.sqrt(np.sum(residual_u(u0) ** 2)))
+    scan_errors = [(error_before, u0)]
+    if n_free:
+        n_scan = n_scan if n_scan is not None else min(max(8, 4 * n_free), max_evaluations // 3)
+        points = qmc.Sobol(n_free, scramble=True, seed=seed).random(max(n_scan, 1))
+        try:
+            for u in points[:n_scan]:
+                scan_errors.append((float(np.sqrt(np.sum(residual_u(u) ** 2))), u))
+        except _Budget:
+            pass
+        starts = [u for _, u in sorted(scan_errors, key=lambda item: item[0])[:2]]
+        for u_start in starts:
+            if len(history) >= max_evaluations:
+                break
+            try:
+                optimize.least_squares(
+                    residual_u,
+                    u_start,
+                    bounds=(np.zeros(n_free), np.ones(n_free)),
+                    method="trf",
+                    diff_step=DIFF_STEP,
+                    x_scale=np.ones(n_free),
+                    max_nfev=max(1, max_evaluations - len(history)),
+                )
+            except _Budget:
+                break
+    if "values" not in best:
+        raise GroanmeterError(
+            f"{measured.source}: no parameter set in the fit's range gives steady stick-slip"
+        )
+    p, e, level = apply_values(params, effects, best["values"])
+    if with_force:
+        level = None
+    elif level is None:
+        level = forcing_level
+    return FitResult(
+        params=p,
+        effects=e,
+        forcing=None if with_force else fit_forcing(p, level),
+        forcing_level=level,
+        error_before=error_before,
+        error_after=best["error"],
+        history=history,
+        n_free=n_free,
+        free=[fp.name for fp in space],
+        values=dict(best["values"]),
+        discrepancy=best["disc"],
+        simulated=best["sim"],
+        n_evaluations=len(history),
+        wall_time_s=time.perf_counter() - started,
+        measured_force=with_force,
+    )
+
+
+# -- parameter files -----------------------------------------------------------------
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(float(value))
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def fitted_toml(
+    params: ModelParams,
+    effects: Sequence[Effect] = (),
+    forcing: Forcing | None = None,
+    *,
+    comment: str = "",
+) -> str:
+    """A parameter file ``[model]`` + ``[effects.NAME]`` + ``[forcing]`` (read by
+    :func:`groanmeter.model.parameters.load_params_toml` and :func:`load_fitted`)."""
+    lines = [f"# {line}" for line in comment.splitlines()]
+    lines.append("[model]")
+    lines += [f"{k} = {_toml_value(v)}" for k, v in params.to_dict().items()]
+    for effect in effects:
+        lines += ["", f"[effects.{effect.name}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in effect.values.items()]
+    if forcing is not None:
+        described = forcing.describe()
+        if described.get("kind") == "tabulated":
+            raise ModelError("a tabulated forcing cannot be written to a parameter file")
+        lines += ["", "[forcing]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in described.items() if k != "slip_line"]
+    return "\n".join(lines) + "\n"
+
+
+def write_fitted(path: str | Path, result: FitResult, *, comment: str = "") -> None:
+    """Write a :class:`FitResult` as a parameter TOML atomically."""
+    from groanmeter.io.atomic import atomic_path
+
+    text = fitted_toml(result.params, result.effects, result.forcing, comment=comment)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+FORCINGS = {"case_II": CaseII, "case_I": CaseI, "constant": Constant}
+
+
+def forcing_from_table(table: dict, params: ModelParams, source: str = "") -> Forcing:
+    """A forcing from a ``[forcing]`` table: kind case_II / case_I (slip line from
+    ``params``) or constant."""
+    values = dict(table)
+    kind = values.pop("kind", "case_II")
+    cls = FORCINGS.get(kind)
+    if cls is None:
+        raise ModelError(
+            f"{source}: unknown forcing kind {kind!r}; choose from {', '.join(FORCINGS)}"
+        )
+    try:
+        if cls is Constant:
+            return Constant(**values)
+        return cls(slip_line=params.slip_line_force_n, **values)
+    except TypeError as exc:
+        raise ModelError(f"{source}: bad [forcing] table ({exc})") from None
+
+
+def load_fitted(path: str | Path) -> tuple[ModelParams, list[Effect], Forcing | None]:
+    """Parameters, effects and forcing from a parameter TOML (:func:`fitted_toml`).
+
+    ``[effects.NAME]`` tables name registered effects (``groanmeter.effects``)
+    with their parameter values; ``[forcing]`` is optional.
+    """
+    params, rest = load_params_toml(path)
+    tables = rest.get("effects", {})
+    if not isinstance(tables, dict):
+        raise ModelError(f"{path}: [effects] must hold one table per effect")
+    effects = []
+    for name, values in tables.items():
+        if not isinstance(values, dict):
+            raise ModelError(f"{path}: [effects.{name}] must be a table of parameter values")
+        try:
+            effects.append(get_effect(name)(**values))
+        except ModelError as exc:
+            raise ModelError(f"{path}: {exc}") from None
+    forcing = forcing_from_table(rest["forcing"], params, str(path)) if "forcing" in rest else None
+    return params, effects, forcing
