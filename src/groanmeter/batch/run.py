@@ -86,6 +86,9 @@ def run_batch(
     """
     started = time.perf_counter()
     store = CampaignStore(store_path)
+    stale = store.remove_stale_temporaries()
+    if stale:
+        log.info("removed %d temporary files of an interrupted run", len(stale))
     tasks = job.tasks()
     settings, settings_hash = job.settings.to_dict(), job.settings_hash
     status: dict[int, StoreEntry] = {}

@@ -273,6 +273,18 @@ class CampaignStore:
         self.path = Path(path)
         self.parts_dir = self.path.with_name(self.path.name + ".parts")
 
+    def remove_stale_temporaries(self) -> list[Path]:
+        """Delete temporary files a killed run left behind (never read: they are hidden).
+
+        Only one batch may write a store at a time; this is called when a run starts.
+        """
+        stale = list(self.path.parent.glob(f".{self.path.name}.*.part"))
+        if self.parts_dir.is_dir():
+            stale += list(self.parts_dir.glob(".*.part"))
+        for path in stale:
+            path.unlink(missing_ok=True)
+        return stale
+
     def part_path(self, key: str) -> Path:
         return self.parts_dir / f"{key}.h5"
 
