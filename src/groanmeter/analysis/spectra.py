@@ -178,15 +178,15 @@ def narrowband(
         raise GroanmeterError(f"sample rate {fs_hz!r} Hz must be > 0")
     n_fft = fft_length(fs_hz, resolution_hz, x.size)
     window = signal.get_window("hann", x.size, fftbins=False)
-    spec = sp_fft.rfft(x * window, n=n_fft)
-    power = np.abs(spec) ** 2
+    magnitude = np.abs(sp_fft.rfft(x * window, n=n_fft))
+    power = magnitude**2
     one_sided = np.full(power.size, 2.0)
     one_sided[0] = 1.0
     if n_fft % 2 == 0:
         one_sided[-1] = 1.0
     w2 = float(np.sum(window**2))
     density = one_sided * power / (fs_hz * w2)
-    amplitude = one_sided * np.abs(spec) / float(np.sum(window))
+    amplitude = one_sided * magnitude / float(np.sum(window))
     return Spectrum(
         freqs_hz=np.arange(power.size) * (fs_hz / n_fft),
         density=density,
@@ -611,8 +611,10 @@ def find_orders(
         f_mid = float(np.mean(candidates[sel])) * df
         for k in range(1, n_score + 1):
             half = max(1, int(round(_slot_half_width_hz(k * f_mid, df, f_mid) / df)))
-            slot_max = ndimage.maximum_filter1d(log_p, size=2 * half + 1, mode="nearest")
-            score[sel] += np.maximum(slot_max[candidates[sel] * k], 0.0)
+            centres = candidates[sel] * k
+            i0, i1 = max(centres[0] - half, 0), min(centres[-1] + half + 1, n_bins)
+            slot_max = ndimage.maximum_filter1d(log_p[i0:i1], size=2 * half + 1, mode="nearest")
+            score[sel] += np.maximum(slot_max[centres - i0], 0.0)
     f0 = float(candidates[int(np.argmax(score))] * df)
 
     def prominence(nominal: float) -> tuple[int, float]:
