@@ -4,8 +4,8 @@ The march in :func:`march` advances the piecewise-linear model of
 :mod:`groanmeter.sim.fast` sample by sample:
 
 - a full step uses the exact discrete propagator of the current phase
-  (``Phi``, ``E0``, ``E1``, ``E2`` from an augmented matrix exponential) with
-  a quadratic input through the values at ``t_k``, ``t_k + h/2``, ``t_k + h``;
+  (``G`` from an augmented matrix exponential) with a quadratic input
+  through the values at ``t_k``, ``t_k + h/2``, ``t_k + h``;
 - a step in which a guard changes sign (stick: |Tb_ST| - rb mu_s Fn, eqs. 7
   and 16; slip: the slip velocity v, eq. 9) is re-solved from its start by
   the exact power series of the linear ODE (:func:`series`), whose guard
@@ -173,11 +173,15 @@ def _time_inputs(c0, c1, c2, s, u, du, ddu):
 
 
 @numba.njit(cache=True)
-def _evaluate_w(has_effects, wfun, t, x, fn, phase, n, codes, params, buf, w):
+def _evaluate_w(has_effects, t, x, fn, phase, n, codes, params, w):
+    """Effect inputs [dTb, w] at one state (zero without effects).
+
+    The uncompiled march of the generic Python-effect path replaces this
+    function by one calling the effects' Python hooks.
+    """
     if has_effects:
         direction = 0.0 if phase == 0 else (1.0 if phase == 1 else -1.0)
-        wfun(t, x, fn, direction, phase == 0, n, codes, params, buf)
-        w[:] = buf
+        effect_forces(t, x, fn, direction, phase == 0, n, codes, params, w)
     else:
         w[:] = 0.0
 
@@ -198,10 +202,8 @@ def march(
     out_every,
     A,
     B,
-    Phi,
-    E0,
-    E1,
-    E2,
+    G,
+    Gw,
     td_half,
     fn_half,
     st_row,
@@ -211,7 +213,6 @@ def march(
     x0,
     phase0,
     has_effects,
-    wfun,
     codes,
     params,
     theta,
@@ -229,7 +230,6 @@ def march(
     """
     dim = 2 * n
     mw = B.shape[2] - 2  # effect inputs: dTb and w
-    with_w = 1.0 if has_effects else 0.0
     x = x0.copy()
     phase = phase0
     n_events = 0
@@ -248,36 +248,35 @@ def march(
     w_a = np.zeros(mw)
     w_b = np.zeros(mw)
     dw = np.zeros(mw)
-    buf = np.zeros(mw)
     y = np.zeros(dim)
     xp = np.zeros(dim)
     # Tb_ST weights of the effect inputs (eq. 16 generalized): (Jb w_r - Jr w_b)/(Jr+Jb)
     st_wr = jb / (jr + jb)
     st_wb = -jr / (jr + jb)
 
-    _evaluate_w(has_effects, wfun, 0.0, x, fn_half[0], phase, n, codes, params, buf, w_a)
+    _evaluate_w(has_effects, 0.0, x, fn_half[0], phase, n, codes, params, w_a)
     _write(0, x, phase, A, B, td_half[0], fn_half[0], w_a, n, theta, omega, accel, sticking)
 
     for k in range(n_steps):
         t_k = k * h
-        for i in range(2):
-            src = td_half if i == 0 else fn_half
-            a, mid, b = src[2 * k], src[2 * k + 1], src[2 * k + 2]
-            c0[i] = a
-            c1[i] = (4.0 * mid - 3.0 * a - b) / h
-            c2[i] = 2.0 * (a - 2.0 * mid + b) / (h * h)
         # -- try the full step with the exact propagator (predictor: w held at w_a)
-        dw[:] = 0.0
-        _full_step(x, phase, Phi, E0, E1, E2, c0, c1, c2, w_a, dw, y, dim, mw, with_w)
+        _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, False)
         if has_effects:  # corrector: w linear from w_a to w at the predicted end
             fn1 = fn_half[2 * k + 2]
-            _evaluate_w(has_effects, wfun, t_k + h, y, fn1, phase, n, codes, params, buf, w_b)
+            _evaluate_w(has_effects, t_k + h, y, fn1, phase, n, codes, params, w_b)
             for i in range(mw):
                 dw[i] = (w_b[i] - w_a[i]) / h
-            _full_step(x, phase, Phi, E0, E1, E2, c0, c1, c2, w_a, dw, y, dim, mw, 1.0)
-        if not _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, c0, c1, c2, rb_mu_s):
+            _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, True)
+        fn_end = fn_half[2 * k + 2]
+        if not _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, fn_end, rb_mu_s):
             x[:] = y
         else:
+            for i in range(2):
+                src = td_half if i == 0 else fn_half
+                a, mid, b = src[2 * k], src[2 * k + 1], src[2 * k + 2]
+                c0[i] = a
+                c1[i] = (4.0 * mid - 3.0 * a - b) / h
+                c2[i] = 2.0 * (a - 2.0 * mid + b) / (h * h)
             # -- a guard changed sign: march the step by power series, event by event
             s = 0.0
             n_here = 0
@@ -286,9 +285,7 @@ def march(
                 _time_inputs(c0, c1, c2, s, u, du, ddu)
                 if n_here > 0:
                     fn_s = u[1]
-                    _evaluate_w(
-                        has_effects, wfun, t_k + s, x, fn_s, phase, n, codes, params, buf, w_a
-                    )
+                    _evaluate_w(has_effects, t_k + s, x, fn_s, phase, n, codes, params, w_a)
                 dw[:] = 0.0
                 nterms = series(A[phase], B[phase], x, u, du, ddu, w_a, dw, tau, terms)
                 if nterms < 0:
@@ -296,9 +293,7 @@ def march(
                 if has_effects:
                     _eval(terms, nterms, 1.0, xp)
                     fn1 = fn_half[2 * k + 2]
-                    _evaluate_w(
-                        has_effects, wfun, t_k + h, xp, fn1, phase, n, codes, params, buf, w_b
-                    )
+                    _evaluate_w(has_effects, t_k + h, xp, fn1, phase, n, codes, params, w_b)
                     for i in range(mw):
                         dw[i] = (w_b[i] - w_a[i]) / tau
                     nterms = series(A[phase], B[phase], x, u, du, ddu, w_a, dw, tau, terms)
@@ -350,9 +345,8 @@ def march(
                     break
         if phase == 0:
             _lock(x, n, jr, jb)
-        _evaluate_w(
-            has_effects, wfun, t_k + h, x, fn_half[2 * k + 2], phase, n, codes, params, buf, w_a
-        )
+        if has_effects:  # effect inputs at the new sample (zero without effects)
+            _evaluate_w(has_effects, t_k + h, x, fn_half[2 * k + 2], phase, n, codes, params, w_a)
         if (k + 1) % out_every == 0:
             _write(
                 (k + 1) // out_every,
@@ -373,32 +367,38 @@ def march(
 
 
 @numba.njit(cache=True)
-def _full_step(x, phase, Phi, E0, E1, E2, c0, c1, c2, w_a, dw, y, dim, mw, with_w):
-    """y = Phi x + E0 c0 + E1 c1 + E2 (2 c2) [+ E0 w_a + E1 dw]: one exact step."""
-    P, F0, F1, F2 = Phi[phase], E0[phase], E1[phase], E2[phase]
+def _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, with_w):
+    """One exact step: y = G [x, u(t_k), u(t_k + h/2), u(t_k + h)] (+ Gw [w_a, dw]).
+
+    G = [Phi | Q0 | Qh | Q1] folds the quadratic input through the three
+    samples into the propagator columns (see ``groanmeter.sim.fast.step_matrices``).
+    """
+    j = 2 * k
+    u0, u1, u2 = td_half[j], td_half[j + 1], td_half[j + 2]
+    f0, f1, f2 = fn_half[j], fn_half[j + 1], fn_half[j + 2]
+    p = phase
     for r in range(dim):
         acc = 0.0
         for c in range(dim):
-            acc += P[r, c] * x[c]
-        for c in range(2):
-            acc += F0[r, c] * c0[c] + F1[r, c] * c1[c] + F2[r, c] * (2.0 * c2[c])
-        if with_w != 0.0:
+            acc += G[p, r, c] * x[c]
+        acc += G[p, r, dim] * u0 + G[p, r, dim + 1] * f0
+        acc += G[p, r, dim + 2] * u1 + G[p, r, dim + 3] * f1
+        acc += G[p, r, dim + 4] * u2 + G[p, r, dim + 5] * f2
+        if with_w:
             for c in range(mw):
-                acc += F0[r, 2 + c] * w_a[c] + F1[r, 2 + c] * dw[c]
+                acc += Gw[p, r, c] * w_a[c] + Gw[p, r, mw + c] * dw[c]
         y[r] = acc
 
 
 @numba.njit(cache=True)
-def _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, c0, c1, c2, rb_mu_s):
+def _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, fn_end, rb_mu_s):
     if phase == 0:
         tb_st = 0.0
         for r in range(y.shape[0]):
             tb_st += st_row[r] * y[r]
-        if w_a.shape[0] > 0:
-            tb_st += st_wr * (w_a[1 + ROTOR] + dw[1 + ROTOR] * h)
-            tb_st += st_wb * (w_a[1 + CALIPER] + dw[1 + CALIPER] * h)
-        fn = c0[1] + h * (c1[1] + h * c2[1])
-        return abs(tb_st) - rb_mu_s * fn > 0.0
+        tb_st += st_wr * (w_a[1 + ROTOR] + dw[1 + ROTOR] * h)
+        tb_st += st_wb * (w_a[1 + CALIPER] + dw[1 + CALIPER] * h)
+        return abs(tb_st) - rb_mu_s * fn_end > 0.0
     v = y[n + ROTOR] - y[n + CALIPER]
     return (v if phase == 1 else -v) < 0.0
 
@@ -407,14 +407,14 @@ def _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, c0, c1, c2, rb
 def _write(i, x, phase, A, B, td, fn, w, n, theta, omega, accel, sticking):
     """Sample i: states, and the acceleration x' = A x + B u of the current phase."""
     dim = 2 * n
-    P, Bp = A[phase], B[phase]
+    p = phase
     for r in range(n):
         theta[i, r] = x[r]
         omega[i, r] = x[n + r]
-        acc = Bp[n + r, 0] * td + Bp[n + r, 1] * fn
+        acc = B[p, n + r, 0] * td + B[p, n + r, 1] * fn
         for c in range(dim):
-            acc += P[n + r, c] * x[c]
+            acc += A[p, n + r, c] * x[c]
         for c in range(w.shape[0]):
-            acc += Bp[n + r, 2 + c] * w[c]
+            acc += B[p, n + r, 2 + c] * w[c]
         accel[i, r] = acc
     sticking[i] = phase == 0

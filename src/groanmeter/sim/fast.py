@@ -81,27 +81,53 @@ def phase_matrices(system: ModelSystem) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def propagators(A: np.ndarray, B: np.ndarray, h_s: float) -> tuple[np.ndarray, ...]:
-    """Exact one-step propagators for inputs quadratic over a step of ``h_s`` s.
+def propagators(A: np.ndarray, B: np.ndarray, h_s: float, order: int = 3) -> tuple:
+    """Exact one-step propagators for inputs polynomial over a step of ``h_s`` s.
 
-    x(h) = Phi x(0) + E0 u(0) + E1 u'(0) + E2 u''(0), from the matrix
-    exponential of [[A, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] h.
+    x(h) = Phi x(0) + E0 u(0) + E1 u'(0) + E2 u''(0) (``order`` 3; order 2
+    stops at E1), from the matrix exponential of
+    [[A, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] h.
     """
     phases, dim, m = B.shape
+    size = dim + order * m
     Phi = np.empty_like(A)
-    E = np.empty((3, phases, dim, m))
+    E = np.empty((order, phases, dim, m))
     for k in range(phases):
-        size = dim + 3 * m
         Z = np.zeros((size, size))
         Z[:dim, :dim] = A[k]
         Z[:dim, dim : dim + m] = B[k]
-        Z[dim : dim + m, dim + m : dim + 2 * m] = np.eye(m)
-        Z[dim + m : dim + 2 * m, dim + 2 * m :] = np.eye(m)
+        for j in range(order - 1):
+            rows = slice(dim + j * m, dim + (j + 1) * m)
+            Z[rows, dim + (j + 1) * m : dim + (j + 2) * m] = np.eye(m)
         M = expm(Z * h_s)
         Phi[k] = M[:dim, :dim]
-        for j in range(3):
+        for j in range(order):
             E[j, k] = M[:dim, dim + j * m : dim + (j + 1) * m]
-    return Phi, E[0], E[1], E[2]
+    return (Phi, *E)
+
+
+def step_matrices(
+    A: np.ndarray, B: np.ndarray, h_s: float, effects: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-phase step matrices G (3, 2n, 2n + 6) and Gw (3, 2n, 2 (1 + n)).
+
+    x(t + h) = G [x, Td0, Fn0, Td_half, Fn_half, Td1, Fn1] + Gw [w, w'] with the
+    time inputs sampled at t, t + h/2, t + h and interpolated by the quadratic
+    through them: u' = (4 u_half - 3 u0 - u1)/h, u'' = 4 (u0 - 2 u_half + u1)/h^2
+    (so the input weights Q0 + Qh + Q1 = E0 integrate like Simpson's rule).
+    Without ``effects`` Gw is zero (never used).
+    """
+    Phi, E0, E1, E2 = propagators(A, B[:, :, :2], h_s)
+    q0 = E0 - 3.0 / h_s * E1 + 4.0 / h_s**2 * E2
+    qh = 4.0 / h_s * E1 - 8.0 / h_s**2 * E2
+    q1 = -1.0 / h_s * E1 + 4.0 / h_s**2 * E2
+    G = np.ascontiguousarray(np.concatenate([Phi, q0, qh, q1], axis=2))
+    if effects:
+        _, W0, W1 = propagators(A, B[:, :, 2:], h_s, order=2)
+        Gw = np.ascontiguousarray(np.concatenate([W0, W1], axis=2))
+    else:
+        Gw = np.zeros((B.shape[0], B.shape[1], 2 * (B.shape[2] - 2)))
+    return G, Gw
 
 
 def sticking_torque_row(system: ModelSystem) -> np.ndarray:
@@ -125,37 +151,37 @@ def _compiled_effects(system: ModelSystem) -> tuple[np.ndarray, np.ndarray] | No
     return codes, params
 
 
-def _python_forces(system: ModelSystem):
-    """The effect forces [dTb, w] from the effects' Python hooks (the generic path)."""
+def _python_effect_inputs(system: ModelSystem):
+    """``_evaluate_w`` of the generic path: effect inputs [dTb, w] from Python hooks."""
     p = system.params
     law = system.friction_law
     extras = [e for e in system.state_effects if _overrides(e, "friction_torque")]
     forces = [e for e in system.state_effects if _overrides(e, "nonlinear_force")]
 
-    def wfun(t, x, fn, direction, sticking, n, codes, params, out):
+    def evaluate_w(has_effects, t, x, fn, phase, n, codes, params, out):
         out[:] = 0.0
         theta, omega = x[:n], x[n:]
         for effect in forces:
             out[1:] += np.asarray(effect.nonlinear_force(theta, omega, p), dtype=float)
-        if not sticking:
+        if phase != STICK:
             speed = abs(omega[ROTOR] - omega[CALIPER])
             mu = p.mu_k if law is None else float(law.friction_coefficient(speed, p.mu_k, p.mu_s))
             torque = p.rb * (mu - p.mu_k) * fn
             for effect in extras:
                 torque += float(effect.friction_torque(speed, fn, p.rb))
-            out[0] = direction * torque
+            out[0] = torque if phase == SLIP_POSITIVE else -torque
 
-    return wfun
+    return evaluate_w
 
 
 def _overrides(effect: Effect, hook: str) -> bool:
     return getattr(type(effect), hook) is not getattr(Effect, hook)
 
 
-def _python_march():
-    """The same march, uncompiled where it calls back into Python effect hooks."""
+def _python_march(system: ModelSystem):
+    """The same march, uncompiled, calling the effects' Python hooks for the effect inputs."""
     namespace = dict(vars(_kernels))
-    namespace["_evaluate_w"] = _kernels._evaluate_w.py_func
+    namespace["_evaluate_w"] = _python_effect_inputs(system)
     return types.FunctionType(_kernels.march.py_func.__code__, namespace, "march")
 
 
@@ -188,7 +214,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     h = 1.0 / (fs_hz * substeps)
     n_steps = n_out * substeps
     A, B = phase_matrices(system)
-    Phi, E0, E1, E2 = propagators(A, B, h)
+    G, Gw = step_matrices(A, B, h, effects=bool(system.state_effects))
     t_half = np.arange(2 * n_steps + 1) * (0.5 * h)
     fn_half = np.ascontiguousarray(system.normal_force(t_half), dtype=float)
     td_half = np.ascontiguousarray(system.drive_torque(t_half), dtype=float)
@@ -199,10 +225,10 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     has_effects = bool(system.state_effects)
     if compiled is not None or not has_effects:
         codes, params = compiled or (np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH)))
-        march, wfun, path = _kernels.march, _kernels.effect_forces, "compiled"
+        march, path = _kernels.march, "compiled"
     else:
         codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))
-        march, wfun, path = _python_march(), _python_forces(system), "python"
+        march, path = _python_march(system), "python"
 
     theta = np.empty((n_out + 1, n))
     omega = np.empty((n_out + 1, n))
@@ -220,10 +246,8 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         substeps,
         A,
         B,
-        Phi,
-        E0,
-        E1,
-        E2,
+        G,
+        Gw,
         td_half,
         fn_half,
         sticking_torque_row(system),
@@ -233,7 +257,6 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         np.ascontiguousarray(system.initial_state(), dtype=float),
         STICK,
         has_effects,
-        wfun,
         codes,
         params,
         theta,
@@ -265,7 +288,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         "internal_step_s": h,
         "substeps": int(substeps),
         "effects_path": path if has_effects else "none",
-        "input_interp_error_n": _interp_error(system, h, fn_half),
+        "input_interp_error_n": _interp_error(fn_half),
     }
     return SimResult(
         system=system,
@@ -282,12 +305,13 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     )
 
 
-def _interp_error(system: ModelSystem, h: float, fn_half: np.ndarray) -> float:
-    """Largest |Fn - quadratic input| (N) at the quarter points of every step."""
-    a, mid, b = fn_half[:-2:2], fn_half[1:-1:2], fn_half[2::2]
-    quarter = np.arange(a.size) * h + 0.25 * h
-    exact = system.normal_force(np.concatenate([quarter, quarter + 0.5 * h]))
-    # quadratic through (0, a), (h/2, mid), (h, b) at s = h/4 and 3h/4
-    q1 = 0.375 * a + 0.75 * mid - 0.125 * b
-    q3 = -0.125 * a + 0.75 * mid + 0.375 * b
-    return float(np.max(np.abs(exact - np.concatenate([q1, q3]))))
+def _interp_error(fn_half: np.ndarray) -> float:
+    """Largest error (N) of the quadratic input of any step, from third differences.
+
+    Quadratic interpolation through samples h/2 apart errs by about
+    d3Fn/dt3 (h/2)^3 / 16 at the quarter points, i.e. |third difference| / 16.
+    A jump in the forcing itself (Case I at 2 tau + alpha) shows up in full.
+    """
+    if fn_half.size < 4:
+        return 0.0
+    return float(np.max(np.abs(np.diff(fn_half, 3)))) / 16.0
