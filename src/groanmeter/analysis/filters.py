@@ -190,7 +190,7 @@ def read_filtered(
         return recording.read_channels(channels, start, stop)
     if stop <= start:
         return recording.read_channels(channels, start, stop)
-    return next(
+    _, block = next(
         bandpass_blocks(
             recording,
             channels,
@@ -201,3 +201,4 @@ def read_filtered(
             order=order,
         )
     )
+    return block

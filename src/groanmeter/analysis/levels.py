@@ -113,8 +113,10 @@ def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINA
     """Frequency (Hz) of the largest Hann-windowed FFT peak above ``min_hz``.
 
     The signal is zero-padded to at least 2^16 points or 4x its length (a
-    frequency step of at most 0.73 Hz at 48 kHz), and the peak is refined by
-    parabolic interpolation of the log magnitude. NaN for fewer than 3 samples.
+    frequency step of at most 0.73 Hz at 48 kHz), and a peak that is a local
+    maximum is refined by parabolic interpolation of the log magnitude (at most
+    half a bin). A window of only a few periods resolves the frequency
+    coarsely. NaN for fewer than 3 samples.
     """
     x = np.asarray(x, dtype=float)
     if x.size < 3:
@@ -126,10 +128,11 @@ def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINA
     if above.size == 0:
         return float("nan")
     k = int(above[np.argmax(spec[above])])
-    if 0 < k < spec.size - 1 and spec[k] > 0:
+    is_local_max = 0 < k < spec.size - 1 and spec[k] >= max(spec[k - 1], spec[k + 1])
+    if is_local_max and spec[k] > 0:
         a, b, c = np.log(spec[k - 1 : k + 2] + 1e-300)
         denom = a - 2 * b + c
-        shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
+        shift = float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5)) if denom != 0 else 0.0
         return float(freqs[k] + shift * (freqs[1] - freqs[0]))
     return float(freqs[k])
 

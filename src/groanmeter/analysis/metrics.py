@@ -40,6 +40,10 @@ from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
 #: Pre-roll (s) filtered before a window so the A-weighting filter has settled.
 A_WEIGHTING_PRE_ROLL_S = 0.2
 
+#: Shortest stretch (s, from the event start) whose FFT gives the dominant
+#: frequency: a creak's decay rings on after its last significant spike.
+DOMINANT_MIN_S = 0.1
+
 #: Longest stretch (samples) whose FFT gives an event's dominant frequency.
 DOMINANT_MAX_SAMPLES = 1 << 21
 
@@ -139,24 +143,26 @@ def measure_window(
     -------
     list of dict, one per channel
         ``channel``, ``quantity``, ``unit``, ``start_s``, ``end_s``, the Q
-        metrics; ``dominant_hz``; for sound pressure in Pa ``level_db``,
+        metrics; ``dominant_hz`` (from at least :data:`DOMINANT_MIN_S` from the
+        window start, the middle 2^21 samples of longer windows); for sound
+        pressure in Pa ``level_db``,
         ``level_dba`` and ``noise_class`` (None otherwise).
     """
     names = _names(recording, channels)
     fs = recording.sample_rate_hz
     pre = round(A_WEIGHTING_PRE_ROLL_S * fs)
     lo = max(start - pre, 0)
-    data = read_filtered(recording, names, lo, stop, band_hz)
+    dom_stop = min(max(stop, start + round(DOMINANT_MIN_S * fs)), recording.n_samples)
+    data = read_filtered(recording, names, lo, dom_stop, band_hz)
     rows = []
     for j, name in enumerate(names):
-        x = data[start - lo :, j]
+        x = data[start - lo : stop - lo, j]
         row = _base_row(recording, name, start, stop)
         row.update(q_metrics(x, fs))
-        if x.size > DOMINANT_MAX_SAMPLES:
-            mid = (x.size - DOMINANT_MAX_SAMPLES) // 2
-            seg = x[mid : mid + DOMINANT_MAX_SAMPLES]
-        else:
-            seg = x
+        seg = data[start - lo :, j]
+        if seg.size > DOMINANT_MAX_SAMPLES:
+            mid = (seg.size - DOMINANT_MAX_SAMPLES) // 2
+            seg = seg[mid : mid + DOMINANT_MAX_SAMPLES]
         min_hz = max(levels.DOMINANT_MIN_HZ, band_hz[0]) if band_hz else levels.DOMINANT_MIN_HZ
         row["dominant_hz"] = levels.dominant_frequency_hz(seg, fs, min_hz=min_hz)
         if _is_pascal(recording, name):

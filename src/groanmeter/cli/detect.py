@@ -1,0 +1,249 @@
+"""``groanmeter detect``: creak and groan events per channel (significant spikes)."""
+
+from __future__ import annotations
+
+import csv
+import logging
+from pathlib import Path
+
+import click
+
+from groanmeter.analysis import events as ev
+from groanmeter.cli.options import band_option, echo_json, json_option
+from groanmeter.io import open_recording
+from groanmeter.io.atomic import atomic_path
+
+log = logging.getLogger(__name__)
+
+EVENT_COLUMNS = (
+    "id",
+    "channel",
+    "kind",
+    "start_s",
+    "end_s",
+    "duration_s",
+    "n_impulses",
+    "impulse_rate_hz",
+    "peak_abs",
+    "unit",
+)
+
+
+def parse_per_channel(values: tuple[str, ...], what: str) -> float | dict[str, float] | None:
+    """``("0.5",)`` -> 0.5; ``("strut=0.25", "caliper=0.5")`` -> {name: value}."""
+    if not values:
+        return None
+    plain: list[float] = []
+    named: dict[str, float] = {}
+    for text in values:
+        name, sep, number = text.rpartition("=")
+        try:
+            value = float(number)
+        except ValueError:
+            raise click.BadParameter(f"{what} {text!r} is not VALUE or NAME=VALUE") from None
+        if not value > 0:
+            raise click.BadParameter(f"{what} {text!r} must be > 0")
+        if sep:
+            named[name.strip()] = value
+        else:
+            plain.append(value)
+    if plain and (named or len(plain) > 1):
+        raise click.BadParameter(f"give one {what} VALUE for all channels, or NAME=VALUE each")
+    return plain[0] if plain else named
+
+
+def _cutoff_cb(ctx, param, value):
+    return parse_per_channel(value, "cutoff")
+
+
+def _ref_cb(ctx, param, value):
+    return parse_per_channel(value, "reference range")
+
+
+def _positive(ctx, param, value):
+    if value is not None and not value > 0:
+        raise click.BadParameter(f"{value!r} must be > 0")
+    return value
+
+
+def format_table(detection: ev.Detection, label: str) -> str:
+    """The human-readable report: channel settings, then one line per event."""
+    kinds = [e.kind for e in detection.events]
+    lines = [
+        f"{label}: {detection.sample_rate_hz:g} Hz, {detection.duration_s:.3f} s; "
+        f"{len(kinds)} events ({kinds.count('groan')} groan, {kinds.count('creak')} creak)",
+        "",
+        f"{'channel':<12} {'unit':<4} {'cutoff':>9} {'ref p-p':>9} {'floor':>9} "
+        f"{'events':>6}  cutoff from",
+    ]
+    fraction = detection.settings.get("cutoff_fraction", ev.CUTOFF_FRACTION)
+    for c in detection.channels:
+        ref = "-" if c.reference_range is None else f"{c.reference_range:.4g}"
+        floor = "-" if c.noise_floor is None else f"{c.noise_floor:.4g}"
+        source = c.cutoff_source
+        if source.startswith("fraction"):
+            source = f"{fraction:.3g} x {source.removeprefix('fraction of ')}"
+        elif source == "noise-floor guard":
+            factor = detection.settings.get("floor_factor", ev.FLOOR_FACTOR)
+            source = f"noise-floor guard ({factor:g} x floor)"
+        lines.append(
+            f"{c.name:<12} {c.unit:<4} {c.cutoff:>9.4g} {ref:>9} {floor:>9} "
+            f"{c.n_events:>6}  {source}"
+        )
+    if not detection.events:
+        lines += ["", "no events"]
+        return "\n".join(lines)
+    units = {c.name: c.unit for c in detection.channels}
+    width = max(12, *(len(e.channel) for e in detection.events))
+    lines += [
+        "",
+        f"{'id':>3}  {'channel':<{width}} {'kind':<5} {'start s':>8} {'end s':>8} {'dur s':>7} "
+        f"{'impulses':>8} {'rate Hz':>8} {'peak':>9}",
+    ]
+    for e in detection.events:
+        rate = "-" if e.impulse_rate_hz is None else f"{e.impulse_rate_hz:.2f}"
+        peak = f"{e.peak_abs:.4g} {units.get(e.channel, '')}".strip()
+        lines.append(
+            f"{e.id:>3}  {e.channel:<{width}} {e.kind:<5} {e.start_s:>8.4f} {e.end_s:>8.4f} "
+            f"{e.duration_s:>7.4f} {e.n_impulses:>8} {rate:>8} {peak:>9}"
+        )
+    return "\n".join(lines)
+
+
+def write_events_csv(path: Path, detection: ev.Detection) -> None:
+    """One row per event (columns :data:`EVENT_COLUMNS`), written atomically."""
+    units = {c.name: c.unit for c in detection.channels}
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(EVENT_COLUMNS)
+            for e in detection.events:
+                d = e.to_dict()
+                d["unit"] = units.get(e.channel, "")
+                writer.writerow(["" if d[k] is None else d[k] for k in EVENT_COLUMNS])
+
+
+@click.command(name="detect")
+@click.argument("recording", type=click.Path(dir_okay=True, path_type=Path))
+@click.option(
+    "--channel",
+    "channels",
+    multiple=True,
+    metavar="NAME|INDEX",
+    help="Channel to detect on (case-insensitive name or index); repeat for several. "
+    "Default: every acceleration and sound_pressure channel.",
+)
+@click.option(
+    "--cutoff",
+    multiple=True,
+    callback=_cutoff_cb,
+    metavar="VALUE|NAME=VALUE",
+    help="Spike threshold on |x| in the channel's physical unit (g, Pa), for all channels "
+    "or per channel (repeat NAME=VALUE). Overrides --cutoff-fraction.",
+)
+@click.option(
+    "--cutoff-fraction",
+    type=float,
+    default=ev.CUTOFF_FRACTION,
+    show_default=True,
+    callback=_positive,
+    help="Cutoff as a fraction of the reference peak-to-peak range (paper: ~12.5 %).",
+)
+@click.option(
+    "--reference-range",
+    multiple=True,
+    callback=_ref_cb,
+    metavar="P2P|NAME=P2P",
+    help="Reference (steady-groan) peak-to-peak range in physical units, e.g. "
+    "strut=2.038 caliper=3.801 (paper Table 1). Default: found per channel as the "
+    "robust maximum of 50 ms window ranges, with the cutoff kept at least "
+    f"{ev.FLOOR_FACTOR:g} x the background half-range.",
+)
+@click.option(
+    "--max-gap",
+    "max_gap_s",
+    type=float,
+    default=ev.MAX_GAP_S,
+    show_default=True,
+    callback=_positive,
+    help="Spikes closer than this (s) belong to one event.",
+)
+@click.option(
+    "--impulse-spacing",
+    "impulse_spacing_s",
+    type=float,
+    default=ev.IMPULSE_SPACING_S,
+    show_default=True,
+    callback=_positive,
+    help="Extrema closer than this (s) to an impulse are part of it (one impulse per "
+    "stick-slip cycle; keep below the cycle period).",
+)
+@band_option
+@click.option(
+    "--merge", is_flag=True, help="Unite events of different channels that overlap in time."
+)
+@json_option
+@click.option(
+    "--csv",
+    "csv_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Also write the events as CSV to this file.",
+)
+def command(
+    recording: Path,
+    channels: tuple[str, ...],
+    cutoff,
+    cutoff_fraction: float,
+    reference_range,
+    max_gap_s: float,
+    impulse_spacing_s: float,
+    band: tuple[float, float] | None,
+    merge: bool,
+    as_json: bool,
+    csv_path: Path | None,
+) -> None:
+    """Find creak and groan events in RECORDING (WAV/FLAC + sidecar, or HDF5).
+
+    A significant spike is a sample with |x| above the cutoff; the cutoff is
+    --cutoff, or --cutoff-fraction (0.125) times the reference peak-to-peak
+    range (--reference-range, or found automatically: the 5th largest 50 ms
+    window range, i.e. a range held for 0.25 s, never giving a cutoff below
+    3 x the background half-range, the 25th percentile of window ranges / 2,
+    so an engine-idle record gives no events). Spikes closer than --max-gap
+    form one event, from its first to its last spike (the paper's Q3).
+    Impulses are the extrema of one polarity, one per stick-slip cycle; a
+    groan has 3 or more at a steady rate (intervals within 25 %), anything
+    else is a creak.
+
+    Microphones are dominated by engine idle below 50 Hz: use --band 50-250
+    to detect on them.
+
+    \b
+    Examples:
+      groanmeter detect data-samples/groan-run.wav
+      groanmeter detect run.wav --reference-range strut=2.038 --reference-range caliper=3.801
+      groanmeter detect run.wav --json | groanmeter metrics --band 50-250
+    """
+    rec = open_recording(recording)
+    with rec:
+        log.info("detecting on %s", rec)
+        detection = ev.detect_events(
+            rec,
+            list(channels) or None,
+            cutoff=cutoff,
+            cutoff_fraction=cutoff_fraction,
+            reference_range=reference_range,
+            max_gap_s=max_gap_s,
+            impulse_spacing_s=impulse_spacing_s,
+            band_hz=band,
+        )
+    if merge:
+        detection.events = ev.merge_events(detection.events)
+        detection.settings["merged"] = True
+    if csv_path is not None:
+        write_events_csv(csv_path, detection)
+        log.info("wrote %s", csv_path)
+    if as_json:
+        echo_json(detection.to_dict())
+    else:
+        click.echo(format_table(detection, str(recording)))
