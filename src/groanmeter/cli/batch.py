@@ -47,6 +47,17 @@ def _band(value: object, name: str) -> tuple[float, float] | None:
         raise GroanmeterError(f"config {name}: {exc.message}") from None
 
 
+def _fail_if_callback(ctx, param, value):
+    from groanmeter.batch.gate import Condition
+
+    for text in value:
+        try:
+            Condition.parse(text)
+        except GroanmeterError as exc:
+            raise click.BadParameter(str(exc)) from None
+    return value
+
+
 def load_config(path: Path) -> dict:
     """The ``[batch]`` and ``[gate]`` tables of a TOML config, checked for unknown keys."""
     try:
@@ -111,6 +122,7 @@ def load_config(path: Path) -> dict:
     "--fail-if",
     "fail_if",
     multiple=True,
+    callback=_fail_if_callback,
     metavar="EXPR",
     help="Exit 3 when EXPR is true for any event, e.g. 'sqrt_Q4 > 0.3'; repeatable.",
 )
