@@ -103,7 +103,9 @@ class Effect:
         raise AttributeError(key)
 
     def __repr__(self) -> str:
-        args = ",".join(f"{k}={v:g}" for k, v in self.values.items())
+        args = ",".join(
+            f"{k}={np.format_float_positional(v, trim='-')}" for k, v in self.values.items()
+        )
         return f"{self.name}:{args}" if args else self.name
 
     def describe(self) -> dict:
