@@ -119,6 +119,13 @@ def test_parse_effect_round_trips_repr(name):
     assert again.values == effect.values
     assert repr(again) == repr(effect)
     assert type(parse_effect(name.upper())) is type(effect)  # names are case-insensitive
+    rng = np.random.default_rng(3)
+    values = {
+        key: float(rng.uniform(spec.lo, min(spec.hi, spec.lo + 10.0 * max(1.0, abs(spec.lo)))))
+        for key, spec in type(effect).parameters.items()
+    }
+    odd = type(effect)(**values)
+    assert parse_effect(repr(odd)).values == odd.values  # every digit survives the text form
 
 
 @pytest.mark.parametrize("name", EFFECTS)
