@@ -188,16 +188,27 @@ class ModelSystem:
         q = np.linalg.solve(lock.T @ self.K @ lock, lock.T @ load)
         theta = lock @ q
         if self._nonlinear:
-            from scipy.optimize import fsolve
+            from scipy.optimize import root
 
             def residual(qq):
                 th = lock @ qq
                 return lock.T @ self.applied_force(0.0, th, np.zeros(n))
 
-            # a nonlinear force that vanishes at the linear equilibrium leaves it as is
-            if np.max(np.abs(residual(q))) > 1e-9 * max(abs(load[0]), 1.0):
-                q = fsolve(residual, q, xtol=1e-13)
-                theta = lock @ q
+            # a nonlinear force that vanishes at the linear equilibrium leaves it as is;
+            # else Powell's hybrid method from the linear equilibrium scaled up by 2^k
+            # (a dead zone has no gradient to follow out of it)
+            tolerance = 1e-9 * max(abs(load[0]), 1.0)
+            if np.max(np.abs(residual(q))) > tolerance:
+                for k in range(16):
+                    solution = root(residual, q * 2.0**k, method="hybr", tol=1e-14)
+                    if np.max(np.abs(residual(solution.x))) <= tolerance:
+                        break
+                else:
+                    raise ModelError(
+                        "no static equilibrium under the drive torque with these effects "
+                        f"(residual {np.max(np.abs(residual(solution.x))):.3g} N m)"
+                    )
+                theta = lock @ solution.x
         return np.concatenate([theta, np.zeros(n)])
 
     # -- energy -----------------------------------------------------------------
