@@ -1,0 +1,55 @@
+"""Driveline backlash: the drive spring kd transmits torque only outside a clearance.
+
+Gear lash and spline clearance between the powertrain (coordinate d) and
+the wheel hub/rotor (r) form a dead zone: over a total angular width
+``gap_rad`` of the wind-up d - r no torque is transmitted, outside it the
+spring kd acts on the excess (paper Fig. 1 has kd linear):
+
+    T_kd = kd * dz(d - r),  dz(x) = sign(x) max(|x| - gap/2, 0).
+
+As a correction to the linear spring this is the nonlinear generalized
+force kd (x - dz(x)) on d and its negative on r (``nonlinear_force``). The
+static wind-up under Td grows by gap/2; each slip that unloads the driveline
+can open the clearance, and the impact when it closes again shows as a
+low-frequency (drive-mode) disturbance between stick-slip impulses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groanmeter.effects.base import Effect, EffectParam
+
+DRIVE, ROTOR = 0, 1
+
+
+class Backlash(Effect):
+    """Dead zone of total width ``gap_rad`` (rad) in the kd spring between d and r.
+
+    Parameters
+    ----------
+    gap_rad : float
+        Total clearance, rad of d - r (at the ring gear reduced to the wheel).
+    """
+
+    name = "backlash"
+    parameters = {
+        "gap_rad": EffectParam(0.005, 0.0, 0.1, "rad", "total driveline clearance"),
+    }
+    signature = (
+        "driveline clearance: low-frequency (drive-mode) content and irregular spacing "
+        "of stick-slip impulses when the slip unloads the driveline; larger static wind-up"
+    )
+    kernel = "backlash"
+
+    def nonlinear_force(self, theta, omega, params):
+        wind = theta[DRIVE] - theta[ROTOR]
+        half = 0.5 * self.gap_rad
+        contact = np.sign(wind) * max(abs(wind) - half, 0.0)
+        force = np.zeros(len(theta))
+        force[DRIVE] = params.kd * (wind - contact)
+        force[ROTOR] = -force[DRIVE]
+        return force
+
+    def kernel_params(self, system) -> np.ndarray:
+        return np.array([system.params.kd, 0.5 * self.gap_rad, DRIVE, ROTOR])
