@@ -8,10 +8,14 @@ with its speed |v| = |r' - b'|:
 
 with a viscous coefficient c_v (N m s/rad) and/or a friction-coefficient
 slope s_mu = d mu / d|v| (s/rad). It acts as a damper between rotor and
-caliper during the slip only: the slip decelerates sooner... but also grows
-less, which dissipates energy in every cycle. Positive slopes are the
-classic cure of stick-slip; moderate ones keep the orbit but change its
-period (see tests/test_effects_state.py for the direction this model gives).
+caliper during the slip only, dissipating energy in every cycle; positive
+slopes are the classic cure of stick-slip.
+
+What it does to the paper's Case I orbit (36.8 Hz, measured with the fast
+solver): c_v = 10 N m s/rad lowers the stick-slip frequency to 26.8 Hz and
+s_mu = 0.05 s/rad to 31.6 Hz (the damped slip takes longer to return to
+v = 0 and the orbit settles on a longer cycle); a weak c_v <= 2 N m s/rad
+shortens the slip and raises it slightly (36.9 Hz at 2).
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ class PadViscous(Effect):
 
     name = "pad_viscous"
     parameters = {
-        "c_v": EffectParam(2.0, 0.0, 200.0, "N m s/rad", "viscous friction coefficient"),
+        "c_v": EffectParam(10.0, 0.0, 200.0, "N m s/rad", "viscous friction coefficient"),
         "slope": EffectParam(0.0, 0.0, 1.0, "s/rad", "friction-coefficient slope d mu/d|v|"),
     }
     signature = (
