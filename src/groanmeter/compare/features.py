@@ -369,7 +369,11 @@ def extract_features(
     channel : str
         The acceleration channel to analyse (caliper tangential, g).
     events : sequence of Event, optional
-        Events to analyse; default ``detect_events`` on ``channel``, groans only.
+        Events to analyse; default ``detect_events`` on ``channel``, groans
+        only. When detection finds none (a record that groans throughout,
+        e.g. a simulation, defeats its noise-floor guard), the whole record
+        is one segment labelled ``record``: its steady run still has to hold
+        3 cycles.
     window : (start_s, end_s), optional
         Analyse this one window instead of events (e.g. a simulation after
         its transient).
@@ -390,10 +394,14 @@ def extract_features(
     if window is not None:
         spans = [("window", None, float(window[0]), float(window[1]))]
     else:
-        if events is None:
+        detect = events is None
+        if detect:
             detection = detect_events(recording, [info.name])
             events = [e for e in detection.events_on(info.name) if e.kind == "groan"]
         spans = [(f"event {e.id}", e.id, e.start_s, e.end_s) for e in events]
+        if not spans and detect:
+            # groan throughout (a simulation): detection's noise-floor guard finds no event
+            spans = [("record", None, 0.0, recording.duration_s)]
     if not spans:
         raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
     force_name = _force_channel(recording)

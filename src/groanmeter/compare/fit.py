@@ -51,6 +51,7 @@ from groanmeter.compare.features import Features, SegmentFeatures, extract_featu
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import get_effect
 from groanmeter.errors import GroanmeterError, ModelError
+from groanmeter.io.recording import Recording
 from groanmeter.model.forcing import CaseI, CaseII, Constant, Forcing, Tabulated
 from groanmeter.model.parameters import ModelParams, load_params_toml
 from groanmeter.model.system import ModelSystem
@@ -77,7 +78,7 @@ RELATIVE_RANGE = 2.0
 #: Overall error assigned to a simulation without steady stick-slip.
 FAILED_ERROR = 3.0
 #: Default cap on the number of simulations of one fit.
-DEFAULT_MAX_EVALUATIONS = 120
+DEFAULT_MAX_EVALUATIONS = 60
 #: Forward-difference step of least_squares, fraction of each parameter's box.
 DIFF_STEP = 0.02
 
@@ -217,6 +218,57 @@ def simulate_event_features(
     system = ModelSystem(params, forcing, effects, duration_s=duration)
     result = simulate(system, fs_hz=fs_hz)
     return extract_features(result.to_recording(), window=(0.0, duration)).overall
+
+
+def simulate_model(
+    measured: Features,
+    params: ModelParams,
+    effects: Sequence[Effect] = (),
+    forcing: Forcing | None = None,
+    *,
+    fs_hz: float | None = None,
+    max_evaluations: int = 20,
+) -> tuple[Recording, Features, list[str]]:
+    """Simulate a given model for ``compare``: its recording, features and what was done.
+
+    Without ``forcing`` the forcing level gamma is fitted first (only it is
+    free, :func:`fit_model`), since the pedal is not measured; a Case II
+    forcing is simulated for :data:`SETTLE_S` + :data:`STEADY_S` and its
+    features taken over the last :data:`STEADY_S`; any other forcing is
+    simulated to its end (``end_s`` + 0.2 s, else 2 s) and its groan events
+    detected. ``fs_hz`` defaults to the measured sample rate.
+    """
+    notes = []
+    if forcing is None:
+        level = fit_model(
+            measured,
+            params=params,
+            effects=effects,
+            free=["forcing_level"],
+            max_evaluations=max_evaluations,
+            use_measured_force=False,
+        )
+        forcing = fit_forcing(params, level.forcing_level)
+        notes.append(
+            f"Forcing level fitted first (the pedal is not measured): Fn settles "
+            f"gamma = {level.forcing_level:.1f} N below the slip line "
+            f"{params.slip_line_force_n:.1f} N (error {level.error_before:.3g} -> "
+            f"{level.error_after:.3g} in {level.n_evaluations} simulations)."
+        )
+    else:
+        notes.append(f"Forcing from the parameter file: {forcing.describe()}.")
+    fs = measured.sample_rate_hz if fs_hz is None else fs_hz
+    if isinstance(forcing, CaseII):
+        duration, window = SETTLE_S + STEADY_S, (SETTLE_S, SETTLE_S + STEADY_S)
+    else:
+        duration, window = float(getattr(forcing, "end_s", 1.8)) + 0.2, None
+    system = ModelSystem(params, forcing, effects, duration_s=duration)
+    recording = simulate(system, fs_hz=fs).to_recording()
+    features = extract_features(recording, window=window)
+    names = ", ".join(repr(e) for e in effects) or "no effects"
+    features.source = f"model ({names}; {forcing.kind})"
+    notes.append(f"Model simulated at {fs:g} Hz for {duration:g} s with {names}.")
+    return recording, features, notes
 
 
 # -- parameters ---------------------------------------------------------------------

@@ -1,0 +1,183 @@
+"""``groanmeter fit``: calibrate model (and effect) parameters to a measurement."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from groanmeter.cli.options import echo_json, json_option, progress_enabled
+
+log = logging.getLogger(__name__)
+
+
+def _free_callback(ctx, param, value):
+    if value is None:
+        return None
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    if not names:
+        raise click.BadParameter(f"{value!r} names no parameter, e.g. mu_k,kb,forcing_level")
+    return names
+
+
+@click.command("fit")
+@click.argument("measured", type=click.Path(dir_okay=False))
+@click.option(
+    "--effect",
+    "effect_specs",
+    multiple=True,
+    metavar="NAME[:K=V,...]",
+    help="Effect to add to the model (start values after ':'); repeatable.",
+)
+@click.option(
+    "--effect-file",
+    "effect_files",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False),
+    help="Python file defining Effect subclasses to make available (repeatable).",
+)
+@click.option(
+    "--free",
+    callback=_free_callback,
+    metavar="A,B,...",
+    help="Parameters to fit: model names (mu_k, kb...), forcing_level, effect "
+    "parameters (stribeck.vs). Default: mu_k,kb,forcing_level + every effect parameter.",
+)
+@click.option(
+    "--params",
+    "params_file",
+    type=click.Path(exists=True, dir_okay=False),
+    help="Start values: a parameter TOML ([model], [effects.NAME], [forcing]).",
+)
+@click.option("--channel", default="caliper", show_default=True, help="Acceleration channel.")
+@click.option(
+    "--max-evaluations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Cap on the number of simulations (default 60).",
+)
+@click.option(
+    "--forcing",
+    "forcing_mode",
+    type=click.Choice(["auto", "steady", "measured"]),
+    default="auto",
+    show_default=True,
+    help="steady: Case II-like level fitted as forcing_level; measured: drive the model "
+    "with the recording's normal_force channel event by event; auto: measured when present.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Fitted parameter TOML (reusable by compare --params / simulate --params).",
+)
+@json_option
+def command(
+    measured,
+    effect_specs,
+    effect_files,
+    free,
+    params_file,
+    channel,
+    max_evaluations,
+    forcing_mode,
+    output,
+    as_json,
+):
+    """Bounded calibration of MEASURED: error per iteration on stderr, TOML out.
+
+    The brake input is not measured, so unless a force channel drives the
+    model, the level gamma of a steady Case II-like forcing (N below the slip
+    line) is fitted too.
+    """
+    from groanmeter.compare.features import extract_features
+    from groanmeter.compare.fit import (
+        DEFAULT_MAX_EVALUATIONS,
+        default_free,
+        fit_model,
+        load_fitted,
+        write_fitted,
+    )
+    from groanmeter.effects.registry import load_effect_file, parse_effect
+    from groanmeter.io import open_recording
+    from groanmeter.model.parameters import ModelParams
+
+    for path in effect_files:
+        load_effect_file(path)
+    if params_file:
+        params, effects, forcing = load_fitted(params_file)
+    else:
+        params, effects, forcing = ModelParams(dt=200.0), [], None
+    given = [parse_effect(spec) for spec in effect_specs]
+    names = {e.name for e in given}
+    effects = [e for e in effects if e.name not in names] + given
+    with open_recording(measured) as recording:
+        features = extract_features(recording, channel=channel)
+    level = getattr(forcing, "gamma", None)
+    budget = max_evaluations or DEFAULT_MAX_EVALUATIONS
+    use_force = {"auto": None, "steady": False, "measured": True}[forcing_mode]
+    if use_force is False and free is None:
+        free = default_free(effects, has_force=False)
+    kwargs = {"forcing_level": level} if level is not None else {}
+    if progress_enabled():
+        with click.progressbar(length=budget, label="fit", file=sys.stderr) as bar:
+
+            def progress(done, total, best):
+                bar.label = f"fit (error {best:.4f})"
+                bar.update(1)
+
+            result = fit_model(
+                features,
+                params=params,
+                effects=effects,
+                free=free,
+                max_evaluations=budget,
+                use_measured_force=use_force,
+                progress=progress,
+                **kwargs,
+            )
+    else:
+        result = fit_model(
+            features,
+            params=params,
+            effects=effects,
+            free=free,
+            max_evaluations=budget,
+            use_measured_force=use_force,
+            **kwargs,
+        )
+    comment = (
+        f"groanmeter fit {measured}: error {result.error_before:.4g} -> {result.error_after:.4g}\n"
+        f"free: {', '.join(result.free)}"
+    )
+    write_fitted(output, result, comment=comment)
+    log.info("fit: wrote %s", output)
+    if as_json:
+        echo_json(
+            {
+                "error_before": result.error_before,
+                "error_after": result.error_after,
+                "params": result.params.to_dict(),
+                "effects": {e.name: dict(e.values) for e in result.effects},
+                "forcing": None if result.forcing is None else result.forcing.describe(),
+                "forcing_level": result.forcing_level,
+                "free": result.values,
+                "history": result.history,
+                "n_evaluations": result.n_evaluations,
+                "wall_time_s": result.wall_time_s,
+                "where_it_fails": result.discrepancy.where_it_fails(),
+                "output": output,
+            }
+        )
+        return
+    click.echo(
+        f"error {result.error_before:.4g} -> {result.error_after:.4g} "
+        f"({result.n_evaluations} simulations, {result.wall_time_s:.1f} s)"
+    )
+    for name, value in result.values.items():
+        click.echo(f"  {name:<24} {value:.6g}")
+    for line in result.discrepancy.where_it_fails():
+        click.echo(f"  remaining: {line}")
+    click.echo(f"wrote {output}")
