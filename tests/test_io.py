@@ -1,7 +1,7 @@
 """Recording readers: good input reads right, bad input gets one clear line (DATA-FORMAT.md).
 
 Every bad input of DATA-FORMAT.md "What bad input gets" goes through the
-command line (``spectrum --plot`` and ``waterfall -o``): a one-line
+command line (``spectrum --plot``, ``waterfall -o`` and ``detect --csv``): a one-line
 ``Error: <file>: <problem>``, exit status 1, no traceback, and no output
 file (or temporary file) left behind.
 """
@@ -176,6 +176,15 @@ def test_bad_input_waterfall(case, tmp_path):
     assert _leftovers(tmp_path, "wf.") == []
 
 
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_detect(case, tmp_path):
+    path, problem = BAD_INPUTS[case](tmp_path)
+    out = tmp_path / "events.csv"
+    result = CliRunner().invoke(cli, ["detect", str(path), "--csv", str(out), "--json"])
+    _assert_one_line_error(result, path, problem)
+    assert _leftovers(tmp_path, "events.csv") == []
+
+
 def test_unknown_channel_lists_the_channels(tmp_path):
     path = tmp_path / "run.wav"
     write_soundfile(path, signal(), FS, CHANNELS, subtype="PCM_16")
@@ -189,6 +198,10 @@ def test_unknown_channel_lists_the_channels(tmp_path):
     assert _leftovers(tmp_path, "spec.png") == []
     result = CliRunner().invoke(cli, ["spectrum", str(path), "--channel", "7"])
     _assert_one_line_error(result, path, "unknown channel '7'")
+    csv = tmp_path / "events.csv"
+    result = CliRunner().invoke(cli, ["detect", str(path), "--channel", "Rotor", "--csv", str(csv)])
+    _assert_one_line_error(result, path, "channels are strut, caliper, driver_ear")
+    assert not csv.exists()
 
 
 def test_clip_and_nan_checks_in_the_library(tmp_path):
