@@ -336,11 +336,11 @@ def test_first_order_lag_is_exact_for_piecewise_linear_input_and_keeps_dc():
         first_order_lag(np.array([0.0, 0.1, 0.3]), np.ones(3), tau)
 
 
-def _crossing_s(system: ModelSystem) -> float:
-    """First time (s) rb mu_s Fn(t) falls below the static load Td: where the brake must slip."""
+def _slip_window_s(system: ModelSystem) -> tuple[float, float]:
+    """First and last time (s) rb mu_s Fn(t) is below the static load Td: the brake must slip."""
     t = np.arange(0.0, system.duration_s, EFFECT_GRID_S)
     below = np.flatnonzero(system.breakaway_torque(t) < system.params.Td)
-    return float(t[below[0]])
+    return float(t[below[0]]), float(t[below[-1]])
 
 
 def test_hydraulic_lag_delays_the_first_slip_by_the_lagged_crossing():
@@ -350,22 +350,27 @@ def test_hydraulic_lag_delays_the_first_slip_by_the_lagged_crossing():
     for key, system in (("base", base_system), ("lag", lag_system)):
         result = run(system)
         first[key] = result.transition_times("slip")[0]
-        assert first[key] == pytest.approx(_crossing_s(system), abs=2.0 / FS_HZ)
+        assert first[key] == pytest.approx(_slip_window_s(system)[0], abs=2.0 / FS_HZ)
     # the commanded force starts falling at t = 0: a lag from rest costs ~sqrt(2 tau t_cross)
     assert first["lag"] - first["base"] > 0.3 * lag.tau_h
 
 
-def test_hydraulic_lag_delays_both_onset_and_end_of_a_case_i_event():
+@pytest.mark.parametrize("tau_h", [0.02, 0.05])
+def test_hydraulic_lag_delays_both_onset_and_end_of_a_case_i_event(tau_h):
+    """Onset and end follow the lagged force: both come later than without the lag."""
     p = ModelParams()
-    lag = HydraulicLag(tau_h=0.02)
-    times = {}
-    for key, effects in (("base", []), ("lag", [lag])):
-        result = run(ModelSystem(p, CaseI(p.slip_line_force_n, length_s=0.5), effects, 1.0))
-        times[key] = (result.transition_times("slip")[0], result.transition_times("stick")[-1])
-    onset_delay = times["lag"][0] - times["base"][0]
-    end_delay = times["lag"][1] - times["base"][1]
-    assert 0.1 * lag.tau_h < onset_delay < 2.0 * lag.tau_h
-    assert 0.1 * lag.tau_h < end_delay < 2.0 * lag.tau_h
+    windows = {}
+    for key, effects in (("base", []), ("lag", [HydraulicLag(tau_h=tau_h)])):
+        system = ModelSystem(p, CaseI(p.slip_line_force_n, length_s=0.5), effects, 1.2)
+        result = run(system)
+        down, up = _slip_window_s(system)
+        slips, sticks = result.transition_times("slip"), result.transition_times("stick")
+        period = np.diff(slips[-4:]).mean()
+        assert slips[0] == pytest.approx(down, abs=2.0 / FS_HZ)  # onset: the force falls below
+        assert abs(sticks[-1] - up) < period  # end: within a cycle of the force rising above
+        windows[key] = (down, up)
+    assert windows["lag"][0] - windows["base"][0] > 0.3 * tau_h
+    assert windows["lag"][1] - windows["base"][1] > 0.3 * tau_h
 
 
 # -- torque_ripple: a (weak) line at the firing frequency ------------------------------
