@@ -128,6 +128,22 @@ def test_entry_point_effect_is_found(tmp_path, monkeypatch):
     assert repr(effect) == "rotor_runout:depth=0.1"
 
 
+def test_the_example_effect_loads_by_entry_point(tmp_path, monkeypatch, clean_user_registry):
+    """examples/my_effect.py as an installed package would declare it in pyproject.toml."""
+    info = tmp_path / "my_effect-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-effect\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(
+        f"[{ENTRY_POINT_GROUP}]\npad_temperature = my_effect:PadTemperature\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.syspath_prepend(str(EXAMPLE.parent))
+    monkeypatch.delitem(sys.modules, "my_effect", raising=False)
+    cls = get_effect("PAD_TEMPERATURE")
+    assert cls.__module__ == "my_effect" and cls.name == "pad_temperature"
+    assert parse_effect("pad_temperature:temperature_c=20").kinetic_factor() == 1.0
+
+
 def test_entry_point_disappears_with_its_distribution(tmp_path, monkeypatch):
     with monkeypatch.context() as patch:
         _install_plugin(tmp_path, "transient_plugin", patch)
