@@ -484,7 +484,8 @@ def fit_model(
     scan_errors = [(error_before, u0)]
     if n_free:
         n_scan = n_scan if n_scan is not None else min(max(8, 4 * n_free), max_evaluations // 3)
-        points = qmc.Sobol(n_free, scramble=True, seed=seed).random(max(n_scan, 1))
+        m = max(0, math.ceil(math.log2(max(n_scan, 1))))
+        points = qmc.Sobol(n_free, scramble=True, seed=seed).random_base2(m)
         try:
             for u in points[:n_scan]:
                 scan_errors.append((float(np.sqrt(np.sum(residual_u(u) ** 2))), u))

@@ -1,0 +1,146 @@
+"""``groanmeter compare``: model vs measurement report, and where the model fails."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+from groanmeter.cli.options import echo_json, json_option
+
+log = logging.getLogger(__name__)
+
+
+@click.command("compare")
+@click.argument("measured", type=click.Path(dir_okay=False))
+@click.argument("simulated", required=False, type=click.Path(dir_okay=False))
+@click.option(
+    "--params",
+    "params_file",
+    type=click.Path(exists=True, dir_okay=False),
+    help="Model to simulate when no SIMULATED is given: a parameter TOML "
+    "([model], [effects.NAME], [forcing]), e.g. from `groanmeter fit`.",
+)
+@click.option(
+    "--effect",
+    "effect_specs",
+    multiple=True,
+    metavar="NAME[:K=V,...]",
+    help="Effect to add to the simulated model; repeatable.",
+)
+@click.option(
+    "--effect-file",
+    "effect_files",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False),
+    help="Python file defining Effect subclasses to make available (repeatable).",
+)
+@click.option("--channel", default="caliper", show_default=True, help="Acceleration channel.")
+@click.option(
+    "--event",
+    "event_id",
+    type=int,
+    default=None,
+    help="Compare only this measured event (id from `groanmeter detect`); default all.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="HTML report; PNGs and report.json are written beside it.",
+)
+@json_option
+def command(
+    measured,
+    simulated,
+    params_file,
+    effect_specs,
+    effect_files,
+    channel,
+    event_id,
+    output,
+    as_json,
+):
+    """Compare MEASURED with SIMULATED (a recording), or with a simulated model.
+
+    Features of the steady part of each groan event are compared (cycle,
+    frequency, spectra, stick/slip, Q1-Q4); the report shows both sides per
+    event, the discrepancy of each feature, the overall error and where the
+    model fails. Without SIMULATED the model (--params, --effect) is
+    simulated; unless its file has a [forcing], the forcing level is fitted
+    first and stated in the report.
+    """
+    from groanmeter.compare.discrepancy import compare_features
+    from groanmeter.compare.features import extract_features
+    from groanmeter.compare.fit import load_fitted, simulate_model
+    from groanmeter.compare.report import comparison_figures, write_report
+    from groanmeter.effects.registry import load_effect_file, parse_effect
+    from groanmeter.io import open_recording
+    from groanmeter.model.parameters import ModelParams
+
+    if simulated and (params_file or effect_specs):
+        raise click.BadParameter(
+            "give either SIMULATED or a model (--params/--effect), not both", param_hint="SIMULATED"
+        )
+    for path in effect_files:
+        load_effect_file(path)
+    notes: list[str] = []
+    with open_recording(measured) as meas_rec:
+        meas = extract_features(meas_rec, channel=channel)
+        if event_id is not None:
+            chosen = meas.event(event_id)
+            meas.events = [chosen]
+            meas.overall = chosen
+        if simulated:
+            sim_rec = open_recording(simulated)
+            sim = extract_features(sim_rec, channel=channel)
+        else:
+            if params_file:
+                params, effects, forcing = load_fitted(params_file)
+            else:
+                params, effects, forcing = ModelParams(dt=200.0), [], None
+            given = [parse_effect(spec) for spec in effect_specs]
+            names = {e.name for e in given}
+            effects = [e for e in effects if e.name not in names] + given
+            sim_rec, sim, model_notes = simulate_model(meas, params, effects, forcing)
+            notes += model_notes
+        try:
+            overall = compare_features(meas, sim)
+            per_event = {seg.label: compare_features(seg, sim) for seg in meas.events}
+            figures = comparison_figures(meas_rec, sim_rec, meas, sim, per_event)
+        finally:
+            sim_rec.close()
+    written = write_report(output, meas, sim, overall, figures, per_event=per_event, notes=notes)
+    log.info("compare: wrote %s", ", ".join(str(p) for p in written.values()))
+    if as_json:
+        echo_json(
+            {
+                "error": overall.error,
+                "cycle_residual": overall.cycle_residual,
+                "worst": overall.worst,
+                "failing_part": overall.failing_part,
+                "where_it_fails": overall.where_it_fails(),
+                "per_event": {k: d.error for k, d in per_event.items()},
+                "measured_frequency_hz": meas.overall.frequency_hz,
+                "simulated_frequency_hz": sim.overall.frequency_hz,
+                "notes": notes,
+                "report": str(written["html"]),
+                "json": str(written["json"]),
+                "figures": [str(p) for k, p in written.items() if k.startswith("png:")],
+            }
+        )
+        return
+    for note in notes:
+        click.echo(note)
+    click.echo(
+        f"overall error E = {overall.error:.4g} (cycle residual "
+        f"{100 * overall.cycle_residual:.1f} %; measured {meas.overall.frequency_hz:.2f} Hz, "
+        f"model {sim.overall.frequency_hz:.2f} Hz)"
+    )
+    for label, d in per_event.items():
+        click.echo(f"  {label:<10} E = {d.error:.4g}")
+    click.echo("where it fails:")
+    for line in overall.where_it_fails():
+        click.echo(f"  {line}")
+    click.echo(f"wrote {written['html']}")
