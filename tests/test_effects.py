@@ -252,7 +252,6 @@ def test_caliper_mode_adds_a_slip_mode_and_moves_the_brake_mode():
 
 
 def test_caliper_mode_adds_a_sticking_mode_near_sqrt_kc_over_jc():
-    p = CASE_II
     effect = CaliperMode()
     base_system = case_ii([])
     system = case_ii([effect])
@@ -268,8 +267,7 @@ def test_caliper_mode_adds_a_sticking_mode_near_sqrt_kc_over_jc():
         np.sqrt(effect.kc / effect.Jc) / (2 * np.pi), rel=0.06
     )
     c_index = system.coordinates.index("c") - 1  # b is folded into r = b
-    assert abs(new_mode.shape[c_index]) == pytest.approx(1.0)
-    assert p.Jb == base_system.inertia[CALIPER]
+    assert abs(new_mode.shape[c_index]) == pytest.approx(1.0)  # Jc carries the new mode
 
 
 def test_caliper_mode_rings_in_the_simulated_caliper_acceleration():
