@@ -118,6 +118,20 @@ def store_snapshot(path: Path) -> dict:
     return out
 
 
+def assert_same_store(a: Path, b: Path, rel: float = 1e-12) -> None:
+    """Stores equal in structure, attributes and strings; floats to ``rel``.
+
+    Worker processes of different executors may differ in BLAS threading
+    (Dask sets one thread per worker), which changes float sums in the last
+    bits; results in the same setup are compared exactly instead.
+    """
+    snap_a, snap_b = store_snapshot(a), store_snapshot(b)
+    assert snap_a.keys() == snap_b.keys()
+    for key in snap_a:
+        assert snap_a[key][0] == snap_b[key][0], key
+        assert snap_a[key][1] == pytest.approx(snap_b[key][1], rel=rel, nan_ok=True), key
+
+
 def _plain(value):
     if isinstance(value, np.ndarray):
         return _plain(value.tolist())

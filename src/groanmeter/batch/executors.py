@@ -145,7 +145,7 @@ class DaskExecutor(Executor):
         if not items:
             return
         self._futures = self._client.map(fn, items, pure=False)
-        for future in as_completed(self._futures):
+        for future in as_completed(self._futures, loop=self._client.loop):
             yield future.result()
         self._futures = []
 
