@@ -142,7 +142,7 @@ def command(
         plot_spectra(
             plot_path,
             [(r.spectrum, r.bands, r.orders) for r in report.channels],
-            title=f"{recording}  {report.window.start_s:g}-{report.window.end_s:g} s "
+            title=f"{recording}  {report.window.start_s:.3f}-{report.window.end_s:.3f} s "
             f"({report.window.source})",
         )
         log.info("wrote %s", plot_path)

@@ -128,7 +128,7 @@ def command(
         plot_waterfall(
             output,
             wf,
-            title=f"{recording}  {window.start_s:g}-{window.end_s:g} s ({window.source})",
+            title=f"{recording}  {window.start_s:.3f}-{window.end_s:.3f} s ({window.source})",
         )
         log.info("wrote %s", output)
     if data_path is not None:
