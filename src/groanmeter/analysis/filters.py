@@ -24,6 +24,7 @@ to within that tolerance.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Sequence
 
@@ -126,6 +127,11 @@ def filter_margin_samples(
     Used as the overlap margin on both sides of a block in
     :func:`bandpass_blocks`.
     """
+    return _margin(float(fs_hz), (float(band_hz[0]), float(band_hz[1])), int(order))
+
+
+@functools.lru_cache(maxsize=64)
+def _margin(fs_hz: float, band_hz: tuple[float, float], order: int) -> int:
     sos = design_bandpass(fs_hz, band_hz, order=order)
     slowest_hz = band_hz[0] if band_hz[0] > 0 else band_hz[1]
     n = max(64, math.ceil(fs_hz * 60.0 / slowest_hz))
