@@ -70,6 +70,8 @@ def plot_spectra(
             f"{head}  (T = {spec.record_s:g} s, Hann, df = {spec.df_hz:.3f} Hz)", fontsize=9
         )
         ax_nb.set_xlim(0, top)
+        if np.any(spec.amplitude[keep] > 0):
+            ax_nb.set_ylim(top=4.0 * float(np.max(spec.amplitude[keep])))  # room for labels
         ax_nb.set_xlabel("frequency (Hz)")
         ax_nb.set_ylabel(f"amplitude ({unit}, peak)")
         ax_nb.grid(True, which="both", alpha=0.3)
