@@ -1,0 +1,147 @@
+"""Phase-averaged cycle, features and discrepancy (compare.cycle / features / discrepancy)."""
+
+import numpy as np
+import pytest
+
+from groanmeter.compare.cycle import find_impulses, phase_averaged_cycle, steady_run
+from groanmeter.compare.discrepancy import WEIGHTS, compare_features
+from groanmeter.compare.features import extract_features
+from groanmeter.errors import GroanmeterError, RecordingError
+from groanmeter.io.recording import ArrayRecording
+from groanmeter.model.forcing import CaseII
+from groanmeter.model.parameters import ModelParams
+from groanmeter.model.system import ModelSystem
+from groanmeter.sim import simulate
+
+FS = 48000.0
+
+
+def impulse_train(periods_s, slip_s, fs_hz=FS, lead_s=0.01):
+    """A stick-slip-like acceleration: jump to -1.5 at each slip onset, ramp to +1 over the
+    slip, jump back to a small sticking value at the re-stick (the model's two jumps)."""
+    onsets = lead_s + np.concatenate([[0.0], np.cumsum(periods_s)])
+    t = np.arange(int((onsets[-1] + lead_s) * fs_hz)) / fs_hz
+    x = 0.05 * np.sin(2 * np.pi * 55.0 * t)  # sticking: the 54.6 Hz stick mode, small
+    for start in onsets[:-1]:
+        inside = (t >= start) & (t < start + slip_s)
+        x[inside] = -1.5 + 2.5 * (t[inside] - start) / slip_s
+    return x, onsets
+
+
+def test_cycle_of_an_impulse_train_with_known_period():
+    period, slip = 1 / 76.0, 0.004
+    x, onsets = impulse_train(np.full(41, period), slip)  # 41 slips: 40 cycles
+    cycle = phase_averaged_cycle(x, FS, n_points=200)
+    assert cycle.n_cycles == 40
+    assert cycle.frequency_hz == pytest.approx(76.0, abs=0.05)
+    assert cycle.mean_slip_s == pytest.approx(slip, abs=1.5 / FS)
+    assert cycle.mean_stick_s == pytest.approx(period - slip, abs=1.5 / FS)
+    assert cycle.spread < 1e-3
+    np.testing.assert_allclose(cycle.impulses.slip_onset_s, onsets[:-1], atol=1 / FS)
+    # the averaged waveform is the template: -1.5 at the slip onset, ramp, sticking near 0
+    assert cycle.waveform[0] == pytest.approx(-1.5, abs=0.05)
+    slip_points = cycle.phase < slip / period
+    assert np.all(np.diff(cycle.waveform[slip_points][1:]) > 0)
+    assert np.max(np.abs(cycle.waveform[~slip_points][2:])) < 0.1
+    assert np.sqrt(np.mean(cycle.normalized**2)) == pytest.approx(1.0)
+
+
+def test_cycle_spread_of_a_jittered_train():
+    rng = np.random.default_rng(3)
+    periods = (1 / 76.0) * (1 + 0.02 * rng.standard_normal(60))
+    x, _ = impulse_train(periods, 0.004)
+    cycle = phase_averaged_cycle(x, FS, steady=False)
+    expected = np.std(periods) / np.mean(periods)
+    assert cycle.spread == pytest.approx(expected, rel=0.05)
+
+
+def test_given_impulse_times_are_used():
+    x, onsets = impulse_train(np.full(20, 0.02), 0.006)
+    cycle = phase_averaged_cycle(x, FS, impulse_times_s=onsets[:-1])
+    assert cycle.n_cycles == 19
+    assert cycle.period_s == pytest.approx(0.02, abs=1 / FS)
+
+
+def test_steady_run_picks_the_longest_regular_stretch():
+    periods = np.array([0.05, 0.03, 0.02, 0.02, 0.0201, 0.0199, 0.02, 0.04, 0.02, 0.02])
+    run = steady_run(periods)
+    assert (run.start, run.stop) == (2, 7)
+
+
+def test_no_cycles_is_an_error():
+    rng = np.random.default_rng(0)
+    with pytest.raises(GroanmeterError, match="cycles"):
+        phase_averaged_cycle(0.01 * rng.standard_normal(20000), FS)
+
+
+@pytest.fixture(scope="module")
+def sim60():
+    p = ModelParams(dt=200.0)
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2), duration_s=1.6)
+    return simulate(system, fs_hz=FS)
+
+
+def test_impulses_match_the_simulated_transitions(sim60):
+    result = sim60
+    imp = find_impulses(result.accel_g(2), result.fs_hz)
+    slips, sticks = result.transition_times("slip"), result.transition_times("stick")
+    assert imp.slip_onset_s.size == slips.size
+    np.testing.assert_allclose(imp.slip_onset_s, slips, atol=2 / FS)
+    found = np.isfinite(imp.restick_s)
+    assert found.sum() >= sticks.size - 1
+    nearest = np.min(np.abs(imp.restick_s[found][:, None] - sticks[None, :]), axis=1)
+    assert np.max(nearest) <= 2 / FS
+
+
+def test_features_of_a_simulation(sim60):
+    rec = sim60.to_recording()
+    features = extract_features(rec, window=(0.8, 1.6))
+    seg = features.overall
+    slips = sim60.transition_times("slip")
+    slips = slips[(slips > seg.start_s - 1e-6) & (slips < seg.end_s + 1e-6)]
+    assert seg.frequency_hz == pytest.approx(1 / np.mean(np.diff(slips)), rel=1e-3)
+    assert seg.spectral_frequency_hz == pytest.approx(seg.frequency_hz, rel=0.01)
+    assert seg.order_ratios[0] == 1.0
+    assert seg.band_share.sum() == pytest.approx(1.0)
+    assert seg.band_centre_hz.min() >= 50 and seg.band_centre_hz.max() < 500
+    assert 0 < seg.slip_fraction < 1
+    assert seg.q["Q1"] > 1.0  # the slip-onset jump alone is ~1.5 g
+    assert features.has_force  # the simulated recording carries normal_force
+
+
+def test_features_against_themselves_give_zero_error(sim60):
+    features = extract_features(sim60.to_recording(), window=(0.8, 1.6))
+    d = compare_features(features, features)
+    assert d.error == pytest.approx(0.0, abs=1e-12)
+    assert d.cycle_residual == pytest.approx(0.0, abs=1e-12)
+    assert d.n_observations == d.residual_vector.size > 200
+
+
+def test_different_mu_k_gives_a_clear_error(sim60):
+    measured = extract_features(sim60.to_recording(), window=(0.8, 1.6))
+    p = ModelParams(dt=200.0, mu_k=0.45)
+    other = simulate(
+        ModelSystem(p, CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2), duration_s=1.6),
+        fs_hz=FS,
+    )
+    d = compare_features(measured, extract_features(other.to_recording(), window=(0.8, 1.6)))
+    assert d.error > 0.05
+    assert np.sum(d.residual_vector**2) == pytest.approx(d.error**2)
+    assert set(d.worst) <= set(WEIGHTS)
+    assert d.failing_part in ("slip", "stick")
+    parts = d.cycle_parts
+    assert parts["slip"]["share"] + parts["stick"]["share"] == pytest.approx(1.0)
+    assert any("cycle residual" in line for line in d.where_it_fails())
+    assert len(d.bands) == 3
+
+
+def test_unknown_channel_is_a_recording_error(sim60):
+    with pytest.raises(RecordingError, match="unknown channel"):
+        extract_features(sim60.to_recording(), channel="strut")
+
+
+def test_idle_recording_has_no_features():
+    rng = np.random.default_rng(1)
+    rec = ArrayRecording(0.02 * rng.standard_normal(48000), FS, ["caliper"])
+    with pytest.raises(GroanmeterError):
+        extract_features(rec)
