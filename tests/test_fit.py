@@ -1,0 +1,167 @@
+"""Calibration (compare.fit): recovery of mu_k, parameter files, the fit CLI."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from groanmeter.cli.main import cli
+from groanmeter.compare.fit import (
+    FORCING_LEVEL_BOUNDS,
+    fit_model,
+    fitted_toml,
+    free_parameters,
+    load_fitted,
+    simulate_features,
+)
+from groanmeter.effects.registry import available_effects, get_effect
+from groanmeter.errors import ModelError
+from groanmeter.model.forcing import CaseII
+from groanmeter.model.parameters import ModelParams, load_params_toml
+from groanmeter.model.system import ModelSystem
+from groanmeter.sim import simulate
+
+TRUTH = ModelParams(dt=200.0, mu_k=0.40)
+TRUE_LEVEL_N = 60.0
+
+
+@pytest.fixture(scope="module")
+def measured():
+    """The 'measurement': the model at 48 kHz with mu_k = 0.40, settled 60 N below the slip line."""
+    return simulate_features(TRUTH, forcing_level=TRUE_LEVEL_N, fs_hz=48000.0)
+
+
+def test_fit_recovers_mu_k_and_reduces_the_error(measured):
+    start = ModelParams(dt=200.0, mu_k=0.44)
+    calls = []
+    t0 = time.perf_counter()
+    result = fit_model(
+        measured,
+        params=start,
+        free=["mu_k", "forcing_level"],
+        forcing_level=100.0,
+        max_evaluations=40,
+        progress=lambda done, total, best: calls.append((done, total, best)),
+    )
+    wall = time.perf_counter() - t0
+    assert result.error_before > 0.1
+    assert result.error_after <= result.error_before / 5
+    assert result.params.mu_k == pytest.approx(0.40, rel=0.03)
+    assert result.forcing_level == pytest.approx(TRUE_LEVEL_N, rel=0.25)
+    assert result.n_evaluations <= 40 and len(result.history) == result.n_evaluations
+    assert all(b <= a for a, b in zip(result.history, result.history[1:], strict=False))
+    assert calls[-1][0] == result.n_evaluations and calls[-1][2] == result.history[-1]
+    assert result.n_free == 2 and result.free == ["mu_k", "forcing_level"]
+    assert isinstance(result.forcing, CaseII) and result.forcing.gamma == result.forcing_level
+    print(
+        f"fit: {result.n_evaluations} simulations in {wall:.2f} s, "
+        f"error {result.error_before:.3f} -> {result.error_after:.4f}"
+    )
+
+
+def test_free_parameter_bounds():
+    params = ModelParams(dt=200.0)
+    effect = get_effect(sorted(available_effects())[0])()
+    key = next(iter(effect.parameters))
+    space = free_parameters(params, [effect], ["mu_k", "kb", "forcing_level", key])
+    by_name = {fp.name: fp for fp in space}
+    assert by_name["mu_k"].hi < params.mu_s
+    assert (by_name["forcing_level"].lo, by_name["forcing_level"].hi) == FORCING_LEVEL_BOUNDS
+    spec = effect.parameters[key]
+    fp = by_name[f"{effect.name}.{key}"]
+    assert (fp.lo, fp.hi) == (spec.lo, spec.hi)
+    for fp in space:
+        assert fp.from_unit(fp.to_unit(fp.start)) == pytest.approx(fp.start)
+    with pytest.raises(ModelError, match="unknown free parameter 'nonsense'"):
+        free_parameters(params, [], ["nonsense"])
+
+
+def test_fitted_toml_round_trip(tmp_path):
+    effects = [cls() for cls in list(available_effects().values())[:2]]
+    params = ModelParams(dt=200.0, mu_k=0.37, kb=61000.0)
+    forcing = CaseII(params.slip_line_force_n, gamma=123.0, tau_s=0.2)
+    path = tmp_path / "fitted.toml"
+    path.write_text(fitted_toml(params, effects, forcing, comment="a test"))
+    loaded_params, loaded_effects, loaded_forcing = load_fitted(path)
+    assert loaded_params == params
+    assert [e.describe() for e in loaded_effects] == [e.describe() for e in effects]
+    assert loaded_forcing == forcing
+    # the model loader of `simulate --params` reads the same file
+    plain, rest = load_params_toml(path)
+    assert plain == params and set(rest) == {"effects", "forcing"}
+
+
+def test_load_fitted_rejects_an_unknown_effect(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[model]\nmu_k = 0.4\n\n[effects.no_such_effect]\nx = 1.0\n")
+    with pytest.raises(ModelError, match="unknown effect"):
+        load_fitted(path)
+
+
+@pytest.fixture(scope="module")
+def measured_h5(tmp_path_factory):
+    p = ModelParams(dt=200.0, mu_k=0.40)
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2), duration_s=1.6)
+    path = tmp_path_factory.mktemp("fit") / "measured.h5"
+    simulate(system, fs_hz=48000.0).write_hdf5(path)
+    return path
+
+
+def test_fit_cli_json_schema(measured_h5, tmp_path):
+    out = tmp_path / "fitted.toml"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "fit",
+            str(measured_h5),
+            "--forcing",
+            "steady",
+            "--free",
+            "mu_k,forcing_level",
+            "--max-evaluations",
+            "6",
+            "-o",
+            str(out),
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    assert {"error_before", "error_after", "params", "effects", "history"} <= set(payload)
+    assert payload["error_after"] <= payload["error_before"]
+    assert len(payload["history"]) == 6
+    assert set(payload["params"]) == set(ModelParams.names())
+    assert payload["effects"] == {}
+    params, effects, forcing = load_fitted(out)
+    assert params.mu_k == pytest.approx(payload["params"]["mu_k"])
+    assert forcing.gamma == pytest.approx(payload["forcing_level"])
+
+
+def test_fit_cli_bad_free_name_fails_without_output(measured_h5, tmp_path):
+    out = tmp_path / "fitted.toml"
+    result = CliRunner().invoke(
+        cli, ["fit", str(measured_h5), "--free", "mu_k,bogus", "-o", str(out)]
+    )
+    assert result.exit_code == 1
+    assert "bogus" in result.output
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_fit_with_the_measured_force(measured_h5):
+    """Driven event by event by its own normal_force channel, the true model fits closely."""
+    from groanmeter.compare.features import extract_features
+    from groanmeter.io import open_recording
+
+    with open_recording(measured_h5) as rec:
+        features = extract_features(rec)
+    assert features.has_force
+    result = fit_model(
+        features, params=ModelParams(dt=200.0, mu_k=0.42), free=["mu_k"], max_evaluations=16
+    )
+    assert result.measured_force and result.forcing is None
+    assert result.error_after < 0.05
+    assert result.params.mu_k == pytest.approx(0.40, rel=0.03)
+    assert np.isfinite(result.discrepancy.error)
