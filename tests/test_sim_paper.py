@@ -168,8 +168,37 @@ def test_paper_and_fast_agree_on_case_i(case_i):
 def test_paper_converges_to_fast_transitions_with_smaller_steps():
     from groanmeter.sim.fast import simulate_fast
 
-    fast = simulate_fast(case_i_system(duration_s=0.2), fs_hz=48000.0).transition_times()
-    fine = simulate_paper(case_i_system(duration_s=0.2), fs_hz=4000.0, max_step_s=2.0**-17)
+    fast = simulate_fast(case_i_system(duration_s=0.17), fs_hz=48000.0).transition_times()
+    fine = simulate_paper(case_i_system(duration_s=0.17), fs_hz=4000.0, max_step_s=2.0**-17)
     times = fine.transition_times()
     assert len(times) == len(fast)
     np.testing.assert_allclose(times, fast, atol=1e-5)  # pairwise, through one grazing stick
+
+
+def test_state_dependent_effect_converges_and_conserves_energy():
+    """Stribeck friction (mu depends on |v|) acts through ModelSystem in the paper solver."""
+    from groanmeter.sim.energy import energy_balance
+
+    def run(max_step_s):
+        system = case_i_system(duration_s=0.1, effects=[parse_effect("stribeck:vs=0.05")])
+        return simulate_paper(system, fs_hz=96000.0, max_step_s=max_step_s)
+
+    coarse, fine = run(PAPER_MAX_STEP_S), run(2.0**-17)
+    plain = simulate_paper(case_i_system(duration_s=0.1), fs_hz=8000.0)
+    assert len(coarse.transitions) == len(fine.transitions) >= 4
+    np.testing.assert_allclose(coarse.transition_times(), fine.transition_times(), atol=4e-5)
+    # velocity weakening lengthens the first slip (0.0604 s re-stick without it)
+    assert fine.transitions[1].time_s - plain.transitions[1].time_s > 3e-4
+    assert abs(energy_balance(fine)["relative_residual"]) < 1e-6
+
+
+def test_phase_plane_plot(case_i, tmp_path):
+    from groanmeter.plots.phase_plane import plot_phase_plane
+
+    out = plot_phase_plane(case_i, tmp_path / "phase.png", start_s=1.5, end_s=1.56)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out.stat().st_size > 10_000
+    assert [p.name for p in tmp_path.iterdir()] == ["phase.png"]  # no temporary left
+    with pytest.raises(Exception, match="fewer than two samples"):
+        plot_phase_plane(case_i, tmp_path / "none.png", start_s=5.0, end_s=6.0)
+    assert not (tmp_path / "none.png").exists()

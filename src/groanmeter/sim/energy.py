@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import simpson
 
+from groanmeter.model.system import CALIPER, ROTOR
 from groanmeter.sim.result import SimResult
 
 
@@ -50,6 +51,17 @@ def power_terms(result: SimResult) -> dict[str, np.ndarray]:
     linear[:, 0] += td
     v = result.slip_velocity
     direction = _slip_directions(result)
+    if system.linear_phases:  # no state-dependent effect: the same formulas, vectorized
+        jr, jb = system.inertia[ROTOR], system.inertia[CALIPER]
+        p = system.params
+        tb_stick = (jb * linear[:, ROTOR] - jr * linear[:, CALIPER]) / (jr + jb)  # eq. 16
+        tb_slip = direction * p.rb * p.mu_k * np.asarray(system.normal_force(t))  # eq. 6
+        return {
+            "drive": td * omega[:, 0],
+            "effects": np.zeros(len(t)),
+            "damping": system.damping_power(omega),
+            "friction": np.where(result.sticking, tb_stick, tb_slip) * v,
+        }
     effects = np.empty(len(t))
     friction = np.empty(len(t))
     for i in range(len(t)):
