@@ -260,7 +260,8 @@ def march(
     for k in range(n_steps):
         t_k = k * h
         # -- try the full step with the exact propagator (predictor: w held at w_a)
-        _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, False)
+        dw[:] = 0.0
+        _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, has_effects)
         if has_effects:  # corrector: w linear from w_a to w at the predicted end
             fn1 = fn_half[2 * k + 2]
             _evaluate_w(has_effects, t_k + h, y, fn1, phase, n, codes, params, w_b)
