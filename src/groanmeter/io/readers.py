@@ -57,3 +57,20 @@ def _hdf5(path: Path) -> Recording:
 
 register_reader((".wav", ".flac"), _soundfile)
 register_reader((".h5", ".hdf5"), _hdf5)
+
+
+def _format(module: str, cls: str) -> ReaderFactory:
+    """A factory importing ``groanmeter.io.formats.<module>`` only when a file is opened."""
+
+    def factory(path: Path) -> Recording:
+        import importlib
+
+        return getattr(importlib.import_module(f"groanmeter.io.formats.{module}"), cls)(path)
+
+    return factory
+
+
+register_reader((".mf4", ".mdf"), _format("mdf", "MDFRecording"))
+register_reader((".tdms",), _format("tdms", "TDMSRecording"))
+register_reader((".uff", ".unv"), _format("uff", "UFFRecording"))
+register_reader((".mat",), _format("mat", "MATRecording"))
