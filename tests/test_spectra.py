@@ -146,6 +146,9 @@ def test_no_half_or_double_fundamental():
     # a 37 Hz model orbit searched from 20 Hz is not reported as 74 Hz
     s = narrowband(impulse_train(fs, 36.76, 1.0, resonance_hz=95.4), fs)
     assert find_orders(s, search_hz=(20, 200)).fundamental_hz == pytest.approx(36.76, abs=0.2)
+    # ... nor with the default 50-200 Hz search: 73.5 Hz has discernible odd half-orders
+    assert find_orders(s).fundamental_hz == pytest.approx(36.76, abs=0.2)
+    assert find_orders(s, subharmonic_min_hz=50).fundamental_hz == pytest.approx(73.52, abs=0.2)
 
 
 def test_noise_has_no_fundamental():

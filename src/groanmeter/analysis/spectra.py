@@ -547,6 +547,7 @@ def find_orders(
     n_orders: int = 11,
     n_score: int = 6,
     floor_hz: float = 20.0,
+    subharmonic_min_hz: float = 20.0,
 ) -> Orders:
     """The stick-slip fundamental f0 and the amplitudes of its orders 1..N.
 
@@ -556,8 +557,10 @@ def find_orders(
     sum_{k=1}^{n_score} log max P over a slot of +-1 % around k f0 (a fixed
     number of orders, so 2 f0 scores lower for lacking the odd orders, and
     f0/2 lower for its empty odd slots). The best candidate then passes an
-    explicit subharmonic check (if the odd slots (k + 1/2) f0 hold
-    discernible peaks and f0/2 is in range, f0/2 is the fundamental) and an
+    explicit subharmonic check (if at least two of the odd half-order slots
+    f0/2, 3 f0/2, 5 f0/2 hold discernible peaks, f0/2 is the fundamental,
+    even below the search range down to ``subharmonic_min_hz``: a series
+    with all those peaks is one repetition rate, not engine idle) and an
     octave check (if only even orders are discernible and 2 f0 is in range,
     2 f0 is). f0 is refined by parabolic interpolation of the log amplitude
     at the order-1 peak.
@@ -566,15 +569,18 @@ def find_orders(
     ----------
     spectrum : Spectrum
     search_hz : (lo, hi)
-        Range for f0, Hz. Default 50-200 Hz: engine idle dominates measured
-        data below 50 Hz. Simulated records (the paper's model gives ~37 Hz)
-        need a lower bound such as 20 Hz.
+        Range scored for f0, Hz. Default 50-200 Hz: engine idle dominates
+        measured data below 50 Hz. A lower fundamental (the paper's model
+        orbit at ~37 Hz) is still found by the subharmonic check when its
+        odd orders are discernible; ``(20, 200)`` scores it directly.
     n_orders : int
         Orders reported (paper: discernible to the 11th).
     n_score : int
         Orders in the harmonic-product score (paper: the first six orders).
     floor_hz : float
         Width of the running-median floor, Hz.
+    subharmonic_min_hz : float
+        Lowest f0 the subharmonic check may descend to, Hz.
 
     Returns
     -------
@@ -630,7 +636,7 @@ def find_orders(
         return [prominence(m * f0)[1] >= DISCERNIBLE_DB for m in multiples]
 
     for _ in range(3):
-        if f0 / 2 >= lo and sum(discernible([0.5, 1.5, 2.5])) >= 2:
+        if f0 / 2 >= subharmonic_min_hz and sum(discernible([0.5, 1.5, 2.5])) >= 2:
             f0 /= 2
         elif 2 * f0 <= hi and not any(discernible([1, 3, 5])) and all(discernible([2, 4])):
             f0 *= 2

@@ -74,8 +74,9 @@ def check_window_options(event, start_s, end_s) -> None:
     show_default=True,
     callback=_search_callback,
     metavar="LO-HI",
-    help="Range searched for the stick-slip fundamental, Hz. Engine idle lies below "
-    "50 Hz in measured data; use e.g. 20-200 for simulated records (~37 Hz).",
+    help="Range scored for the stick-slip fundamental, Hz (engine idle lies below 50 Hz "
+    "in measured data). A lower fundamental, e.g. the model's ~37 Hz orbit, is still "
+    "reported when its odd orders are discernible (subharmonic check, down to 20 Hz).",
 )
 @click.option(
     "--bands-up-to",
