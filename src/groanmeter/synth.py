@@ -56,6 +56,11 @@ from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
 from groanmeter.sim import simulate
 
+#: The synthetic vehicle before perturbation: the paper's parameters with the Case II
+#: vehicle damping dt = 200 N m s/rad (a creeping vehicle, MODEL.md section 2), which is
+#: also the start model of ``compare.fit``.
+NOMINAL = ModelParams(dt=200.0)
+
 #: Relative standard deviation of the base-parameter perturbation per parameter (-).
 PARAM_SPREAD = {"mu_k": 0.03, "kb": 0.04, "cb": 0.10, "Td": 0.03, "mu_s": 0.015}
 
@@ -217,8 +222,8 @@ class ReleaseForcing(Forcing):
 
 
 def perturbed_params(rng: np.random.Generator, base: ModelParams | None = None) -> ModelParams:
-    """``base`` (default: the paper's) with :data:`PARAM_SPREAD` relative Gaussian errors."""
-    base = base or ModelParams()
+    """``base`` (default :data:`NOMINAL`) with :data:`PARAM_SPREAD` relative Gaussian errors."""
+    base = base or NOMINAL
     values = {
         name: getattr(base, name) * (1.0 + spread * rng.standard_normal())
         for name, spread in PARAM_SPREAD.items()
@@ -257,6 +262,50 @@ def draw_forcing(rng: np.random.Generator, slip_line_n: float, max_window_s: flo
         fall_at_s=fall_at,
         rise_at_s=fall_at + fall_s / 2 + hold_s + rise_s / 2,
     )
+
+
+#: Ranges (lo, hi, "log" or "lin") within which tests and benchmarks draw hidden effect
+#: parameters: around each built-in's default, where its signature is physically
+#: plausible for a passenger-car corner and stick-slip persists (the Effect bounds are
+#: the wider limits of validity).
+PLAUSIBLE_RANGES: dict[str, dict[str, tuple[float, float, str]]] = {
+    "stribeck": {"vs": (0.02, 0.2, "log"), "delta": (0.7, 2.0, "lin")},
+    "pad_viscous": {"c_v": (4.0, 15.0, "lin"), "slope": (0.0, 0.03, "lin")},
+    "caliper_mode": {
+        "Jc": (0.03, 0.12, "log"),
+        "kc": (3.0e4, 1.0e5, "log"),
+        "cc": (1.0, 5.0, "lin"),
+    },
+    "backlash": {"gap_rad": (0.002, 0.02, "log")},
+    "hydraulic_lag": {"tau_h": (0.03, 0.15, "lin")},
+    "torque_ripple": {
+        "a": (0.15, 0.5, "lin"),
+        "f_hz": (22.0, 26.0, "lin"),
+        "phase_rad": (-np.pi, np.pi, "lin"),
+    },
+}
+
+
+def random_effect(name: str, rng: np.random.Generator) -> Effect:
+    """An instance of effect ``name`` with parameters drawn in :data:`PLAUSIBLE_RANGES`.
+
+    Effects without an entry (plug-ins) draw uniformly from the middle half of
+    each parameter's bounds.
+    """
+    from groanmeter.effects.registry import get_effect
+
+    cls = get_effect(name)
+    ranges = PLAUSIBLE_RANGES.get(cls.name, {})
+    values = {}
+    for key, spec in cls.parameters.items():
+        lo, hi, scale = ranges.get(
+            key, (spec.lo + 0.25 * (spec.hi - spec.lo), spec.hi - 0.25 * (spec.hi - spec.lo), "lin")
+        )
+        if scale == "log":
+            values[key] = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+        else:
+            values[key] = float(rng.uniform(lo, hi))
+    return cls(**values)
 
 
 def _resolve_effects(effects: Sequence[Effect | str]) -> tuple[Effect, ...]:
@@ -430,7 +479,7 @@ def synthesize(
         "sample_rate_hz": fs_hz,
         "duration_s": duration_s,
         "solver": solver,
-        "nominal_params": ModelParams().to_dict(),
+        "nominal_params": NOMINAL.to_dict(),
         "base_params": params.to_dict(),
         "effects": [e.describe() for e in hidden],
         "events": events,

@@ -1,0 +1,89 @@
+"""``groanmeter diagnose``: name the physical effect the model is missing."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+from groanmeter.cli.options import echo_json, json_option
+
+log = logging.getLogger(__name__)
+
+
+@click.command("diagnose")
+@click.argument("measured", type=click.Path(exists=True, dir_okay=False))
+@click.option(
+    "--channel",
+    default="caliper",
+    show_default=True,
+    help="Acceleration channel (g) whose groan the model is fitted to.",
+)
+@click.option(
+    "--effect-file",
+    "effect_files",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False),
+    help="Python file with Effect subclasses to test as candidates too (repeatable).",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Worker processes for the candidate fits.",
+)
+@click.option(
+    "--max-evaluations",
+    type=click.IntRange(min=4),
+    default=None,
+    help="Simulations per fit (default groanmeter.compare.diagnose.MAX_EVALUATIONS).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    help="Write a self-contained HTML report here.",
+)
+@json_option
+def command(measured, channel, effect_files, jobs, max_evaluations, output, as_json):
+    """Fit the baseline model to MEASURED, then every candidate effect, and say which
+    effect explains the discrepancy (or `none`, or `unexplained` with the residual)."""
+    from groanmeter.compare.diagnose import MAX_EVALUATIONS, diagnose
+    from groanmeter.io import open_recording
+
+    if output is not None and not output.lower().endswith((".html", ".htm")):
+        raise click.BadParameter(f"{output!r} must end in .html", param_hint="-o")
+    with open_recording(measured) as recording:
+        result = diagnose(
+            recording,
+            channel=channel,
+            effect_files=effect_files,
+            jobs=jobs,
+            max_evaluations=max_evaluations or MAX_EVALUATIONS,
+            progress=lambda line: log.info("%s", line),
+        )
+    if output is not None:
+        from groanmeter.compare.diagnose import write_report
+
+        write_report(output, result)
+        log.info("wrote %s", output)
+    if as_json:
+        echo_json(result.to_dict())
+        return
+    b = result.baseline
+    click.echo(f"{result.source} ({result.channel})")
+    click.echo(
+        f"baseline: error {b.error_before:.3f} -> {b.error_after:.3f} "
+        f"({', '.join(f'{k}={v:.4g}' for k, v in b.values.items())})"
+    )
+    click.echo(f"{'effect':<16}{'error':>8}{'score':>9}  tested")
+    for c in result.candidates:
+        error = "-" if c.error is None else f"{c.error:.3g}"
+        score = "-" if c.score is None else f"{c.score:+.1f}"
+        mark = "  <- explains" if c.explains else ""
+        click.echo(f"{c.effect:<16}{error:>8}{score:>9}  {c.tested}{mark}")
+    for c in result.candidates:
+        click.echo(f"- {c.effect}: {c.note}")
+    click.echo(f"verdict: {result.verdict}")
+    click.echo(f"reason: {result.reason}")
