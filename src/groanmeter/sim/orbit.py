@@ -82,7 +82,8 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         ``stick_phases_per_period``, ``steady_window_s`` [start, end],
         ``steady_cycles``; peak |accelerations| ``peak_rotor_g``,
         ``peak_caliper_g`` (rb theta''/g); ``stick_slip_end_s``, the last
-        re-stick when the run ends stuck after slipping (else None).
+        re-stick when the run ends in a stick held longer than three of its
+        stick phases (the stick-slip has ended; else None).
         Values that do not exist (no slip, no orbit) are None.
     """
     slips = result.transition_times("slip")
@@ -102,10 +103,12 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         "steady_cycles": 0,
         "stick_slip_end_s": None,
     }
-    ends_stuck = bool(result.sticking[-1])
-    if ends_stuck and sticks.size and result.transitions[-1].kind == "stick":
-        out["stick_slip_end_s"] = float(sticks[-1])
     table = cycles(result, start_s=steady_from_s or 0.0)
+    if result.sticking[-1] and sticks.size and result.transitions[-1].kind == "stick":
+        # ended: the last stick is held longer than three of the run's stick phases
+        longest = float(np.max(table[:, 2] - table[:, 1], initial=0.0))
+        if float(result.time_s[-1]) - sticks[-1] > 3.0 * longest:
+            out["stick_slip_end_s"] = float(sticks[-1])
     for k in range(1, MAX_STICK_PHASES + 1):
         m = table.shape[0] // k
         if m < 3:
