@@ -1,0 +1,434 @@
+"""Parameter sweeps of the stick-slip model: motion type and stick-slip frequency maps.
+
+A sweep is a *description* (:class:`SweepSpec`: base parameters, forcing,
+effects, duration, solver; plus a grid of values) separate from how it runs
+(serially or in local processes, STYLE.md 10). Every grid point builds its
+:class:`~groanmeter.model.system.ModelSystem`, simulates it, and measures
+
+- the motion type (:func:`groanmeter.sim.orbit.classify_motion`): "stuck",
+  "steady sliding", "stick-slip" (with its stick phases per period) or
+  "irregular" (paper section 7 types I-IV, MODEL.md Case II);
+- the stick-slip frequency (Hz) of that orbit, 1 / its period over the last
+  0.5 s (``classify_motion``), NaN where there is none;
+- the slip rate (slip onsets per second over the same window, Hz), defined
+  for irregular motion too;
+- the transition log.
+
+Grid parameter names (case-sensitive):
+
+- any :class:`~groanmeter.model.parameters.ModelParams` field (``mu_k``,
+  ``mu_s``, ``kb``, ``dt``, ...);
+- forcing parameters: Case I ``gamma`` (N), ``beta`` (1/s), ``length_s``
+  (alias ``L``, s), ``eps``; Case II ``gamma`` (N), ``tau_s`` (alias ``tau``,
+  s), ``offset_n`` (N), or ``beta`` (1/s, sets tau_s = atanh(0.995)/beta);
+  constant ``force_n`` (N);
+- effect parameters as ``effect.param`` (e.g. ``stribeck.vs``); an effect
+  named in the grid but not in the spec is added with its defaults.
+
+Points run in a :class:`concurrent.futures.ProcessPoolExecutor` in chunks
+(several points per task, so the per-task overhead is amortized); results
+do not depend on the number of jobs.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from groanmeter.effects.registry import parse_effect
+from groanmeter.errors import ModelError
+from groanmeter.model.forcing import CaseI, CaseII, Constant
+from groanmeter.model.parameters import ModelParams
+from groanmeter.model.system import ModelSystem
+
+#: Motion types and their integer codes in the HDF5 map.
+MOTION_CODES = {"stuck": 0, "steady sliding": 1, "stick-slip": 2, "irregular": 3}
+
+#: Forcing parameters by case, with aliases.
+FORCING_KEYS = {
+    "I": {"gamma": "gamma", "beta": "beta", "length_s": "length_s", "L": "length_s", "eps": "eps"},
+    "II": {"gamma": "gamma", "tau_s": "tau_s", "tau": "tau_s", "offset_n": "offset_n", "beta": ""},
+    "constant": {"force_n": "force_n"},
+}
+
+#: Tire/vehicle damping dt (N m s/rad) the paper uses per case, unless given.
+CASE_DT = {"I": 600.0, "II": 200.0}
+
+#: Grid points per process task: enough to amortize pickling and scheduling.
+MIN_CHUNK = 4
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """Picklable description of the model every sweep point starts from.
+
+    Parameters
+    ----------
+    case : {"I", "II", "constant"}
+        Brake normal force history (MODEL.md section 2).
+    params : mapping
+        ModelParams overrides; ``dt`` defaults to 600 (Case I) / 200 (Case II).
+    forcing : mapping
+        Forcing parameters (names as in the module docstring).
+    effects : tuple of str
+        Effect specs, e.g. ``("stribeck:vs=0.05",)``.
+    duration_s : float
+        Simulated time per point (s).
+    fs_hz : float
+        Output rate (Hz); the fast solver locates events exactly at any rate,
+        so the default 8 kHz only bounds the effects' step.
+    solver : str
+        ``"fast"``, ``"paper-rk23"`` or ``"paper-rk45"``.
+    """
+
+    case: str = "II"
+    params: Mapping[str, float] = field(default_factory=dict)
+    forcing: Mapping[str, float] = field(default_factory=dict)
+    effects: tuple[str, ...] = ()
+    duration_s: float = 1.0
+    fs_hz: float = 8000.0
+    solver: str = "fast"
+
+    def __post_init__(self) -> None:
+        if self.case not in FORCING_KEYS:
+            raise ModelError(f"unknown case {self.case!r}; choose from {', '.join(FORCING_KEYS)}")
+        if not self.duration_s > 0 or not self.fs_hz > 0:
+            raise ModelError(f"sweep needs duration_s > 0 and fs_hz > 0 (got {self.duration_s=})")
+
+    def parameter_kind(self, name: str) -> str:
+        """'model', 'forcing' or 'effect' for a grid parameter name; unknown names raise."""
+        if "." in name:
+            return "effect"
+        if name in ModelParams.names():
+            return "model"
+        if name in FORCING_KEYS[self.case]:
+            return "forcing"
+        raise ModelError(
+            f"unknown sweep parameter {name!r} for case {self.case}; use a model parameter "
+            f"({', '.join(ModelParams.names())}), a forcing parameter "
+            f"({', '.join(FORCING_KEYS[self.case])}) or effect.param"
+        )
+
+    def build(self, overrides: Mapping[str, float] | None = None) -> ModelSystem:
+        """The ModelSystem of one grid point: the spec with ``overrides`` applied."""
+        overrides = dict(overrides or {})
+        model, forcing, effect_values = dict(self.params), dict(self.forcing), {}
+        for name, value in overrides.items():
+            kind = self.parameter_kind(name)
+            if kind == "model":
+                model[name] = value
+            elif kind == "forcing":
+                forcing[name] = value
+            else:
+                effect, _, key = name.partition(".")
+                effect_values.setdefault(effect.lower(), {})[key] = value
+        if self.case in CASE_DT:
+            model.setdefault("dt", CASE_DT[self.case])
+        params = ModelParams().replace(**model)
+        return ModelSystem(
+            params,
+            self._forcing(params, forcing),
+            effects=self._effects(effect_values),
+            duration_s=self.duration_s,
+        )
+
+    def _forcing(self, params: ModelParams, values: dict[str, float]):
+        keys = FORCING_KEYS[self.case]
+        unknown = sorted(set(values) - set(keys))
+        if unknown:
+            raise ModelError(
+                f"case {self.case} forcing has no parameter(s) {', '.join(unknown)}; "
+                f"it has {', '.join(keys)}"
+            )
+        if self.case == "constant":
+            return Constant(float(values.get("force_n", params.slip_line_force_n)))
+        kwargs = {keys[k]: float(v) for k, v in values.items() if keys[k]}
+        if self.case == "I":
+            return CaseI(params.slip_line_force_n, **kwargs)
+        if "beta" in values:
+            if "tau_s" in kwargs:
+                raise ModelError("Case II takes tau or beta, not both")
+            if not values["beta"] > 0:
+                raise ModelError(f"Case II needs beta > 0 (got beta={values['beta']:g})")
+            kwargs["tau_s"] = math.atanh(0.995) / float(values["beta"])
+        return CaseII(params.slip_line_force_n, **kwargs)
+
+    def _effects(self, values: dict[str, dict[str, float]]):
+        effects, seen = [], set()
+        for spec in self.effects:
+            effect = parse_effect(spec)
+            name = effect.name.lower()
+            seen.add(name)
+            if name in values:
+                effect = type(effect)(**{**effect.values, **values[name]})
+            effects.append(effect)
+        for name, extra in values.items():
+            if name not in seen:
+                effects.append(parse_effect(name).__class__(**extra))
+        return effects
+
+    def describe(self) -> dict:
+        return {
+            "case": self.case,
+            "params": dict(self.params),
+            "forcing": dict(self.forcing),
+            "effects": list(self.effects),
+            "duration_s": self.duration_s,
+            "fs_hz": self.fs_hz,
+            "solver": self.solver,
+        }
+
+
+@dataclass(frozen=True)
+class PointResult:
+    """What one grid point gives: motion type, frequency (Hz), stick phases, transitions."""
+
+    motion: str
+    frequency_hz: float
+    stick_phases_per_period: int
+    slip_rate_hz: float
+    transitions: np.ndarray  # structured (time_s, is_slip, direction)
+    wall_time_s: float
+
+
+@dataclass
+class SweepResult:
+    """A sweep's grid and, per point, its motion type and stick-slip frequency.
+
+    Arrays have the grid's shape (one axis per swept parameter, in order).
+    """
+
+    names: list[str]
+    axes: list[np.ndarray]
+    motion: np.ndarray  # str
+    frequency_hz: np.ndarray
+    stick_phases_per_period: np.ndarray
+    slip_rate_hz: np.ndarray
+    transitions: list[np.ndarray]  # flat, C order of the grid
+    spec: dict
+    jobs: int
+    wall_time_s: float
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a) for a in self.axes)
+
+    @property
+    def motion_codes(self) -> np.ndarray:
+        """Motion types as integer codes (:data:`MOTION_CODES`)."""
+        return np.vectorize(MOTION_CODES.__getitem__, otypes=[np.int8])(self.motion)
+
+    def points(self) -> list[dict]:
+        """One dict per grid point (C order): parameter values, type, frequency, counts."""
+        rows = []
+        for flat, index in enumerate(np.ndindex(*self.shape)):
+            row = {
+                name: float(axis[i])
+                for name, axis, i in zip(self.names, self.axes, index, strict=True)
+            }
+            row.update(
+                motion=str(self.motion[index]),
+                frequency_hz=float(self.frequency_hz[index]),
+                stick_phases_per_period=int(self.stick_phases_per_period[index]),
+                slip_rate_hz=float(self.slip_rate_hz[index]),
+                transitions=int(len(self.transitions[flat])),
+            )
+            rows.append(row)
+        return rows
+
+    def to_dict(self) -> dict:
+        return {
+            "parameters": {n: a.tolist() for n, a in zip(self.names, self.axes, strict=True)},
+            "spec": self.spec,
+            "jobs": self.jobs,
+            "wall_time_s": self.wall_time_s,
+            "points": self.points(),
+        }
+
+    def write_hdf5(self, path: str | Path) -> None:
+        """The map as HDF5 (atomically): grid axes, type codes, frequency, transitions.
+
+        Datasets: ``axes/<name>``; ``motion_code`` (int8, grid shape; names in the
+        attribute ``motion_codes`` as JSON), ``frequency_hz``,
+        ``stick_phases_per_period``, ``slip_rate_hz``; ``transitions`` (flat structured array
+        time_s, is_slip, direction) with ``transition_offsets`` (C-order point
+        k owns rows offsets[k]:offsets[k+1]). Attribute ``spec`` (JSON).
+        """
+        import json
+
+        import h5py
+
+        from groanmeter.io.atomic import atomic_path
+
+        offsets = np.concatenate([[0], np.cumsum([len(t) for t in self.transitions])])
+        flat = (
+            np.concatenate(self.transitions)
+            if self.transitions
+            else np.zeros(0, dtype=_TRANSITION_DTYPE)
+        )
+        with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
+            for name, axis in zip(self.names, self.axes, strict=True):
+                h5[f"axes/{name}"] = axis
+            h5["motion_code"] = self.motion_codes
+            h5["frequency_hz"] = self.frequency_hz
+            h5["stick_phases_per_period"] = self.stick_phases_per_period
+            h5["slip_rate_hz"] = self.slip_rate_hz
+            h5["transitions"] = flat.astype(_TRANSITION_DTYPE)
+            h5["transition_offsets"] = offsets
+            h5.attrs["parameters"] = json.dumps(self.names)
+            h5.attrs["motion_codes"] = json.dumps(MOTION_CODES)
+            h5.attrs["spec"] = json.dumps(self.spec)
+            h5.attrs["wall_time_s"] = self.wall_time_s
+
+
+_TRANSITION_DTYPE = np.dtype([("time_s", "f8"), ("is_slip", "i1"), ("direction", "i1")])
+
+
+def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000.0) -> PointResult:
+    """Simulate one system and classify its motion (the work of one grid point)."""
+    from groanmeter.sim import orbit, simulate
+
+    started = time.perf_counter()
+    result = simulate(system, fs_hz=fs_hz, solver=solver)
+    motion = orbit.classify_motion(result)
+    frequency = motion["frequency_hz"]
+    transitions = np.array(
+        [(t.time_s, t.kind == "slip", t.direction) for t in result.transitions],
+        dtype=_TRANSITION_DTYPE,
+    )
+    return PointResult(
+        motion=motion["type"],
+        frequency_hz=float("nan") if frequency is None else float(frequency),
+        stick_phases_per_period=int(motion["stick_phases_per_period"] or 0),
+        slip_rate_hz=float(motion["slip_rate_hz"]),
+        transitions=transitions,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+def _run_chunk(task) -> list[tuple[int, PointResult]]:
+    """Worker: one chunk of (flat index, overrides) points of one spec."""
+    spec, points = task
+    out = []
+    for flat, overrides in points:
+        if isinstance(spec, SweepSpec):
+            system, solver, fs = spec.build(overrides), spec.solver, spec.fs_hz
+        else:
+            system, solver, fs = spec(overrides), "fast", 8000.0
+        out.append((flat, measure_point(system, solver, fs)))
+    return out
+
+
+def parse_values(text: str) -> np.ndarray:
+    """``"20:600:30"`` (START:STOP:STEP, STOP included when on the grid) or ``"0.1,0.4"``."""
+    text = text.strip()
+    try:
+        if ":" in text:
+            start, stop, step = (float(x) for x in text.split(":"))
+            if not step > 0 or stop < start:
+                raise ModelError(f"range {text!r} needs STEP > 0 and STOP >= START")
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            return start + step * np.arange(count)
+        values = np.array([float(x) for x in text.split(",") if x.strip()])
+    except ValueError:
+        raise ModelError(f"{text!r} is not START:STOP:STEP or a comma list of numbers") from None
+    if values.size == 0:
+        raise ModelError(f"{text!r} gives no values")
+    return values
+
+
+def run_sweep(
+    spec: SweepSpec | Callable[[dict[str, float]], ModelSystem],
+    grid: Mapping[str, Sequence[float]],
+    *,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Simulate and classify every point of ``grid`` (the Cartesian product of its values).
+
+    Parameters
+    ----------
+    spec : SweepSpec or callable
+        The base model; or a picklable (module-level) function mapping a
+        point's ``{name: value}`` to a ModelSystem (then solved by the fast
+        solver at 8 kHz).
+    grid : mapping name -> values
+        Swept parameters (module docstring) and their values, in axis order.
+    jobs : int, optional
+        Worker processes; default ``os.cpu_count()``. ``1`` runs serially in
+        this process.
+    progress : callable(done, total), optional
+        Called after each finished chunk with the number of points done.
+
+    Returns
+    -------
+    SweepResult
+    """
+    if not grid:
+        raise ModelError("a sweep needs at least one parameter to vary")
+    names = list(grid)
+    axes = [np.asarray(grid[n], dtype=float).ravel() for n in names]
+    if any(a.size == 0 for a in axes):
+        raise ModelError("every swept parameter needs at least one value")
+    if isinstance(spec, SweepSpec):
+        for name in names:
+            spec.parameter_kind(name)
+        spec.build({n: a[0] for n, a in zip(names, axes, strict=True)})  # fail early, here
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ModelError(f"{jobs=} must be >= 1")
+    points = [
+        (flat, dict(zip(names, map(float, values), strict=True)))
+        for flat, values in enumerate(itertools.product(*axes))
+    ]
+    total = len(points)
+    started = time.perf_counter()
+    results: dict[int, PointResult] = {}
+    if jobs == 1 or total == 1:
+        for flat, overrides in points:
+            results.update(_run_chunk((spec, [(flat, overrides)])))
+            if progress:
+                progress(len(results), total)
+    else:
+        chunk = max(MIN_CHUNK, math.ceil(total / (4 * jobs)))
+        tasks = [(spec, points[i : i + chunk]) for i in range(0, total, chunk)]
+        _warm_up(spec)
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+            for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
+                results.update(future.result())
+                if progress:
+                    progress(len(results), total)
+    ordered = [results[k] for k in range(total)]
+    shape = tuple(a.size for a in axes)
+    return SweepResult(
+        names=names,
+        axes=axes,
+        motion=np.array([r.motion for r in ordered], dtype=object).reshape(shape),
+        frequency_hz=np.array([r.frequency_hz for r in ordered]).reshape(shape),
+        stick_phases_per_period=np.array(
+            [r.stick_phases_per_period for r in ordered], dtype=np.int64
+        ).reshape(shape),
+        slip_rate_hz=np.array([r.slip_rate_hz for r in ordered]).reshape(shape),
+        transitions=[r.transitions for r in ordered],
+        spec=spec.describe() if isinstance(spec, SweepSpec) else {"factory": repr(spec)},
+        jobs=jobs,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+def _warm_up(spec) -> None:
+    """Compile the fast solver's kernels once here, so forked workers inherit them."""
+    solver = spec.solver if isinstance(spec, SweepSpec) else "fast"
+    if solver == "fast":
+        from groanmeter.sim.fast import simulate_fast
+
+        p = ModelParams()
+        simulate_fast(ModelSystem(p, Constant(p.slip_line_force_n), duration_s=0.01), fs_hz=1000.0)

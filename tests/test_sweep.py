@@ -1,0 +1,107 @@
+"""Parameter sweeps: Case II motion types and stick-slip frequencies, parallel == serial, CLI."""
+
+import numpy as np
+import pytest
+
+from groanmeter.errors import ModelError
+from groanmeter.model.forcing import CaseII
+from groanmeter.model.parameters import ModelParams
+from groanmeter.model.system import ModelSystem
+from groanmeter.sim.sweep import MOTION_CODES, SweepSpec, parse_values, run_sweep
+
+GAMMAS = [30.0, 80.0, 200.0, 300.0, 700.0]
+
+
+@pytest.fixture(scope="module")
+def case_ii_map():
+    """Case II (tau 0.4 s, dt 200), 2 s per point so the orbits have settled."""
+    return run_sweep(SweepSpec(case="II", duration_s=2.0), {"gamma": GAMMAS}, jobs=1)
+
+
+def test_case_ii_regimes(case_ii_map):
+    motion = dict(zip(GAMMAS, case_ii_map.motion, strict=True))
+    freq = dict(zip(GAMMAS, case_ii_map.frequency_hz, strict=True))
+    assert motion[30.0] == motion[80.0] == motion[200.0] == motion[300.0] == "stick-slip"
+    assert motion[700.0] == "steady sliding"  # MODEL.md: sliding from about 600 N
+    assert np.isnan(freq[700.0])
+    # MODEL.md: orbits near 38 Hz for gamma <= 100 N ...
+    assert 35.0 < freq[30.0] < 40.0 and 35.0 < freq[80.0] < 40.0
+    # ... and 85-93 Hz higher up (the fast orbit of the brake mode)
+    assert 85.0 < freq[300.0] < 94.0
+    # at 200 N the grazing breakaways lead to a third, slower orbit (~31 Hz), see docs
+    assert 28.0 < freq[200.0] < 34.0
+    assert set(case_ii_map.stick_phases_per_period[:4]) == {1}
+    assert case_ii_map.slip_rate_hz[-1] == 0.0  # no slip onset in the sliding window
+
+
+def test_parallel_equals_serial(case_ii_map):
+    parallel = run_sweep(SweepSpec(case="II", duration_s=2.0), {"gamma": GAMMAS}, jobs=2)
+    assert parallel.jobs == 2
+    assert list(parallel.motion) == list(case_ii_map.motion)
+    np.testing.assert_array_equal(parallel.frequency_hz, case_ii_map.frequency_hz)
+    for a, b in zip(parallel.transitions, case_ii_map.transitions, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_two_parameter_grid_and_progress():
+    calls = []
+    result = run_sweep(
+        SweepSpec(case="II", duration_s=1.0),
+        {"gamma": [50.0, 700.0], "tau": [0.1, 0.2, 0.3]},
+        jobs=1,
+        progress=lambda done, total: calls.append((done, total)),
+    )
+    assert result.shape == (2, 3)
+    assert calls[-1] == (6, 6) and len(calls) == 6
+    assert (result.motion[1] == "steady sliding").all()
+    assert (result.motion[0] != "steady sliding").all()
+    assert result.motion_codes.dtype == np.int8
+    assert result.motion_codes[1, 0] == MOTION_CODES["steady sliding"]
+
+
+def test_every_kind_of_parameter_reaches_the_model():
+    spec = SweepSpec(case="II", effects=("stribeck",))
+    system = spec.build({"mu_k": 0.35, "tau": 0.2, "stribeck.vs": 0.1, "kb": 60000.0})
+    assert system.params.mu_k == 0.35 and system.params.kb == 60000.0
+    assert system.params.dt == 200.0  # the paper's Case II damping unless given
+    assert system.forcing.tau_s == 0.2
+    (stribeck,) = system.effects
+    assert stribeck.vs == 0.1
+    added = SweepSpec(case="II").build({"pad_viscous.c_v": 5.0})
+    assert [e.name for e in added.effects] == ["pad_viscous"]
+    beta = SweepSpec(case="II").build({"beta": 10.0})
+    assert beta.forcing.beta == pytest.approx(10.0)
+    case_i = SweepSpec(case="I").build({"L": 1.5, "gamma": 250.0})
+    assert case_i.forcing.length_s == 1.5 and case_i.params.dt == 600.0
+
+
+def test_bad_sweep_parameters():
+    with pytest.raises(ModelError, match="unknown sweep parameter 'foo'"):
+        run_sweep(SweepSpec(), {"foo": [1.0]})
+    with pytest.raises(ModelError, match="tau or beta"):
+        SweepSpec(forcing={"tau": 0.2}).build({"beta": 3.0})
+    with pytest.raises(ModelError, match="jobs"):
+        run_sweep(SweepSpec(duration_s=0.1), {"gamma": [10.0]}, jobs=0)
+    with pytest.raises(ModelError, match="no parameter"):
+        SweepSpec(forcing={"length_s": 1.0}).build()
+
+
+def test_parse_values():
+    np.testing.assert_allclose(parse_values("20:600:30"), np.arange(20, 601, 30))
+    np.testing.assert_allclose(parse_values("0:1:0.25"), [0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose(parse_values("0.1, 0.4"), [0.1, 0.4])
+    for bad in ("1:0:1", "a,b", "1:2:0", ","):
+        with pytest.raises(ModelError):
+            parse_values(bad)
+
+
+def factory(values):
+    """A module-level (picklable) system factory for run_sweep."""
+    p = ModelParams(dt=200.0)
+    return ModelSystem(p, CaseII(p.slip_line_force_n, gamma=values["g"]), duration_s=1.0)
+
+
+def test_factory_spec_in_processes():
+    result = run_sweep(factory, {"g": [30.0, 700.0]}, jobs=2)
+    assert list(result.motion)[1] == "steady sliding"
+    assert result.transitions[0].size > 4
