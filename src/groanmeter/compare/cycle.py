@@ -35,8 +35,10 @@ MIN_IMPULSE_SPACING_S = 0.0008
 MIN_STICK_SLIP_HZ = 15.0
 #: A candidate impulse is at least this fraction of the typical slip-onset jump.
 CANDIDATE_FRACTION = 0.3
-#: Cycles whose period is within this fraction of the median count as steady.
+#: Cycles whose period is within this fraction of the median belong to the orbit.
 STEADY_TOLERANCE = 0.1
+#: ... and within this fraction of the orbit's median period have settled.
+SETTLED_TOLERANCE = 0.03
 #: Fewest cycles a phase average is made of.
 MIN_CYCLES = 3
 
@@ -126,6 +128,18 @@ class Cycle:
         return float(np.std(self.periods_s) / np.mean(self.periods_s))
 
     @property
+    def jitter(self) -> float:
+        """Cycle-to-cycle jitter std(P[i+1] - P[i]) / (sqrt(2) mean P) (-).
+
+        Equals :attr:`spread` for independent period fluctuations but ignores a
+        slow drift of the period (the settling orbit, a slowly changing
+        brake force), which depends on the unmeasured pedal.
+        """
+        if self.periods_s.size < 3:
+            return float("nan")
+        return float(np.std(np.diff(self.periods_s)) / (np.sqrt(2.0) * np.mean(self.periods_s)))
+
+    @property
     def mean_stick_s(self) -> float:
         """Mean sticking duration, s (NaN without re-stick impulses)."""
         return _nanmean(self.stick_s)
@@ -159,6 +173,7 @@ class Cycle:
             "slip_s": self.mean_slip_s,
             "slip_fraction": self.slip_fraction,
             "spread": self.spread,
+            "jitter": self.jitter,
             "rms": self.rms,
             "start_s": self.start_s,
             "end_s": self.end_s,
@@ -260,12 +275,7 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
     )
 
 
-def steady_run(periods_s: np.ndarray, tolerance: float = STEADY_TOLERANCE) -> slice:
-    """The longest run of consecutive cycles within ``tolerance`` of the median period."""
-    if periods_s.size == 0:
-        return slice(0, 0)
-    median = float(np.median(periods_s))
-    ok = np.abs(periods_s - median) <= tolerance * median
+def _longest_run(ok: np.ndarray) -> slice:
     best, start = (0, 0), None
     for i, flag in enumerate(np.append(ok, False)):
         if flag and start is None:
@@ -275,6 +285,34 @@ def steady_run(periods_s: np.ndarray, tolerance: float = STEADY_TOLERANCE) -> sl
                 best = (start, i)
             start = None
     return slice(*best)
+
+
+def steady_run(
+    periods_s: np.ndarray,
+    tolerance: float = STEADY_TOLERANCE,
+    settled_tolerance: float = SETTLED_TOLERANCE,
+) -> slice:
+    """The steady orbit: a run of consecutive cycles with nearly the same period.
+
+    First the longest run within ``tolerance`` of the median period (the
+    orbit, not the onset or the end of the event); then, inside it, the
+    longest run within ``settled_tolerance`` of that run's median, which
+    drops the cycles still settling after the onset (the lightly damped
+    driveline modes, paper Table 3, take about a second). The second stage is
+    used when it keeps at least :data:`MIN_CYCLES` cycles.
+    """
+    if periods_s.size == 0:
+        return slice(0, 0)
+    median = float(np.median(periods_s))
+    run = _longest_run(np.abs(periods_s - median) <= tolerance * median)
+    inner = periods_s[run]
+    if inner.size == 0:
+        return run
+    centre = float(np.median(inner))
+    settled = _longest_run(np.abs(inner - centre) <= settled_tolerance * centre)
+    if settled.stop - settled.start < MIN_CYCLES:
+        return run
+    return slice(run.start + settled.start, run.start + settled.stop)
 
 
 def phase_averaged_cycle(
@@ -299,8 +337,7 @@ def phase_averaged_cycle(
     n_points : int
         Points per resampled cycle.
     steady : bool
-        Average only the longest run of cycles whose periods are within
-        :data:`STEADY_TOLERANCE` of the median (the steady orbit); else every
+        Average only the steady orbit (:func:`steady_run`); else every
         complete cycle.
 
     Returns

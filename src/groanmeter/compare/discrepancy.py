@@ -21,11 +21,13 @@ order_ratios         RMS over k = 2..6 of ln(a_k,s / a_k,m) (a_k = order k   0.5
 spectral_frequency   (f_s - f_m) / f_m of the spectral fundamental           0.5
 Q1                   ln(Q1_s / Q1_m) (peak-to-peak, g)                       0.25
 Q2                   0.5 ln(Q2_s / Q2_m) (an RMS ratio)                      0.25
-spread               (spread_s - spread_m) / max(spread_m, 0.01)             0.25
+jitter               (jitter_s - jitter_m) / max(jitter_m, 0.01), the        0.25
+                     drift-free cycle-to-cycle spread
 ==================== ======================================================= =====
 
 Q3, Q4 and sqrt(Q4) grow with the length of the steady part, i.e. with the
-driver's pedal: they are reported but not weighted. The overall error is
+driver's pedal, and the period spread std/mean includes the slow drift of a
+settling orbit under a changing force: they are reported but not weighted. The overall error is
 
     E = sqrt( sum_k w_k e_k^2 / sum_k w_k ),
 
@@ -64,13 +66,13 @@ WEIGHTS: dict[str, float] = {
     "spectral_frequency_hz": 0.5,
     "Q1": 0.25,
     "Q2": 0.25,
-    "spread": 0.25,
+    "jitter": 0.25,
 }
 #: Reported but not weighted: they depend on the unknown pedal.
-UNWEIGHTED = ("Q3", "Q4", "sqrt_Q4", "stick_s", "slip_s", "cycle_rms")
+UNWEIGHTED = ("Q3", "Q4", "sqrt_Q4", "stick_s", "slip_s", "cycle_rms", "spread")
 #: Error of a component the measurement has and the simulation lacks.
 MISSING_ERROR = 1.0
-#: Smallest spread used as the scale of the spread difference (-).
+#: Smallest spread/jitter used as the scale of their difference (-).
 SPREAD_FLOOR = 0.01
 #: Bands reported under "where it fails".
 N_WORST_BANDS = 3
@@ -250,7 +252,7 @@ def _scalar(name: str, m: float, s: float) -> float:
         return float(np.log(s / m))
     if name in ("Q2", "Q4"):
         return float(0.5 * np.log(s / m))
-    if name == "spread":
+    if name in ("spread", "jitter"):
         return (s - m) / max(m, SPREAD_FLOOR)
     raise KeyError(name)
 
@@ -287,7 +289,7 @@ def compare_features(
 
     # scalar features
     ms, ss = m.scalars(), s.scalars()
-    for name in ("frequency_hz", "spectral_frequency_hz", "slip_fraction", "spread", "Q1", "Q2"):
+    for name in ("frequency_hz", "spectral_frequency_hz", "slip_fraction", "jitter", "Q1", "Q2"):
         value_m, value_s = ms[name], ss[name]
         if not np.isfinite(value_m) or (name.startswith("Q") and value_m <= 0):
             continue
@@ -297,7 +299,7 @@ def compare_features(
         errors[name] = (e, value_m, value_s if ok else None)
     for name in UNWEIGHTED:
         value_m, value_s = ms[name], ss[name]
-        if np.isfinite(value_m) and np.isfinite(value_s) and value_m > 0 and value_s > 0:
+        if np.isfinite(value_m) and np.isfinite(value_s) and value_m > 0 and value_s >= 0:
             errors[name] = (_scalar(name, value_m, value_s), value_m, value_s)
 
     # band shares: Hellinger distance

@@ -17,8 +17,9 @@ Per segment:
   orders at 76, 152, 226, ... Hz);
 - the band-limited spectrum psi_ms(n) (paper section 3, 10 Hz bands) over
   50-500 Hz, normalized to unit sum (engine idle lies below 50 Hz);
-- mean stick and slip durations, slip fraction and the cycle-to-cycle spread
-  std/mean of the period;
+- mean stick and slip durations, slip fraction, the cycle-to-cycle spread
+  std/mean of the period and its drift-free part, the jitter
+  std(P[i+1] - P[i]) / (sqrt(2) mean P);
 - the phase-averaged cycle normalized by its RMS.
 
 The ``overall`` features pool the events whose stick-slip frequency is
@@ -81,9 +82,9 @@ class SegmentFeatures:
     band_centre_hz, band_share : arrays
         Centres of the 10 Hz bands in 50-500 Hz and each band's share of
         their summed mean square (sums to 1).
-    stick_s, slip_s, slip_fraction, spread : float
-        Mean sticking and slipping durations (s), slip / period (-) and
-        std / mean of the period (-).
+    stick_s, slip_s, slip_fraction, spread, jitter : float
+        Mean sticking and slipping durations (s), slip / period (-),
+        std / mean of the period (-) and the cycle-to-cycle jitter (-).
     cycle_phase, cycle_normalized, cycle_waveform, cycle_std : arrays
         The phase-averaged cycle (0 = slip onset): normalized by its RMS,
         in the channel's unit, and its cycle-to-cycle std (unit).
@@ -114,6 +115,7 @@ class SegmentFeatures:
     slip_s: float
     slip_fraction: float
     spread: float
+    jitter: float
     cycle_phase: np.ndarray
     cycle_normalized: np.ndarray
     cycle_waveform: np.ndarray
@@ -133,6 +135,7 @@ class SegmentFeatures:
             "slip_s": self.slip_s,
             "slip_fraction": self.slip_fraction,
             "spread": self.spread,
+            "jitter": self.jitter,
             "cycle_rms": self.cycle_rms,
         }
         out.update(self.q)
@@ -279,6 +282,7 @@ def segment_features(
         slip_s=cycle.mean_slip_s,
         slip_fraction=cycle.slip_fraction,
         spread=cycle.spread,
+        jitter=cycle.jitter,
         cycle_phase=cycle.phase,
         cycle_normalized=cycle.normalized,
         cycle_waveform=cycle.waveform,
@@ -338,6 +342,7 @@ def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
         slip_s=mean("slip_s"),
         slip_fraction=mean("slip_fraction"),
         spread=mean("spread"),
+        jitter=mean("jitter"),
         cycle_phase=lead.cycle_phase,
         cycle_normalized=normalized,
         cycle_waveform=waveform,

@@ -40,6 +40,7 @@ TABLE_FEATURES = {
     "slip_s": "s",
     "slip_fraction": "-",
     "spread": "-",
+    "jitter": "-",
     "Q1": "g",
     "Q2": "g^2",
     "Q3": "s",
