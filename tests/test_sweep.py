@@ -105,3 +105,64 @@ def test_factory_spec_in_processes():
     result = run_sweep(factory, {"g": [30.0, 700.0]}, jobs=2)
     assert list(result.motion)[1] == "steady sliding"
     assert result.transitions[0].size > 4
+
+
+# -- the command ----------------------------------------------------------------------------
+
+
+def test_cli_json_png_and_hdf5(tmp_path):
+    import json
+
+    import h5py
+    from click.testing import CliRunner
+
+    from groanmeter.cli.main import cli
+
+    out, data = tmp_path / "map.png", tmp_path / "map.h5"
+    args = ["sweep", "--case", "II", "--vary", "gamma=30,700", "--duration", "1.2"]
+    args += ["--jobs", "2", "-o", str(out), "--data", str(data), "--json"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.output)
+    assert payload["units"] == {"gamma": "N"}
+    motions = [p["motion"] for p in payload["points"]]
+    assert motions == ["stick-slip", "steady sliding"]
+    assert 35 < payload["points"][0]["frequency_hz"] < 40
+    assert payload["points"][1]["frequency_hz"] is None  # NaN -> null
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    with h5py.File(data) as h5:
+        np.testing.assert_array_equal(h5["axes/gamma"][()], [30.0, 700.0])
+        assert list(h5["motion_code"][()]) == [MOTION_CODES[m] for m in motions]
+        offsets = h5["transition_offsets"][()]
+        assert (
+            offsets[-1]
+            == len(h5["transitions"])
+            == sum(p["transitions"] for p in payload["points"])
+        )
+        assert json.loads(h5.attrs["spec"])["case"] == "II"
+
+
+def test_cli_table_and_errors(tmp_path):
+    from click.testing import CliRunner
+
+    from groanmeter.cli.main import cli
+
+    runner = CliRunner()
+    ok = runner.invoke(cli, ["sweep", "--vary", "mu_k=0.3,0.4", "--set", "gamma=30", "--jobs", "1",
+                             "--duration", "1"])  # fmt: skip
+    assert ok.exit_code == 0, ok.output
+    lines = ok.stdout.strip().splitlines()
+    assert lines[0].split()[:2] == ["mu_k", "motion"]
+    assert len(lines) == 3
+    bad_name = runner.invoke(cli, ["sweep", "--vary", "foo=1,2", "-o", str(tmp_path / "x.png")])
+    assert bad_name.exit_code == 1
+    assert "unknown sweep parameter 'foo'" in bad_name.output
+    assert not (tmp_path / "x.png").exists()
+    bad_range = runner.invoke(cli, ["sweep", "--vary", "gamma=5:1:1"])
+    assert bad_range.exit_code == 2
+    bad_jobs = runner.invoke(cli, ["sweep", "--vary", "gamma=5", "--jobs", "0"])
+    assert bad_jobs.exit_code == 2
+    three = runner.invoke(cli, ["sweep", "--vary", "gamma=30", "--vary", "tau=0.4",
+                                "--vary", "mu_k=0.4", "--duration", "0.2", "-o",
+                                str(tmp_path / "m.png")])  # fmt: skip
+    assert three.exit_code == 1 and "1 or 2 swept parameters" in three.output

@@ -73,7 +73,7 @@ def _one_axis(ax, result: SweepResult) -> None:
             sel = here & (result.stick_phases_per_period == k) & finite
             ax.scatter(x[sel], freq[sel], color=colour, marker=ORBIT_MARKERS.get(int(k), "D"),
                        label=f"stick-slip, {k} stick phase(s)/period", zorder=3)  # fmt: skip
-    ax.set_xlabel(result.names[0])
+    ax.set_xlabel(result.label(0))
     ax.set_ylabel("stick-slip frequency (Hz)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
@@ -94,5 +94,5 @@ def _two_axes(fig, ax, result: SweepResult) -> None:
     if np.isfinite(freq).sum() >= 4 and len(x) > 1 and len(y) > 1:
         lines = ax.contour(x, y, np.ma.masked_invalid(freq), colors="k", linewidths=0.8)
         ax.clabel(lines, fmt="%.0f Hz", fontsize="small")
-    ax.set_xlabel(result.names[0])
-    ax.set_ylabel(result.names[1])
+    ax.set_xlabel(result.label(0))
+    ax.set_ylabel(result.label(1))

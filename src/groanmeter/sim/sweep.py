@@ -59,6 +59,12 @@ FORCING_KEYS = {
     "constant": {"force_n": "force_n"},
 }
 
+#: Units of the forcing parameters.
+FORCING_UNITS = {
+    "gamma": "N", "beta": "1/s", "length_s": "s", "L": "s", "eps": "-",
+    "tau_s": "s", "tau": "s", "offset_n": "N", "force_n": "N",
+}  # fmt: skip
+
 #: Tire/vehicle damping dt (N m s/rad) the paper uses per case, unless given.
 CASE_DT = {"I": 600.0, "II": 200.0}
 
@@ -116,6 +122,17 @@ class SweepSpec:
             f"({', '.join(ModelParams.names())}), a forcing parameter "
             f"({', '.join(FORCING_KEYS[self.case])}) or effect.param"
         )
+
+    def parameter_unit(self, name: str) -> str:
+        """The unit of a grid parameter ('' when unknown)."""
+        kind = self.parameter_kind(name)
+        if kind == "model":
+            return ModelParams.describe()[name]["unit"]
+        if kind == "forcing":
+            return FORCING_UNITS[name]
+        effect, _, key = name.partition(".")
+        spec = type(parse_effect(effect)).parameters.get(key)
+        return spec.unit if spec else ""
 
     def build(self, overrides: Mapping[str, float] | None = None) -> ModelSystem:
         """The ModelSystem of one grid point: the spec with ``overrides`` applied."""
@@ -216,6 +233,12 @@ class SweepResult:
     spec: dict
     jobs: int
     wall_time_s: float
+    units: list[str] = field(default_factory=list)
+
+    def label(self, axis: int) -> str:
+        """Axis label: parameter name with its unit."""
+        unit = self.units[axis] if axis < len(self.units) else ""
+        return f"{self.names[axis]} ({unit})" if unit else self.names[axis]
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -247,6 +270,7 @@ class SweepResult:
     def to_dict(self) -> dict:
         return {
             "parameters": {n: a.tolist() for n, a in zip(self.names, self.axes, strict=True)},
+            "units": dict(zip(self.names, self.units, strict=False)),
             "spec": self.spec,
             "jobs": self.jobs,
             "wall_time_s": self.wall_time_s,
@@ -421,6 +445,7 @@ def run_sweep(
         spec=spec.describe() if isinstance(spec, SweepSpec) else {"factory": repr(spec)},
         jobs=jobs,
         wall_time_s=time.perf_counter() - started,
+        units=[spec.parameter_unit(n) for n in names] if isinstance(spec, SweepSpec) else [],
     )
 
 
