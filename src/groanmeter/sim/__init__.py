@@ -17,8 +17,11 @@ SOLVERS = {
 }
 
 
-def simulate(system, *, fs_hz: float = 48000.0, solver: str = "fast"):
-    """Integrate ``system`` (a ModelSystem) over [0, system.duration_s]; return a SimResult."""
+def simulate(system, *, fs_hz: float = 48000.0, solver: str = "fast", **options):
+    """Integrate ``system`` (a ModelSystem) over [0, system.duration_s]; return a SimResult.
+
+    ``options`` go to the solver function (e.g. ``substeps`` of the fast solver).
+    """
     try:
         module_name, function_name, kwargs = SOLVERS[solver.lower()]
     except KeyError:
@@ -26,4 +29,4 @@ def simulate(system, *, fs_hz: float = 48000.0, solver: str = "fast"):
     if not fs_hz > 0:
         raise ModelError(f"{fs_hz=} must be > 0")
     function = getattr(importlib.import_module(module_name), function_name)
-    return function(system, fs_hz=fs_hz, **kwargs)
+    return function(system, fs_hz=fs_hz, **kwargs, **options)
