@@ -13,6 +13,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click
 
+from groanmeter.cli.model_options import effect_options, params_options
 from groanmeter.cli.options import echo_json, json_option
 
 log = logging.getLogger(__name__)
@@ -21,27 +22,8 @@ log = logging.getLogger(__name__)
 @click.command("compare")
 @click.argument("measured", type=click.Path(dir_okay=False))
 @click.argument("simulated", required=False, type=click.Path(dir_okay=False))
-@click.option(
-    "--params",
-    "params_file",
-    type=click.Path(exists=True, dir_okay=False),
-    help="Model to simulate when no SIMULATED is given: a parameter TOML "
-    "([model], [effects.NAME], [forcing]), e.g. from `groanmeter fit`.",
-)
-@click.option(
-    "--effect",
-    "effect_specs",
-    multiple=True,
-    metavar="NAME[:K=V,...]",
-    help="Effect to add to the simulated model; repeatable.",
-)
-@click.option(
-    "--effect-file",
-    "effect_files",
-    multiple=True,
-    type=click.Path(exists=True, dir_okay=False),
-    help="Python file defining Effect subclasses to make available (repeatable).",
-)
+@params_options
+@effect_options
 @click.option("--channel", default="caliper", show_default=True, help="Acceleration channel.")
 @click.option(
     "--event",
@@ -58,17 +40,7 @@ log = logging.getLogger(__name__)
     help="HTML report; PNGs and report.json are written beside it.",
 )
 @json_option
-def command(
-    measured,
-    simulated,
-    params_file,
-    effect_specs,
-    effect_files,
-    channel,
-    event_id,
-    output,
-    as_json,
-):
+def command(measured, simulated, channel, event_id, output, as_json, **opts):
     """Compare MEASURED with SIMULATED (a recording), or with a simulated model.
 
     Features of the steady part of each groan event are compared (cycle,
@@ -78,20 +50,21 @@ def command(
     simulated; unless its file has a [forcing], the forcing level is fitted
     first and stated in the report.
     """
+    from groanmeter.cli.fit import model_from_options
     from groanmeter.compare.discrepancy import compare_features
     from groanmeter.compare.features import extract_features
-    from groanmeter.compare.fit import load_fitted, simulate_model
+    from groanmeter.compare.fit import simulate_model
     from groanmeter.compare.report import comparison_figures, write_report
-    from groanmeter.effects.registry import load_effect_file, parse_effect
     from groanmeter.io import open_recording
-    from groanmeter.model.parameters import ModelParams
 
-    if simulated and (params_file or effect_specs):
+    model_given = (
+        opts.get("params_file") or opts.get("effect_specs") or opts.get("param_sets")
+    ) or any(v is not None for v in (opts.get("param_flags") or {}).values())
+    if simulated and model_given:
         raise click.BadParameter(
-            "give either SIMULATED or a model (--params/--effect), not both", param_hint="SIMULATED"
+            "give either SIMULATED or a model (--params/--set/--effect), not both",
+            param_hint="SIMULATED",
         )
-    for path in effect_files:
-        load_effect_file(path)
     notes: list[str] = []
     with open_recording(measured) as meas_rec:
         meas = extract_features(meas_rec, channel=channel)
@@ -103,13 +76,7 @@ def command(
             sim_rec = open_recording(simulated)
             sim = extract_features(sim_rec, channel=channel)
         else:
-            if params_file:
-                params, effects, forcing = load_fitted(params_file)
-            else:
-                params, effects, forcing = ModelParams(dt=200.0), [], None
-            given = [parse_effect(spec) for spec in effect_specs]
-            names = {e.name for e in given}
-            effects = [e for e in effects if e.name not in names] + given
+            params, effects, forcing = model_from_options(opts)
             sim_rec, sim, model_notes = simulate_model(meas, params, effects, forcing)
             notes += model_notes
         try:

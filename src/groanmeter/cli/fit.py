@@ -4,19 +4,46 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 
 # The fit runs hundreds of small simulations (8x8..24x24 matrix exponentials, short
 # dot products): multi-threaded OpenBLAS makes them about 5x slower on a busy 2-core
 # machine (measured 178 vs 35 ms per simulation). Numpy is not imported yet when a
 # subcommand module loads, so one BLAS thread can still be the default here.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import sys
 
 import click
 
+from groanmeter.cli.model_options import (
+    effect_options,
+    effects_from_options,
+    params_from_options,
+    params_options,
+)
 from groanmeter.cli.options import echo_json, json_option, progress_enabled
 
 log = logging.getLogger(__name__)
+
+
+def model_from_options(opts: dict) -> tuple:
+    """Parameters, effects and the file's forcing from the shared CLI model options.
+
+    ``opts`` are the keyword arguments of ``groanmeter.cli.model_options``'s
+    ``params_options`` and ``effect_options``; the defaults are the paper's
+    with dt = 200 (Case II); a ``[forcing]`` table of the ``--params`` file
+    is read by :func:`forcing_from_table`. An effect both in the file and in
+    ``--effect`` keeps the ``--effect`` values.
+    """
+    from groanmeter.compare.fit import forcing_from_table
+
+    params, tables = params_from_options(opts, default_dt=200.0)
+    effects = {}
+    for effect in effects_from_options(opts, tables):
+        effects[effect.name] = effect
+    forcing = None
+    if "forcing" in tables:
+        forcing = forcing_from_table(tables["forcing"], params, str(opts.get("params_file")))
+    return params, list(effects.values()), forcing
 
 
 def _free_callback(ctx, param, value):
@@ -31,32 +58,14 @@ def _free_callback(ctx, param, value):
 @click.command("fit")
 @click.argument("measured", type=click.Path(dir_okay=False))
 @click.option(
-    "--effect",
-    "effect_specs",
-    multiple=True,
-    metavar="NAME[:K=V,...]",
-    help="Effect to add to the model (start values after ':'); repeatable.",
-)
-@click.option(
-    "--effect-file",
-    "effect_files",
-    multiple=True,
-    type=click.Path(exists=True, dir_okay=False),
-    help="Python file defining Effect subclasses to make available (repeatable).",
-)
-@click.option(
     "--free",
     callback=_free_callback,
     metavar="A,B,...",
     help="Parameters to fit: model names (mu_k, kb...), forcing_level, effect "
     "parameters (stribeck.vs). Default: mu_k,kb,forcing_level + every effect parameter.",
 )
-@click.option(
-    "--params",
-    "params_file",
-    type=click.Path(exists=True, dir_okay=False),
-    help="Start values: a parameter TOML ([model], [effects.NAME], [forcing]).",
-)
+@params_options
+@effect_options
 @click.option("--channel", default="caliper", show_default=True, help="Acceleration channel.")
 @click.option(
     "--max-evaluations",
@@ -81,45 +90,25 @@ def _free_callback(ctx, param, value):
     help="Fitted parameter TOML (reusable by compare --params / simulate --params).",
 )
 @json_option
-def command(
-    measured,
-    effect_specs,
-    effect_files,
-    free,
-    params_file,
-    channel,
-    max_evaluations,
-    forcing_mode,
-    output,
-    as_json,
-):
+def command(measured, free, channel, max_evaluations, forcing_mode, output, as_json, **opts):
     """Bounded calibration of MEASURED: error per iteration on stderr, TOML out.
 
     The brake input is not measured, so unless a force channel drives the
     model, the level gamma of a steady Case II-like forcing (N below the slip
-    line) is fitted too.
+    line) is fitted too. Start values: paper defaults with dt = 200 (Case II)
+    < --params file ([model], [effects.NAME], [forcing] gamma) < --set / flags;
+    --effect adds effects (an effect named twice keeps the --effect values).
     """
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import (
         DEFAULT_MAX_EVALUATIONS,
         default_free,
         fit_model,
-        load_fitted,
         write_fitted,
     )
-    from groanmeter.effects.registry import load_effect_file, parse_effect
     from groanmeter.io import open_recording
-    from groanmeter.model.parameters import ModelParams
 
-    for path in effect_files:
-        load_effect_file(path)
-    if params_file:
-        params, effects, forcing = load_fitted(params_file)
-    else:
-        params, effects, forcing = ModelParams(dt=200.0), [], None
-    given = [parse_effect(spec) for spec in effect_specs]
-    names = {e.name for e in given}
-    effects = [e for e in effects if e.name not in names] + given
+    params, effects, forcing = model_from_options(opts)
     with open_recording(measured) as recording:
         features = extract_features(recording, channel=channel)
     level = getattr(forcing, "gamma", None)
