@@ -178,11 +178,32 @@ class ModelSystem:
             accel[CALIPER] += tb / jb
         return accel
 
+    def lock_matrix(self) -> np.ndarray:
+        """(n, n-1) map from the sticking coordinates to theta: b follows r (eq. 14)."""
+        lock = np.delete(np.eye(self.n_dof), CALIPER, axis=1)
+        lock[CALIPER, ROTOR] = 1.0
+        return lock
+
+    def stick_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(J, C, K) of the sticking phase over ``stick_coordinates`` (eq. 14, any extra DOFs).
+
+        r and b locked as one coordinate "r=b": L^T M L with the lock map L.
+        """
+        lock = self.lock_matrix()
+        return tuple(lock.T @ M @ lock for M in (self.J, self.C, self.K))
+
+    @property
+    def stick_coordinates(self) -> tuple[str, ...]:
+        """Coordinates of the sticking phase: d, r=b, t and any extra DOFs."""
+        names = list(self.coordinates)
+        names[ROTOR] = "r=b"
+        del names[CALIPER]
+        return tuple(names)
+
     def initial_state(self) -> np.ndarray:
         """Sticking at rest under Td(0) (eq. 13): [theta (n), omega (n)]."""
         n = self.n_dof
-        lock = np.delete(np.eye(n), CALIPER, axis=1)  # theta = lock @ q, b follows r
-        lock[CALIPER, ROTOR] = 1.0
+        lock = self.lock_matrix()  # theta = lock @ q, b follows r
         load = np.zeros(n)
         load[0] = float(self.drive_torque(0.0))
         q = np.linalg.solve(lock.T @ self.K @ lock, lock.T @ load)
