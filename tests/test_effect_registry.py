@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import textwrap
 from pathlib import Path
 
+import h5py
 import pytest
+from click.testing import CliRunner
 
+from groanmeter.cli.main import cli
 from groanmeter.effects import registry
 from groanmeter.effects.base import Effect
 from groanmeter.effects.caliper_mode import CaliperMode
@@ -161,3 +165,20 @@ def test_entry_point_that_is_not_an_effect_is_rejected(tmp_path, monkeypatch):
     _install_plugin(tmp_path, "not_effect", monkeypatch, value="textwrap:dedent")
     with pytest.raises(ModelError, match="not_effect.*not an Effect subclass"):
         available_effects()
+
+
+def test_cli_simulate_loads_the_example_with_effect_file(tmp_path, clean_user_registry):
+    args = ["simulate", "--case", "ii", "--duration", "0.1", "--fs", "8192"]
+    effect = ["--effect", "Pad_Temperature:temperature_c=200"]
+    missing = CliRunner().invoke(cli, [*args, *effect])
+    assert missing.exit_code == 1 and "unknown effect 'Pad_Temperature'" in missing.output
+    out = tmp_path / "hot.h5"
+    result = CliRunner().invoke(
+        cli, [*args, "--effect-file", str(EXAMPLE), *effect, "-o", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    with h5py.File(out) as store:
+        model = json.loads(store.attrs["model"])
+    assert model["effects"] == [
+        {"effect": "pad_temperature", "params": {"temperature_c": 200.0, "fade_per_100c": 0.08}}
+    ]
