@@ -113,6 +113,7 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         fs_hz=result.fs_hz,
         duration_s=system.duration_s,
         quality=result.quality,
+        model=system.describe(),
     )
     written = []
     if output:
