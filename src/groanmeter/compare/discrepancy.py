@@ -136,7 +136,8 @@ class Discrepancy:
     cycle_parts : dict
         ``slip`` and ``stick``: phase range, share of the squared residual,
         share per unit phase (``density``) and the residual's dominant
-        frequency (Hz) in that part.
+        frequency (Hz) in that part; ``split``: False when the measured cycle
+        has no re-stick impulse (then ``stick`` is the whole cycle).
     bands : list of dict
         The bands with the largest spectral difference: centre_hz,
         measured and simulated share, ``model`` "too much"/"too little".
@@ -167,8 +168,11 @@ class Discrepancy:
 
     @property
     def failing_part(self) -> str:
-        """``"slip"`` or ``"stick"``: the phase where the cycle residual is densest."""
+        """``"slip"`` or ``"stick"``: the phase where the cycle residual is densest;
+        ``"unknown"`` when the measured cycle has no re-stick impulse to split it."""
         parts = self.cycle_parts
+        if not parts["split"]:
+            return "unknown"
         return max(("slip", "stick"), key=lambda k: parts[k]["density"])
 
     def where_it_fails(self) -> list[str]:
@@ -183,17 +187,25 @@ class Discrepancy:
                 detail = f" (measured {c.measured:.4g}, model {c.simulated:.4g})"
             lines.append(f"{name}: {100 * c.share:.0f} % of the error{detail}")
         part = self.failing_part
-        info = self.cycle_parts[part]
-        lines.append(
-            f"cycle residual {100 * self.cycle_residual:.1f} % of the cycle RMS, "
-            f"{100 * info['share']:.0f} % of it while {_gerund(part)} "
-            f"({100 * (info['phase'][1] - info['phase'][0]):.0f} % of the cycle)"
-            + (
-                f", residual peak at {info['peak_hz']:.0f} Hz while {_gerund(part)}"
-                if np.isfinite(info["peak_hz"])
-                else ""
+        if part == "unknown":
+            peak = self.cycle_parts["stick"]["peak_hz"]
+            lines.append(
+                f"cycle residual {100 * self.cycle_residual:.1f} % of the cycle RMS; no "
+                "re-stick impulse in the measurement, so stick and slip phases are not "
+                "separated" + (f"; residual peak at {peak:.0f} Hz" if np.isfinite(peak) else "")
             )
-        )
+        else:
+            info = self.cycle_parts[part]
+            lines.append(
+                f"cycle residual {100 * self.cycle_residual:.1f} % of the cycle RMS, "
+                f"{100 * info['share']:.0f} % of it while {_gerund(part)} "
+                f"({100 * (info['phase'][1] - info['phase'][0]):.0f} % of the cycle)"
+                + (
+                    f", residual peak at {info['peak_hz']:.0f} Hz while {_gerund(part)}"
+                    if np.isfinite(info["peak_hz"])
+                    else ""
+                )
+            )
         for band in self.bands:
             lines.append(
                 f"{band['centre_hz']:.0f} Hz band: model has {band['model']} "
@@ -341,11 +353,12 @@ def compare_features(
     }
 
     # where in the cycle
-    slip_end = m.slip_fraction if np.isfinite(m.slip_fraction) else 0.0
+    split = bool(np.isfinite(m.slip_fraction))
+    slip_end = m.slip_fraction if split else 0.0
     slip_mask = m.cycle_phase < slip_end
     total_sq = float(np.sum(difference**2)) or 1.0
     period_s = 1.0 / m.frequency_hz
-    parts = {}
+    parts: dict = {"split": split}
     for part, mask, span in (
         ("slip", slip_mask, (0.0, slip_end)),
         ("stick", ~slip_mask, (slip_end, 1.0)),

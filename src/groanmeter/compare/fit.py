@@ -71,6 +71,10 @@ STEADY_S = 0.8
 DEFAULT_FREE = ("mu_k", "kb", "forcing_level")
 #: Bounds of the forcing level gamma (N below the slip line).
 FORCING_LEVEL_BOUNDS = (5.0, 600.0)
+#: Bounds of the fall time tau_s of the forcing (``forcing_fall_s``), s.
+FALL_BOUNDS_S = (0.05, 1.0)
+#: The features window starts at least this long after the fall has ended, s.
+MIN_SETTLE_AFTER_FALL_S = 0.6
 #: Start value of the forcing level, N.
 DEFAULT_FORCING_LEVEL = 100.0
 #: Model parameters without an explicit range are fitted within start/2 .. 2 start.
@@ -172,9 +176,16 @@ class FitResult:
 
 
 # -- the model the fit simulates ----------------------------------------------------
-def fit_forcing(params: ModelParams, forcing_level: float) -> CaseII:
-    """The steady-level Case II-like forcing: settles ``forcing_level`` N below the slip line."""
-    return CaseII(params.slip_line_force_n, gamma=float(forcing_level), tau_s=FALL_S)
+def fit_forcing(params: ModelParams, forcing_level: float, fall_s: float = FALL_S) -> CaseII:
+    """The steady-level Case II-like forcing: falls within ``fall_s`` and settles
+    ``forcing_level`` N below the slip line."""
+    return CaseII(params.slip_line_force_n, gamma=float(forcing_level), tau_s=float(fall_s))
+
+
+def settle_time_s(fall_s: float, settle_s: float = SETTLE_S) -> float:
+    """Start of the features window, s: ``settle_s``, but at least
+    :data:`MIN_SETTLE_AFTER_FALL_S` after the fall."""
+    return max(settle_s, fall_s + MIN_SETTLE_AFTER_FALL_S)
 
 
 def simulate_features(
@@ -182,6 +193,7 @@ def simulate_features(
     effects: Sequence[Effect] = (),
     *,
     forcing_level: float = DEFAULT_FORCING_LEVEL,
+    fall_s: float = FALL_S,
     fs_hz: float = FIT_FS_HZ,
     settle_s: float = SETTLE_S,
     steady_s: float = STEADY_S,
@@ -193,10 +205,12 @@ def simulate_features(
     GroanmeterError
         No steady stick-slip in the window (sliding, sticking, unphysical).
     """
-    duration = settle_s + steady_s
-    system = ModelSystem(params, fit_forcing(params, forcing_level), effects, duration_s=duration)
+    settle = settle_time_s(fall_s, settle_s)
+    duration = settle + steady_s
+    forcing = fit_forcing(params, forcing_level, fall_s)
+    system = ModelSystem(params, forcing, effects, duration_s=duration)
     result = simulate(system, fs_hz=fs_hz)
-    return extract_features(result.to_recording(), window=(settle_s, duration))
+    return extract_features(result.to_recording(), window=(settle, duration))
 
 
 def simulate_event_features(
@@ -248,7 +262,7 @@ def simulate_model(
             max_evaluations=max_evaluations,
             use_measured_force=False,
         )
-        forcing = fit_forcing(params, level.forcing_level)
+        forcing = level.forcing
         notes.append(
             f"Forcing level fitted first (the pedal is not measured): Fn settles "
             f"gamma = {level.forcing_level:.1f} N below the slip line "
@@ -259,7 +273,8 @@ def simulate_model(
         notes.append(f"Forcing from the parameter file: {forcing.describe()}.")
     fs = measured.sample_rate_hz if fs_hz is None else fs_hz
     if isinstance(forcing, CaseII):
-        duration, window = SETTLE_S + STEADY_S, (SETTLE_S, SETTLE_S + STEADY_S)
+        settle = settle_time_s(forcing.tau_s)
+        duration, window = settle + STEADY_S, (settle, settle + STEADY_S)
     else:
         duration, window = float(getattr(forcing, "end_s", 1.8)) + 0.2, None
     system = ModelSystem(params, forcing, effects, duration_s=duration)
@@ -278,6 +293,7 @@ def free_parameters(
     free: Sequence[str],
     *,
     forcing_level: float = DEFAULT_FORCING_LEVEL,
+    fall_s: float = FALL_S,
     bounds: dict[str, tuple[float, float]] | None = None,
 ) -> list[FreeParameter]:
     """Resolve free names into bounded parameters.
@@ -286,7 +302,9 @@ def free_parameters(
     ``ModelParams.describe()``; mu_k stays below mu_s); ``stribeck.vs`` or a
     bare effect parameter name (``vs``, when one given effect has it) are
     effect parameters (bounds from its ``EffectParam``); ``forcing_level`` is
-    gamma (:data:`FORCING_LEVEL_BOUNDS`). ``bounds`` overrides any of them.
+    gamma (:data:`FORCING_LEVEL_BOUNDS`) and ``forcing_fall_s`` the fall time
+    tau_s (:data:`FALL_BOUNDS_S`; coexisting orbits: the transient decides
+    which one is reached). ``bounds`` overrides any of them.
     """
     described = ModelParams.describe()
     out: list[FreeParameter] = []
@@ -296,6 +314,9 @@ def free_parameters(
         if name == "forcing_level":
             lo, hi = FORCING_LEVEL_BOUNDS
             start = forcing_level
+        elif name == "forcing_fall_s":
+            lo, hi = FALL_BOUNDS_S
+            start = fall_s
         elif name in described:
             start = getattr(params, name)
             spec = described[name]
@@ -335,7 +356,7 @@ def _effect_key(effects: Sequence[Effect], name: str) -> tuple[Effect, str]:
         owners = [e for e in effects if name in e.parameters]
         if len(owners) == 1:
             return owners[0], name
-    known = sorted(ModelParams.names()) + ["forcing_level"]
+    known = sorted(ModelParams.names()) + ["forcing_level", "forcing_fall_s"]
     known += [f"{e.name}.{k}" for e in effects for k in e.parameters]
     raise ModelError(f"unknown free parameter {name!r}; choose from {', '.join(known)}")
 
@@ -351,6 +372,7 @@ def apply_values(
 ) -> tuple[ModelParams, list[Effect], float | None]:
     """Model, effects and forcing level with the free values set."""
     model = {k: v for k, v in values.items() if k in ModelParams.names()}
+    # forcing_level and forcing_fall_s are read by the caller
     new_params = params.replace(**model) if model else params
     new_effects = []
     for effect in effects:
@@ -374,6 +396,7 @@ def fit_model(
     free: Sequence[str] | None = None,
     bounds: dict[str, tuple[float, float]] | None = None,
     forcing_level: float = DEFAULT_FORCING_LEVEL,
+    fall_s: float = FALL_S,
     fs_hz: float = FIT_FS_HZ,
     settle_s: float = SETTLE_S,
     steady_s: float = STEADY_S,
@@ -400,6 +423,8 @@ def fit_model(
         Override the default bounds.
     forcing_level : float
         Start value of gamma, N below the slip line.
+    fall_s : float
+        Fall time tau_s of the forcing, s (start value when ``forcing_fall_s`` is free).
     fs_hz, settle_s, steady_s : float
         Simulation sample rate (Hz), settling time and features window (s).
     max_evaluations : int
@@ -427,9 +452,14 @@ def fit_model(
     if with_force and not measured.has_force:
         raise GroanmeterError(f"{measured.source}: events carry no measured normal force")
     names = default_free(effects, with_force) if free is None else list(free)
-    if with_force and "forcing_level" in names:
-        raise ModelError("forcing_level is not free when the model is driven by a measured force")
-    space = free_parameters(params, effects, names, forcing_level=forcing_level, bounds=bounds)
+    steady_only = {"forcing_level", "forcing_fall_s"} & set(names)
+    if with_force and steady_only:
+        raise ModelError(
+            f"{', '.join(sorted(steady_only))} not free when a measured force drives the model"
+        )
+    space = free_parameters(
+        params, effects, names, forcing_level=forcing_level, fall_s=fall_s, bounds=bounds
+    )
     n_free = len(space)
     n_residual = compare_features(measured, measured).n_observations
     n_events = len(measured.events)
@@ -451,7 +481,13 @@ def fit_model(
                 return residual, overall, simulated
             level = forcing_level if level is None else level
             simulated = simulate_features(
-                p, e, forcing_level=level, fs_hz=fs_hz, settle_s=settle_s, steady_s=steady_s
+                p,
+                e,
+                forcing_level=level,
+                fall_s=values.get("forcing_fall_s", fall_s),
+                fs_hz=fs_hz,
+                settle_s=settle_s,
+                steady_s=steady_s,
             )
             d = compare_features(measured, simulated)
             return d.residual_vector, d, simulated
@@ -519,7 +555,9 @@ def fit_model(
     return FitResult(
         params=p,
         effects=e,
-        forcing=None if with_force else fit_forcing(p, level),
+        forcing=None
+        if with_force
+        else fit_forcing(p, level, best["values"].get("forcing_fall_s", fall_s)),
         forcing_level=level,
         error_before=error_before,
         error_after=best["error"],
