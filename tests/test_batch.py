@@ -394,3 +394,22 @@ def test_campaign_stats_occurrence_and_history(tmp_path):
     json.dumps(stats.to_dict(), allow_nan=False)
     with pytest.raises(GroanmeterError, match="unknown severity metric"):
         campaign_stats(campaign, metric="Q9")
+
+
+def test_report_of_a_campaign_without_events_or_successes(tmp_path):
+    from groanmeter.batch.report import render_html, write_summary
+
+    bad = tmp_path / "bad.wav"
+    bad.write_bytes(b"junk")
+    quiet = make_recording(tmp_path / "quiet.h5", 0.0)
+    run_batch(
+        BatchJob(paths=[bad, quiet], analyze=tiny_analysis), tmp_path / "c.h5", SerialExecutor()
+    )
+    stats = campaign_stats(open_campaign(tmp_path / "c.h5"))
+    assert stats.totals["n_failed"] == 1 and stats.totals["n_events"] == 0
+    assert stats.occurrence["fraction_of_recordings"] == 0.0
+    assert stats.occurrence["fraction_of_releases"] is None
+    document = render_html(stats, title="empty")
+    assert document.count("data:image/png;base64,") == 3 and "bad.wav" in document
+    write_summary(tmp_path / "s.json", stats, [])
+    assert json.loads((tmp_path / "s.json").read_text())["totals"]["n_ok"] == 1

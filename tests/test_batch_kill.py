@@ -84,3 +84,41 @@ def test_sigkill_then_rerun_equals_clean_run(tmp_path, jobs):
     assert store_snapshot(store.path) == store_snapshot(clean)
     leftovers = [p for p in store.path.parent.rglob(".*") if p.name.endswith(".part")]
     assert leftovers == []
+
+
+@pytest.mark.slow
+def test_cli_sigkill_then_rerun_equals_clean_run(tmp_path):
+    """``groanmeter batch`` itself, real analysis, killed mid-way with SIGKILL, then rerun."""
+    import shutil
+
+    samples = Path(__file__).resolve().parents[1] / "data-samples"
+    data = tmp_path / "data"
+    data.mkdir()
+    for i in range(8):
+        stem = f"run{i}" if i % 2 else f"idle{i}"
+        source = "groan-run" if i % 2 else "idle"
+        shutil.copy(samples / f"{source}.wav", data / f"{stem}.wav")
+        # a different sidecar per copy: different content hash, different results
+        meta = (
+            (samples / f"{source}.json").read_text().replace('"scale": 4.0', f'"scale": {4 + i}.0')
+        )
+        (data / f"{stem}.json").write_text(meta)
+    cli = "from groanmeter.cli.main import cli; cli()"
+    command = [sys.executable, "-c", cli, "-q", "batch", str(data), "-j", "2"]
+    clean = subprocess.run([*command, "-o", str(tmp_path / "clean.h5")], capture_output=True)
+    assert clean.returncode == 0, clean.stderr.decode()
+
+    store = CampaignStore(tmp_path / "killed.h5")
+    proc = subprocess.Popen(
+        [*command, "-o", str(store.path)], start_new_session=True, stderr=subprocess.PIPE
+    )
+    deadline = time.monotonic() + 120
+    while _n_parts(store) < 3 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None, "batch finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 3 <= _n_parts(store) < 8
+    rerun = subprocess.run([*command, "-o", str(store.path), "--json"], capture_output=True)
+    assert rerun.returncode == 0, rerun.stderr.decode()
+    assert store_snapshot(store.path) == store_snapshot(tmp_path / "clean.h5")

@@ -7,6 +7,7 @@ import csv
 import html
 import io
 import json
+import math
 from pathlib import Path
 
 from groanmeter import __version__
@@ -135,6 +136,17 @@ def render_html(stats: CampaignStats, *, title: str) -> str:
     return "\n".join(parts)
 
 
+def _finite(value: object) -> object:
+    """``value`` with every NaN/inf float replaced by None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_summary(path: str | Path, stats: CampaignStats, violations: list[Violation]) -> None:
     """Per-recording summary as CSV (one row per recording) or JSON (by suffix), atomically.
 
@@ -148,7 +160,7 @@ def write_summary(path: str | Path, stats: CampaignStats, violations: list[Viola
             "recordings": stats.recordings,
             "violations": [v.to_dict() for v in violations],
         }
-        text = json.dumps(payload, indent=2, allow_nan=False, default=str)
+        text = json.dumps(_finite(payload), indent=2, allow_nan=False, default=str)
     else:
         buffer = io.StringIO()
         columns = list(stats.recordings[0]) if stats.recordings else ["recording", "status"]
