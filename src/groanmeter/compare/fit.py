@@ -21,8 +21,10 @@ error of a 16 kHz simulation against the same model at 48 kHz is about 0.01,
 well below the discrepancies a fit has to resolve (0.1-1).
 
 Optimizer (``scipy.optimize``): every free parameter is mapped onto [0, 1]
-(logarithmically when its bounds span a factor of 10 or more). A scrambled
-Sobol scan of the box (plus the start point) finds the basin, because
+(logarithmically when its bounds span a factor of 10 or more). A line scan
+over the forcing level (the other parameters at their start values; the
+level decides the orbit type most) and a scrambled Sobol scan of the box
+(plus the start point) find the basin, because
 coexisting stick-slip orbits make the error landscape discontinuous (MODEL.md:
 "the transient decides"); then ``least_squares`` (trust-region reflective,
 bounded, forward differences of 2 % of the box) refines the best two scan
@@ -83,6 +85,8 @@ RELATIVE_RANGE = 2.0
 FAILED_ERROR = 3.0
 #: Default cap on the number of simulations of one fit.
 DEFAULT_MAX_EVALUATIONS = 60
+#: Points of the line scan over the forcing level (other parameters at their start).
+LEVEL_LINE_POINTS = 8
 #: Forward-difference step of least_squares, fraction of each parameter's box.
 DIFF_STEP = 0.02
 
@@ -521,9 +525,16 @@ def fit_model(
     if n_free:
         n_scan = n_scan if n_scan is not None else min(max(8, 4 * n_free), max_evaluations // 3)
         m = max(0, math.ceil(math.log2(max(n_scan, 1))))
-        points = qmc.Sobol(n_free, scramble=True, seed=seed).random_base2(m)
+        points = list(qmc.Sobol(n_free, scramble=True, seed=seed).random_base2(m)[:n_scan])
+        names = [fp.name for fp in space]
+        if "forcing_level" in names:
+            # the level decides the orbit type most: a line over it at the start values first
+            i_level = names.index("forcing_level")
+            line = np.repeat(u0[None, :], LEVEL_LINE_POINTS, axis=0)
+            line[:, i_level] = (np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS
+            points = list(line) + points
         try:
-            for u in points[:n_scan]:
+            for u in points:
                 scan_errors.append((float(np.sqrt(np.sum(residual_u(u) ** 2))), u))
         except _Budget:
             pass
