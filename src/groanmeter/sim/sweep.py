@@ -26,14 +26,19 @@ Grid parameter names (case-sensitive):
   named in the grid but not in the spec is added with its defaults.
 
 Points run in a :class:`concurrent.futures.ProcessPoolExecutor` in chunks
-(several points per task, so the per-task overhead is amortized); results
-do not depend on the number of jobs.
+(several points per task, so the per-task overhead is amortized). Workers
+are forked (they inherit the imports and compiled kernels) and, with
+``threadpoolctl`` installed, the sweep runs with one BLAS thread per process
+(no oversubscription); results do not depend on the number of jobs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import logging
 import math
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -48,6 +53,8 @@ from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII, Constant
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
+
+log = logging.getLogger(__name__)
 
 #: Motion types and their integer codes in the HDF5 map.
 MOTION_CODES = {"stuck": 0, "steady sliding": 1, "stick-slip": 2, "irregular": 3}
@@ -415,21 +422,8 @@ def run_sweep(
     ]
     total = len(points)
     started = time.perf_counter()
-    results: dict[int, PointResult] = {}
-    if jobs == 1 or total == 1:
-        for flat, overrides in points:
-            results.update(_run_chunk((spec, [(flat, overrides)])))
-            if progress:
-                progress(len(results), total)
-    else:
-        chunk = max(MIN_CHUNK, math.ceil(total / (4 * jobs)))
-        tasks = [(spec, points[i : i + chunk]) for i in range(0, total, chunk)]
-        _warm_up(spec)
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-            for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
-                results.update(future.result())
-                if progress:
-                    progress(len(results), total)
+    with _single_threaded_blas():
+        results = _execute(spec, points, jobs, progress)
     ordered = [results[k] for k in range(total)]
     shape = tuple(a.size for a in axes)
     return SweepResult(
@@ -449,11 +443,59 @@ def run_sweep(
     )
 
 
-def _warm_up(spec) -> None:
-    """Compile the fast solver's kernels once here, so forked workers inherit them."""
-    solver = spec.solver if isinstance(spec, SweepSpec) else "fast"
-    if solver == "fast":
-        from groanmeter.sim.fast import simulate_fast
+def _execute(spec, points, jobs, progress) -> dict[int, PointResult]:
+    """Run the points serially (jobs 1) or in chunks in forked worker processes."""
+    total = len(points)
+    results: dict[int, PointResult] = {}
+    if jobs == 1 or total == 1:
+        for flat, overrides in points:
+            results.update(_run_chunk((spec, [(flat, overrides)])))
+            if progress:
+                progress(len(results), total)
+    else:
+        chunk = max(MIN_CHUNK, math.ceil(total / (4 * jobs)))
+        tasks = [(spec, points[i : i + chunk]) for i in range(0, total, chunk)]
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else None)
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(tasks)),
+            mp_context=context,
+            initializer=_limit_worker_threads,
+        ) as pool:
+            for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
+                results.update(future.result())
+                if progress:
+                    progress(len(results), total)
+    return results
 
-        p = ModelParams()
-        simulate_fast(ModelSystem(p, Constant(p.slip_line_force_n), duration_s=0.01), fs_hz=1000.0)
+
+@contextlib.contextmanager
+def _single_threaded_blas():
+    """One BLAS thread in this process (and the workers it forks) while a sweep runs.
+
+    Process parallelism and a multi-threaded BLAS oversubscribe the cores; on
+    a loaded 2-core machine the fast solver's small matrix exponentials took
+    ~260x longer (66 ms vs 0.25 ms per point) with OpenBLAS's default threads.
+    Uses ``threadpoolctl`` when it is installed; without it nothing changes.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        log.debug("threadpoolctl not installed: BLAS threads not limited during the sweep")
+        yield
+        return
+    import scipy.linalg  # noqa: F401  (load scipy's BLAS now, so the limit covers it)
+
+    with threadpool_limits(limits=1):
+        yield
+
+
+def _limit_worker_threads() -> None:
+    """Worker initializer: one BLAS thread (a forked worker inherits it already)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    import scipy.linalg  # noqa: F401
+
+    threadpool_limits(limits=1)
