@@ -419,3 +419,52 @@ def _write(i, x, phase, A, B, td, fn, w, n, theta, omega, accel, sticking):
             acc += B[p, n + r, 2 + c] * w[c]
         accel[i, r] = acc
     sticking[i] = phase == 0
+
+
+#: Taylor degree of :func:`expm_small` after scaling to ||M||_inf <= 1/2 (error < 1e-22).
+EXPM_DEGREE = 18
+
+
+@numba.njit(cache=True)
+def _matmul(A, B, out):
+    n, m, p = A.shape[0], A.shape[1], B.shape[1]
+    for i in range(n):
+        for j in range(p):
+            acc = 0.0
+            for k in range(m):
+                acc += A[i, k] * B[k, j]
+            out[i, j] = acc
+
+
+@numba.njit(cache=True)
+def expm_small(M):
+    """Matrix exponential of a small dense matrix: Taylor series with scaling and squaring.
+
+    Plain loops (no BLAS), so dozens of 10-30 square matrices cost tens of
+    microseconds even where a multi-threaded BLAS makes ``scipy.linalg.expm``
+    take milliseconds. Scales by 2^-s to ||M||_inf <= 1/2, sums the series to
+    degree 18 by Horner's rule, then squares s times.
+    """
+    n = M.shape[0]
+    norm = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(M[i, j])
+        norm = max(norm, row)
+    s = 0
+    while norm > 0.5:
+        norm *= 0.5
+        s += 1
+    X = M * (0.5**s)
+    E = np.eye(n)
+    T = np.empty((n, n))
+    for k in range(EXPM_DEGREE, 0, -1):
+        _matmul(X, E, T)
+        for i in range(n):
+            for j in range(n):
+                E[i, j] = T[i, j] / k + (1.0 if i == j else 0.0)
+    for _ in range(s):
+        _matmul(E, E, T)
+        E[:, :] = T
+    return E
