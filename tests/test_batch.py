@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -85,6 +86,13 @@ def tiny_analysis(recording, settings: AnalysisSettings) -> RecordingResult:
 def slow_tiny_analysis(recording, settings: AnalysisSettings) -> RecordingResult:
     """:func:`tiny_analysis` taking long enough for a kill to land mid-run."""
     time.sleep(0.08)
+    return tiny_analysis(recording, settings)
+
+
+def dying_analysis(recording, settings: AnalysisSettings) -> RecordingResult:
+    """:func:`tiny_analysis`, but the worker process dies on files named ``die*``."""
+    if recording.path.name.startswith("die"):
+        os._exit(1)
     return tiny_analysis(recording, settings)
 
 
@@ -413,3 +421,14 @@ def test_report_of_a_campaign_without_events_or_successes(tmp_path):
     assert document.count("data:image/png;base64,") == 3 and "bad.wav" in document
     write_summary(tmp_path / "s.json", stats, [])
     assert json.loads((tmp_path / "s.json").read_text())["totals"]["n_ok"] == 1
+
+
+def test_dead_worker_is_one_error_and_finished_results_are_kept(tmp_path):
+    paths = make_campaign(tmp_path / "data", [1.0, 1.0, 1.0])
+    dying = make_recording(tmp_path / "data" / "die.h5", 1.0)
+    job = BatchJob(paths=[*paths, dying], analyze=dying_analysis)
+    with pytest.raises(GroanmeterError, match="worker process died.*rerun to resume"):
+        with ProcessExecutor(1) as executor:
+            run_batch(job, tmp_path / "c.h5", executor)
+    stored = open_campaign(tmp_path / "c.h5")
+    assert [r.status for r in stored.recordings] == ["ok", "ok", "ok", "pending"]

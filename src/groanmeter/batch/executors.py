@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import TypeVar
 
 from groanmeter.errors import GroanmeterError
@@ -80,6 +81,7 @@ class ProcessExecutor(Executor):
         self.n_workers = int(n_workers)
         self._pool: ProcessPoolExecutor | None = None
         self._pending: set[Future] = set()
+        self._items: dict[Future, object] = {}
 
     def map_unordered(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         self._pool = self._pool or ProcessPoolExecutor(max_workers=self.n_workers)
@@ -92,19 +94,29 @@ class ProcessExecutor(Executor):
                     item = next(queue)
                 except StopIteration:
                     return
-                self._pending.add(self._pool.submit(fn, item))
+                future = self._pool.submit(fn, item)
+                self._items[future] = item
+                self._pending.add(future)
 
         refill()
         while self._pending:
             done, self._pending = wait(self._pending, return_when=FIRST_COMPLETED)
             for future in done:
-                yield future.result()
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    raise GroanmeterError(
+                        _died(self._items[future], len(self._pending) + 1)
+                    ) from None
+                del self._items[future]
+                yield result
             refill()
 
     def close(self) -> None:
         for future in self._pending:
             future.cancel()
         self._pending = set()
+        self._items = {}
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -145,8 +157,16 @@ class DaskExecutor(Executor):
         if not items:
             return
         self._futures = self._client.map(fn, items, pure=False)
+        item_of = dict(zip((f.key for f in self._futures), items, strict=True))
         for future in as_completed(self._futures, loop=self._client.loop):
-            yield future.result()
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - tasks catch their own errors: a worker died
+                pending = sum(not f.done() for f in self._futures) + 1
+                raise GroanmeterError(
+                    f"{_died(item_of[future.key], pending)} ({type(exc).__name__})"
+                ) from None
+            yield result
         self._futures = []
 
     def close(self) -> None:
@@ -158,6 +178,14 @@ class DaskExecutor(Executor):
     @property
     def description(self) -> str:
         return f"Dask cluster {self.address} ({self.n_workers} worker threads)"
+
+
+def _died(item: object, n_in_flight: int) -> str:
+    what = getattr(item, "path", None) or repr(item)[:200]
+    return (
+        f"a worker process died (killed, out of memory or crashed) with {n_in_flight} "
+        f"task(s) unfinished, among them {what}; finished results are kept, rerun to resume"
+    )
 
 
 def make_executor(jobs: int | None = None, scheduler: str | None = None) -> Executor:

@@ -118,26 +118,29 @@ def run_batch(
         ]
 
     last_checkpoint = time.monotonic()
-    for outcome in executor.map_unordered(run_task, [tasks[i] for i in todo]):
-        index = by_path[outcome.path]
-        if outcome.ok:
-            store.write_part(outcome)
-            status[index] = StoreEntry(outcome.path, outcome.key, outcome.content_hash, "ok")
-        else:
-            log.warning("%s", outcome.error)
-            status[index] = StoreEntry(
-                outcome.path, outcome.key, outcome.content_hash, "failed", outcome.error
-            )
-        run.outcomes.append(outcome)
-        if on_outcome is not None:
-            on_outcome(outcome)
-        if not outcome.ok and fail_fast:
-            run.stopped_early = True
-            break
-        if time.monotonic() - last_checkpoint >= checkpoint_s:
-            store.write(entries(), settings=settings, settings_hash=settings_hash)
-            last_checkpoint = time.monotonic()
-    run.entries = entries()
-    store.write(run.entries, settings=settings, settings_hash=settings_hash)
+    try:
+        for outcome in executor.map_unordered(run_task, [tasks[i] for i in todo]):
+            index = by_path[outcome.path]
+            if outcome.ok:
+                store.write_part(outcome)
+                status[index] = StoreEntry(outcome.path, outcome.key, outcome.content_hash, "ok")
+            else:
+                log.warning("%s", outcome.error)
+                status[index] = StoreEntry(
+                    outcome.path, outcome.key, outcome.content_hash, "failed", outcome.error
+                )
+            run.outcomes.append(outcome)
+            if on_outcome is not None:
+                on_outcome(outcome)
+            if not outcome.ok and fail_fast:
+                run.stopped_early = True
+                break
+            if time.monotonic() - last_checkpoint >= checkpoint_s:
+                store.write(entries(), settings=settings, settings_hash=settings_hash)
+                last_checkpoint = time.monotonic()
+    finally:
+        # also when a worker died or the user pressed Ctrl-C: keep what is done
+        run.entries = entries()
+        store.write(run.entries, settings=settings, settings_hash=settings_hash)
     run.elapsed_s = time.perf_counter() - started
     return run
