@@ -148,12 +148,15 @@ def test_cli_table_and_errors(tmp_path):
     from groanmeter.cli.main import cli
 
     runner = CliRunner()
-    ok = runner.invoke(cli, ["sweep", "--vary", "mu_k=0.3,0.4", "--set", "gamma=30", "--jobs", "1",
-                             "--duration", "1"])  # fmt: skip
+    ok = runner.invoke(cli, ["sweep", "--case", "II", "--gamma", "30", "--vary", "mu_k=0.3,0.4",
+                             "--set", "kb=60000", "--jobs", "1"])  # fmt: skip
     assert ok.exit_code == 0, ok.output
     lines = ok.stdout.strip().splitlines()
     assert lines[0].split()[:2] == ["mu_k", "motion"]
     assert len(lines) == 3
+    assert all(line.split()[1] == "stick-slip" for line in lines[1:])
+    tabulated = runner.invoke(cli, ["sweep", "--vary", "mu_k=0.3", "--force-from", "nofile.csv"])
+    assert tabulated.exit_code != 0
     bad_name = runner.invoke(cli, ["sweep", "--vary", "foo=1,2", "-o", str(tmp_path / "x.png")])
     assert bad_name.exit_code == 1
     assert "unknown sweep parameter 'foo'" in bad_name.output

@@ -12,6 +12,17 @@ import sys
 
 import click
 
+from groanmeter.cli.model_options import (
+    CASE_DT,
+    default_duration_s,
+    effect_options,
+    effects_from_options,
+    forcing_from_options,
+    forcing_options,
+    params_from_options,
+    params_options,
+    resolve_case,
+)
 from groanmeter.cli.options import echo_json, json_option, progress_enabled
 from groanmeter.errors import GroanmeterError
 
@@ -33,17 +44,35 @@ def _vary(ctx, param, values):
     return grid
 
 
-def _assignments(ctx, param, values):
-    out = {}
-    for item in values:
-        name, sep, text = item.partition("=")
-        try:
-            if not sep:
-                raise ValueError(item)
-            out[name.strip()] = float(text)
-        except ValueError:
-            raise click.BadParameter(f"{item!r} is not NAME=NUMBER") from None
-    return out
+def _spec_from_options(opts: dict, *, fs_hz: float, solver: str):
+    """The SweepSpec of the shared model, forcing and effect options (cli.model_options)."""
+    import dataclasses
+
+    from groanmeter.sim.sweep import SweepSpec
+
+    case = resolve_case(opts)
+    if case == "tabulated":
+        raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
+    params, tables = params_from_options(opts, default_dt=CASE_DT.get(case))
+    forcing = forcing_from_options(opts, params)
+    effects = effects_from_options(opts, tables)
+    duration = opts.get("duration_s")
+    if duration is None:
+        duration = default_duration_s(forcing)
+    values = {
+        f.name: getattr(forcing, f.name)
+        for f in dataclasses.fields(forcing)
+        if f.name not in ("slip_line", "kind")
+    }
+    return SweepSpec(
+        case=case,
+        params=params.to_dict(),
+        forcing=values,
+        effects=tuple(repr(e) for e in effects),
+        duration_s=float(duration),
+        fs_hz=fs_hz,
+        solver=solver,
+    )
 
 
 def _jobs(ctx, param, value):
@@ -59,16 +88,9 @@ def _jobs(ctx, param, value):
         "  groanmeter sweep --case II --vary gamma=20:600:20 -o map.png\n\n"
         "  groanmeter sweep --case II --vary gamma=20:600:40 --vary tau=0.1,0.4 "
         "--data map.h5 --json\n\n"
-        "  groanmeter sweep --vary stribeck.vs=0.01:0.2:0.01 --effect stribeck --set gamma=200"
+        "  groanmeter sweep --case II --gamma 200 --vary stribeck.vs=0.01:0.2:0.01 "
+        "--effect stribeck"
     ),
-)
-@click.option(
-    "--case",
-    type=click.Choice(["I", "II", "constant"], case_sensitive=False),
-    default="II",
-    show_default=True,
-    help="Brake normal force history: Case I release and re-apply, Case II fall and "
-    "settle below the slip line (MODEL.md), or a constant force.",
 )
 @click.option(
     "--vary",
@@ -82,39 +104,9 @@ def _jobs(ctx, param, value):
     "(Case I: gamma N, beta 1/s, L s, eps; Case II: gamma N, tau s, beta 1/s, offset_n N; "
     "constant: force_n N) or EFFECT.PARAM (e.g. stribeck.vs).",
 )
-@click.option(
-    "--param",
-    "params",
-    multiple=True,
-    callback=_assignments,
-    metavar="NAME=VALUE",
-    help="Fix a model parameter for every point (default: the paper's; dt 600 N m s/rad "
-    "for Case I, 200 for Case II).",
-)
-@click.option(
-    "--set",
-    "forcing",
-    multiple=True,
-    callback=_assignments,
-    metavar="NAME=VALUE",
-    help="Fix a forcing parameter for every point (e.g. gamma=200, tau=0.4).",
-)
-@click.option(
-    "--effect",
-    "effects",
-    multiple=True,
-    metavar="NAME[:K=V,..]",
-    help="Add a physical effect to every point, e.g. stribeck:vs=0.05; repeatable.",
-)
-@click.option(
-    "--duration",
-    "duration_s",
-    type=click.FloatRange(min=0, min_open=True),
-    default=2.0,
-    show_default=True,
-    help="Simulated time per point (s); the motion type is read over the last 0.5 s, and "
-    "Case II orbits need about 1.5 s to settle after the default 0.4 s fall.",
-)
+@params_options
+@forcing_options
+@effect_options
 @click.option(
     "--fs",
     "fs_hz",
@@ -144,26 +136,19 @@ def _jobs(ctx, param, value):
     help="HDF5 file of the grid, motion type codes, frequencies and transitions.",
 )
 @json_option
-def command(
-    case, grid, params, forcing, effects, duration_s, fs_hz, solver, jobs, output, data, as_json
-):
+def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
     """Motion-type and stick-slip frequency map over one or two (or more) parameters.
 
     Every grid point is simulated and classified as stuck, steady sliding,
     stick-slip (with its stick phases per period) or irregular; stick-slip
-    points get their frequency (Hz). Results go to stdout, progress to stderr.
+    points get their frequency (Hz). The model, forcing and effect options
+    set the base every point starts from (as for ``simulate``; a swept
+    --vary value overrides them; the slip line follows mu_s, rb and Td).
+    Results go to stdout, progress to stderr.
     """
-    from groanmeter.sim.sweep import SweepSpec, run_sweep
+    from groanmeter.sim.sweep import run_sweep
 
-    spec = SweepSpec(
-        case=case,
-        params=params,
-        forcing=forcing,
-        effects=tuple(effects),
-        duration_s=duration_s,
-        fs_hz=fs_hz,
-        solver=solver.lower(),
-    )
+    spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))
     if progress_enabled():
