@@ -13,8 +13,9 @@ analysis) into a fresh store once per worker count, with
 processes (also for 1 worker, so every run has the same overheads), and reports
 recordings/min, the speed-up against 1 worker (the baseline, same process,
 same files) and the peak RSS of each worker process (``ru_maxrss``, includes
-the interpreter and imports). The stores of all runs must be identical
-(floats to 1e-12).
+the interpreter and imports). ``cpus_used`` is the workers' CPU time over
+the wall time: on a machine shared with other jobs it shows how much CPU the
+workers actually got (the speed-up cannot exceed it).
 
 Usage::
 
@@ -111,6 +112,9 @@ def run(folder: Path, workers: int, store: Path) -> dict:
         "failed": len(result.failed),
         "elapsed_s": elapsed,
         "recordings_per_min": 60.0 * len(result.entries) / elapsed,
+        "worker_cpu_s": sum(o.cpu_s for o in result.outcomes),
+        "cpus_used": sum(o.cpu_s for o in result.outcomes) / elapsed,
+        "load_average_1min": os.getloadavg()[0],
         "peak_rss_mib_per_worker": [v / 2**20 for v in peak_by_pid.values()],
     }
 
@@ -156,7 +160,8 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"{r['workers']} worker(s): {r['elapsed_s']:.1f} s, "
             f"{r['recordings_per_min']:.1f} recordings/min, x{r['speedup_vs_first']:.2f} "
-            f"vs {args.workers[0]}, peak RSS per worker {peaks} MiB, failed {r['failed']}"
+            f"vs {args.workers[0]}, peak RSS per worker {peaks} MiB, failed {r['failed']}, "
+            f"CPUs used {r['cpus_used']:.2f} (load average {r['load_average_1min']:.1f})"
         )
 
 

@@ -222,6 +222,8 @@ class TaskOutcome:
     elapsed_s : float
         Wall time of the analysis on the worker, s (not stored: results must
         not depend on timing).
+    cpu_s : float
+        CPU time of the worker process during the analysis, s.
     worker_pid : int
     worker_peak_rss_bytes : int
         Peak resident memory of the worker process so far, bytes.
@@ -235,6 +237,7 @@ class TaskOutcome:
     error: str = ""
     result: RecordingResult | None = None
     elapsed_s: float = 0.0
+    cpu_s: float = 0.0
     worker_pid: int = 0
     worker_peak_rss_bytes: int = 0
 
@@ -253,7 +256,7 @@ def run_task(task: RecordingTask) -> TaskOutcome:
     outcome's one-line ``error`` (a bad file must not stop the campaign);
     the message names the file.
     """
-    started = time.perf_counter()
+    started, started_cpu = time.perf_counter(), time.process_time()
     outcome = TaskOutcome(
         path=task.path,
         key=task.key,
@@ -272,6 +275,7 @@ def run_task(task: RecordingTask) -> TaskOutcome:
             message = _one_line(exc)
             outcome.error = message if task.path in message else f"{task.path}: {message}"
     outcome.elapsed_s = time.perf_counter() - started
+    outcome.cpu_s = time.process_time() - started_cpu
     outcome.worker_peak_rss_bytes = (
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * _MAXRSS_BYTES
     )
