@@ -165,7 +165,7 @@ def test_cli_table_and_errors(tmp_path):
     assert bad_range.exit_code == 2
     bad_jobs = runner.invoke(cli, ["sweep", "--vary", "gamma=5", "--jobs", "0"])
     assert bad_jobs.exit_code == 2
-    three = runner.invoke(cli, ["sweep", "--vary", "gamma=30", "--vary", "tau=0.4",
+    three = runner.invoke(cli, ["sweep", "--case", "II", "--vary", "gamma=30", "--vary", "tau=0.4",
                                 "--vary", "mu_k=0.4", "--duration", "0.2", "-o",
                                 str(tmp_path / "m.png")])  # fmt: skip
-    assert three.exit_code == 1 and "1 or 2 swept parameters" in three.output
+    assert three.exit_code == 2 and "1 or 2 swept parameters" in three.output
