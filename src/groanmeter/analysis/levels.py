@@ -21,6 +21,8 @@ metrics are complemented by
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import signal
 
@@ -63,6 +65,11 @@ def a_weighting_sos(fs_hz: float) -> np.ndarray:
     fs_hz : float
         Sample rate in Hz (must be above 2 x 12.2 kHz for a meaningful filter).
     """
+    return _a_weighting_sos(float(fs_hz)).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _a_weighting_sos(fs_hz: float) -> np.ndarray:
     if not fs_hz > 2 * A_WEIGHTING_POLES_HZ[3]:
         raise ValueError(
             f"A-weighting needs a sample rate above {2 * A_WEIGHTING_POLES_HZ[3]:.0f} Hz, "
@@ -112,7 +119,7 @@ def laeq_db(pressure_pa: np.ndarray, fs_hz: float, *, pre_roll: np.ndarray | Non
 def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINANT_MIN_HZ) -> float:
     """Frequency (Hz) of the largest Hann-windowed FFT peak above ``min_hz``.
 
-    The signal is zero-padded to at least 2^16 points or 4x its length (a
+    The signal is zero-padded to at least 2^16 points or 2x its length (a
     frequency step of at most 0.73 Hz at 48 kHz), and a peak that is a local
     maximum is refined by parabolic interpolation of the log magnitude (at most
     half a bin). A window of only a few periods resolves the frequency
@@ -121,7 +128,7 @@ def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINA
     x = np.asarray(x, dtype=float)
     if x.size < 3:
         return float("nan")
-    n_fft = 1 << max(16, int(np.ceil(np.log2(4 * x.size))))
+    n_fft = 1 << max(16, int(np.ceil(np.log2(2 * x.size))))
     spec = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size), n_fft))
     freqs = np.fft.rfftfreq(n_fft, 1.0 / fs_hz)
     above = np.flatnonzero(freqs >= min_hz)

@@ -86,12 +86,13 @@ class _QAccumulator:
     def feed(self, x: np.ndarray) -> None:
         if x.size == 0:
             return
+        x = np.ascontiguousarray(x)  # a column of a block: strided dot/min/max are slow
         if self.n == 0:
             self.first_sq = float(x[0] ** 2)
         self.n += x.size
         self.lo = min(self.lo, float(x.min()))
         self.hi = max(self.hi, float(x.max()))
-        self.sum_sq += float(np.dot(x, x))
+        self.sum_sq += float(np.sum(x * x))  # not np.dot: BLAS threads stall under load
         self.last_sq = float(x[-1] ** 2)
 
     def result(self) -> dict[str, float]:
@@ -282,10 +283,11 @@ def record_metrics(
     )
     for _, block in blocks:
         for j in range(len(names)):
-            accs[j].feed(block[:, j])
+            column = np.ascontiguousarray(block[:, j])
+            accs[j].feed(column)
             if pascal[j] and sos is not None:
-                y, zi[j] = signal.sosfilt(sos, block[:, j], zi=zi[j])
-                a_sum[j] += float(np.dot(y, y))
+                y, zi[j] = signal.sosfilt(sos, column, zi=zi[j])
+                a_sum[j] += float(np.sum(y * y))
     rows = []
     for j, name in enumerate(names):
         row = {"event": "record", "kind": None, "detected_on": None}
