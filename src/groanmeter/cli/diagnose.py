@@ -27,6 +27,13 @@ log = logging.getLogger(__name__)
     help="Python file with Effect subclasses to test as candidates too (repeatable).",
 )
 @click.option(
+    "--candidate",
+    "candidates",
+    multiple=True,
+    metavar="NAME",
+    help="Test only this effect (repeatable; default every registered effect).",
+)
+@click.option(
     "--jobs",
     type=click.IntRange(min=1),
     default=2,
@@ -37,7 +44,7 @@ log = logging.getLogger(__name__)
     "--max-evaluations",
     type=click.IntRange(min=4),
     default=None,
-    help="Simulations per fit (default groanmeter.compare.diagnose.MAX_EVALUATIONS).",
+    help="Simulations of the baseline fit (default groanmeter.compare.diagnose.MAX_EVALUATIONS).",
 )
 @click.option(
     "-o",
@@ -46,7 +53,7 @@ log = logging.getLogger(__name__)
     help="Write a self-contained HTML report here.",
 )
 @json_option
-def command(measured, channel, effect_files, jobs, max_evaluations, output, as_json):
+def command(measured, channel, effect_files, candidates, jobs, max_evaluations, output, as_json):
     """Fit the baseline model to MEASURED, then every candidate effect, and say which
     effect explains the discrepancy (or `none`, or `unexplained` with the residual)."""
     from groanmeter.compare.diagnose import MAX_EVALUATIONS, diagnose
@@ -60,6 +67,7 @@ def command(measured, channel, effect_files, jobs, max_evaluations, output, as_j
             channel=channel,
             effect_files=effect_files,
             jobs=jobs,
+            candidates=list(candidates) or None,
             max_evaluations=max_evaluations or MAX_EVALUATIONS,
             progress=lambda line: log.info("%s", line),
         )

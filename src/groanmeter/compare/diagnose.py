@@ -11,7 +11,8 @@ fits features on its own):
    coefficient or stiffness is calibration, not a missing effect.
 2. **Candidates.** Every effect in the registry (built-ins, entry points,
    ``--effect-file`` plug-ins) is fitted with the baseline's free parameters
-   (started at the baseline's optimum and the effect's vanishing limit,
+   (started at the baseline's optimum, within a factor
+   :data:`RECALIBRATION_RANGE` of it, and at the effect's vanishing limit,
    :func:`neutral_effect`) plus all of its own parameters, in
    parallel (``ProcessPoolExecutor``). Effects that acceleration channels
    cannot reveal (``Effect.identifiable_from_acceleration = False``) are not
@@ -86,8 +87,15 @@ SCORE_MARGIN = 6.0
 MIN_REDUCTION = 0.25
 #: Baseline error above which a failure of every candidate is reported as unexplained.
 UNEXPLAINED_FLOOR = NOISE_FLOOR
-#: Simulations per fit (baseline and each candidate).
+#: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
+RECALIBRATION_RANGE = 1.3
+#: A candidate's parameters are searched up to this factor times their default.
+SEARCH_FACTOR = 8.0
+#: Simulations of the baseline fit.
 MAX_EVALUATIONS = 100
+#: Simulations (and Sobol scan points) of the two stages of a candidate fit.
+STAGE1_EVALUATIONS, STAGE1_SCAN = 80, 48
+STAGE2_EVALUATIONS, STAGE2_SCAN = 30, 2
 #: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz) of the measured
 #: force, rate (Hz) of the tabulated force, window before/after each event (s),
 #: least-squares step (fraction of each parameter's box) and evaluations.
@@ -233,40 +241,96 @@ class _Job:
     forcing_level: float | None
     free: tuple[str, ...]
     effect_files: tuple[str, ...]
-    max_evaluations: int
     seed: int
 
 
 def _fit_candidate(job: _Job) -> dict:
-    """Fit one candidate (top level, so worker processes can run it); plain data back."""
+    """Fit one candidate (top level, so worker processes can run it); plain data back.
+
+    Two stages through :func:`~groanmeter.compare.fit.fit_model`: (1) the
+    effect's parameters and the forcing level in their search boxes
+    (:func:`search_bounds`) with the calibration held, a wide scan, because
+    coexisting orbits make the landscape discontinuous; (2) every parameter
+    from that optimum, the calibrated ones within a factor
+    :data:`RECALIBRATION_RANGE`.
+    """
     for path in job.effect_files:
         load_effect_file(path)
-    effect = neutral_effect(get_effect(job.effect))
-    free = list(job.free) + [f"{effect.name}.{k}" for k in effect.parameters]
-    kwargs = {} if job.forcing_level is None else {"forcing_level": job.forcing_level}
+    cls = get_effect(job.effect)
+    own = [f"{cls.name}.{k}" for k in cls.parameters]
+    box = search_bounds(cls)
+    level = {} if job.forcing_level is None else {"forcing_level": job.forcing_level}
+    held = [n for n in job.free if n == "forcing_level"]
     try:
-        fit = fit_model(
+        first = fit_model(
             job.measured,
             params=job.params,
-            effects=[effect],
-            free=free,
-            max_evaluations=job.max_evaluations,
+            effects=[neutral_effect(cls)],
+            free=own + held,
+            bounds=box,
+            max_evaluations=STAGE1_EVALUATIONS,
+            n_scan=STAGE1_SCAN,
             seed=job.seed,
             use_measured_force=False,
-            **kwargs,
+            **level,
+        )
+        bounds = dict(box)
+        for name in job.free:
+            value = first.forcing_level if name == "forcing_level" else getattr(first.params, name)
+            bounds[name] = (value / RECALIBRATION_RANGE, value * RECALIBRATION_RANGE)
+        if "mu_k" in bounds:
+            hi = min(bounds["mu_k"][1], 0.99 * first.params.mu_s)
+            bounds["mu_k"] = (min(bounds["mu_k"][0], 0.98 * hi), hi)
+        level = {} if first.forcing_level is None else {"forcing_level": first.forcing_level}
+        second = fit_model(
+            job.measured,
+            params=first.params,
+            effects=first.effects,
+            free=list(job.free) + own,
+            bounds=bounds,
+            max_evaluations=STAGE2_EVALUATIONS,
+            n_scan=STAGE2_SCAN,
+            seed=job.seed,
+            use_measured_force=False,
+            **level,
         )
     except GroanmeterError as exc:
         return {"effect": job.effect, "failed": str(exc)}
+    fit = min((first, second), key=lambda f: f.error_after)
     return {
         "effect": job.effect,
         "error": fit.error_after,
-        "n_free": fit.n_free,
-        "values": dict(fit.values),
+        "n_free": len(job.free) + len(own),
+        "values": {
+            **{n: getattr(fit.params, n) for n in job.free if n != "forcing_level"},
+            **({"forcing_level": fit.forcing_level} if fit.forcing_level is not None else {}),
+        },
         "effect_params": dict(fit.effects[0].values),
         "discrepancy": fit.discrepancy,
-        "n_evaluations": fit.n_evaluations,
-        "wall_time_s": fit.wall_time_s,
+        "n_evaluations": first.n_evaluations + second.n_evaluations,
+        "wall_time_s": first.wall_time_s + second.wall_time_s,
     }
+
+
+def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
+    """Where a candidate's parameters are searched: from the vanishing limit to a typical scale.
+
+    Each parameter spans ``[lo, min(hi, SEARCH_FACTOR * default)]``: from its
+    lower bound (the effect's vanishing limit for the built-ins) to
+    :data:`SEARCH_FACTOR` times its default (the effect author's typical
+    value); a parameter whose default is its lower bound spans the first
+    1 / :data:`SEARCH_FACTOR` of its bounds. The declared bounds are limits of
+    validity, often decades wide, where a budget of ~100 simulations cannot
+    find a stick-slip orbit's basin.
+    """
+    out = {}
+    for key, spec in cls.parameters.items():
+        if spec.default > spec.lo:
+            hi = min(spec.hi, SEARCH_FACTOR * spec.default) if spec.default > 0 else spec.hi
+        else:
+            hi = spec.lo + (spec.hi - spec.lo) / SEARCH_FACTOR
+        out[f"{cls.name}.{key}"] = (spec.lo, hi)
+    return out
 
 
 def neutral_effect(cls: type[Effect]) -> Effect:
@@ -322,7 +386,7 @@ def diagnose(
     params : ModelParams, optional
         Start model; default the paper's with dt = 200 (``fit_model``'s).
     max_evaluations : int
-        Simulations per fit.
+        Simulations of the baseline fit (candidates: STAGE1_ and STAGE2_EVALUATIONS).
     seed : int
         Seed of the fits' Sobol scans (the diagnosis is deterministic).
     candidates : sequence of str, optional
@@ -372,7 +436,6 @@ def diagnose(
                     baseline.forcing_level,
                     tuple(BASELINE_FREE),
                     tuple(str(p) for p in effect_files),
-                    max_evaluations,
                     seed,
                 )
             )
@@ -487,20 +550,31 @@ def _feature_note(cand: Candidate, baseline: FitResult) -> str:
 
 
 def _verdict(baseline: FitResult, candidates: list[Candidate]) -> tuple[str, str]:
+    """none / the explaining effect / unexplained (module docstring).
+
+    A baseline within the noise floor leaves nothing for a feature candidate
+    to explain, but a force-timing candidate tests other observations (onset
+    and end against the force) and may still explain them.
+    """
     error = baseline.error_after
-    explaining = sorted((c for c in candidates if c.explains), key=lambda c: c.score)
-    if error <= NOISE_FLOOR:
+    adequate = error <= NOISE_FLOOR
+    explaining = sorted(
+        (c for c in candidates if c.explains and (c.tested == "force timing" or not adequate)),
+        key=lambda c: c.score,
+    )
+    if explaining:
+        best = explaining[0]
+        unit = " s RMS timing" if best.tested == "force timing" else ""
+        return best.effect, (
+            f"{best.effect} cuts the error from {best.baseline_error:.3g} to {best.error:.3g}"
+            f"{unit} (score {best.score:+.1f}, the best of {len(explaining)} that pass); it "
+            f"addresses: {best.signature}"
+        )
+    if adequate:
         return "none", (
             f"the calibrated baseline (free {', '.join(BASELINE_FREE)}) leaves error "
             f"{error:.3f}, within the noise floor {NOISE_FLOOR:g} of recordings without a "
             "missing effect"
-        )
-    if explaining:
-        best = explaining[0]
-        return best.effect, (
-            f"{best.effect} cuts the error from {best.baseline_error:.3g} to {best.error:.3g} "
-            f"(score {best.score:+.1f}, the best of {len(explaining)} that pass); it addresses: "
-            f"{best.signature}"
         )
     return "unexplained", (
         f"the calibrated baseline leaves error {error:.3f} (noise floor {NOISE_FLOOR:g}) and no "

@@ -1,0 +1,167 @@
+"""diagnose: the criterion, identifiability, the CLI, and hidden effects found (slow).
+
+Seeds. diagnose was developed on synth seeds 1-20 (effect parameters drawn
+with ``numpy.random.default_rng(1000 + seed)``). The slow tests use seeds
+that were never looked at during development: :data:`TEST_SEEDS`, derived
+from ``numpy.random.SeedSequence(20261213)``, and effect parameters drawn
+at random within ``groanmeter.synth.PLAUSIBLE_RANGES`` (not the defaults)
+with a generator seeded from the same sequence.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from groanmeter.cli.main import cli
+from groanmeter.compare.diagnose import (
+    CYCLE_DOF,
+    diagnose,
+    effective_observations,
+    information_criterion,
+    neutral_effect,
+    search_bounds,
+)
+from groanmeter.compare.discrepancy import compare_features
+from groanmeter.compare.fit import simulate_features
+from groanmeter.effects.registry import available_effects
+from groanmeter.io import ArrayRecording
+from groanmeter.model.parameters import ModelParams
+from groanmeter.synth import random_effect, synthesize, write_synth
+
+#: Seeds never used while developing diagnose (module docstring).
+TEST_SEEDS = [int(s % 100000) + 100 for s in np.random.SeedSequence(20261213).generate_state(8)]
+
+
+def _recording(effects=(), seed=TEST_SEEDS[0], force=False, **kw):
+    data, channels, truth = synthesize(effects=effects, seed=seed, force_channel=force, **kw)
+    return ArrayRecording(data, truth["sample_rate_hz"], channels), truth
+
+
+# -- the criterion (fast) ------------------------------------------------------------
+def test_information_criterion_pays_for_parameters():
+    n = 20
+    base = information_criterion(0.4, 3, n)
+    assert information_criterion(0.4, 5, n) - base == pytest.approx(2 * math.log(n))
+    # halving the error is worth n ln 4, far more than two extra parameters
+    assert information_criterion(0.2, 5, n) - base == pytest.approx(
+        n * math.log(0.25) + 2 * math.log(n)
+    )
+
+
+def test_effective_observations_count_the_cycle_as_its_harmonics():
+    p = ModelParams(dt=200.0)
+    a = simulate_features(p, forcing_level=200.0)
+    b = simulate_features(p.replace(mu_k=0.38), forcing_level=200.0)
+    d = compare_features(a, b)
+    weighted = [c for c in d.components.values() if c.weight > 0]
+    assert effective_observations(d) == CYCLE_DOF + len(weighted) - 1
+    assert effective_observations(d) < d.n_observations  # 200 cycle points are not 200 facts
+
+
+@pytest.mark.parametrize("name", sorted(available_effects()))
+def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
+    cls = available_effects()[name]
+    start = neutral_effect(cls)
+    box = search_bounds(cls)
+    for key, spec in cls.parameters.items():
+        lo, hi = box[f"{cls.name}.{key}"]
+        assert start.values[key] == spec.lo == lo
+        assert spec.lo <= lo < hi <= spec.hi
+
+
+# -- identifiability and the CLI (fast: baseline fit only, few evaluations) -----------
+def test_force_path_and_ripple_effects_are_not_identifiable_without_force():
+    rec, _ = _recording(n_events=2, duration_s=8.0, fs_hz=16000.0)
+    result = diagnose(rec, candidates=["hydraulic_lag", "torque_ripple"], max_evaluations=10)
+    by_name = {c.effect: c for c in result.candidates}
+    lag, ripple = by_name["hydraulic_lag"], by_name["torque_ripple"]
+    assert not lag.identifiable and not ripple.identifiable
+    assert "not identifiable from these channels" in lag.note
+    assert "normal-force or brake-pressure channel" in lag.note
+    assert "not identifiable from these channels" in ripple.note
+    assert lag.score is None and ripple.score is None
+    assert result.verdict in ("none", "unexplained")
+
+
+def test_cli_json_and_self_contained_html(tmp_path):
+    path = tmp_path / "rec.wav"
+    write_synth(path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0)
+    html = tmp_path / "report.html"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "diagnose",
+            str(path),
+            "--candidate",
+            "torque_ripple",
+            "--max-evaluations",
+            "8",
+            "--jobs",
+            "1",
+            "--json",
+            "-o",
+            str(html),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert set(report) >= {"baseline", "candidates", "verdict", "reason"}
+    assert report["baseline"]["error"] > 0 and "mu_k" in report["baseline"]["params"]
+    (cand,) = report["candidates"]
+    assert cand["effect"] == "torque_ripple" and cand["identifiable"] is False
+    assert report["verdict"] in ("none", "unexplained")
+    text = html.read_text()
+    assert "Verdict:" in text and "data:image/png;base64," in text
+    assert "http://" not in text and "https://" not in text  # nothing fetched from outside
+
+
+def test_cli_rejects_a_non_html_report(tmp_path):
+    path = tmp_path / "rec.wav"
+    path.write_bytes(b"")
+    result = CliRunner().invoke(cli, ["diagnose", str(path), "-o", str(tmp_path / "r.txt")])
+    assert result.exit_code == 2
+    assert not (tmp_path / "r.txt").exists()
+
+
+# -- hidden effects (slow: full diagnoses on 15 s, 4-event recordings) ---------------
+FEATURE_EFFECTS = sorted(
+    n for n, c in available_effects().items() if c.identifiable_from_acceleration
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index,name", list(enumerate(FEATURE_EFFECTS)))
+def test_hidden_effect_is_named_and_halves_the_error(index, name):
+    seed = TEST_SEEDS[2 + index % 6]
+    rng = np.random.default_rng(np.random.SeedSequence([20261213, index]))
+    effect = random_effect(name, rng)
+    rec, _ = _recording([effect], seed=seed)
+    result = diagnose(rec, jobs=2)
+    by_name = {c.effect: c for c in result.candidates}
+    right = by_name[name]
+    assert right.error is not None
+    assert right.error <= 0.5 * result.baseline.error_after, (effect, result.reason)
+    assert result.verdict == name, (effect, result.reason)
+
+
+@pytest.mark.slow
+def test_control_recording_without_effect_is_none():
+    rec, _ = _recording((), seed=TEST_SEEDS[7])
+    result = diagnose(rec, jobs=2)
+    assert result.verdict == "none", result.reason
+
+
+@pytest.mark.slow
+def test_hydraulic_lag_with_force_channel_is_timed():
+    rng = np.random.default_rng(np.random.SeedSequence([20261213, 99]))
+    effect = random_effect("hydraulic_lag", rng)
+    rec, _ = _recording([effect], seed=TEST_SEEDS[3], force=True)
+    result = diagnose(rec, candidates=["hydraulic_lag"], jobs=1)
+    (lag,) = result.candidates
+    assert lag.identifiable and lag.tested == "force timing"
+    assert lag.params["tau_h"] == pytest.approx(effect.tau_h, rel=0.35)
+    assert lag.explains, lag.note
+    assert result.verdict == "hydraulic_lag", result.reason
