@@ -88,8 +88,9 @@ def _fmt(value, spec: str = ".4g") -> str:
 def format_metrics(rows: list[dict], record_rows: list[dict], band) -> str:
     band_text = f"band-passed {band[0]:g}-{band[1]:g} Hz (zero phase)" if band else "unfiltered"
     lines = [
-        f"Q1-Q4 per event, {band_text}; every event is measured on every channel over "
-        "its own window; rank = by sqrt(Q4) per channel (paper Fig. 10)",
+        f"Q1-Q4 per event, {band_text}; each event measured on every channel over its window",
+        "Q1 unit, Q2 unit^2, Q3 s, Q4 unit^2 s, sqrtQ4 unit s^0.5; rank by sqrtQ4 per channel "
+        "(paper Fig. 10); dB re 20 uPa",
         "",
     ]
     header = (
