@@ -7,14 +7,22 @@ one line on stderr with exit status 1; bad option values exit 2 (click).
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import logging
+import os
 
-import click
+# The model's matrices are tiny (4-8 DOF): a multi-threaded BLAS makes each
+# simulation several times slower, and worker processes oversubscribe the
+# cores. Set before numpy is first imported; a user's explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from groanmeter import __version__
-from groanmeter.errors import GroanmeterError
+import importlib  # noqa: E402
+import importlib.util  # noqa: E402
+import logging  # noqa: E402
+
+import click  # noqa: E402
+
+from groanmeter import __version__  # noqa: E402
+from groanmeter.errors import GroanmeterError  # noqa: E402
 
 #: Subcommand name -> one-line help, in the order ``--help`` lists them.
 COMMANDS = {
