@@ -184,3 +184,17 @@ def test_extra_dof_effect_runs_through_the_fast_path():
     ref = reference_transitions(system, 0.3)
     assert len(r.transitions) == len(ref)
     assert max(abs(t.time_s - x[0]) for t, x in zip(r.transitions, ref, strict=True)) < 1e-8
+
+
+@pytest.mark.slow
+def test_agrees_with_the_papers_rk23_algorithm(case1_result):
+    paper = simulate(case1(), solver="paper-rk23")
+    fast, ref = case1_result.transition_times(), paper.transition_times()
+    assert fast.size == ref.size == 144
+    # the paper's algorithm applies a transition from the step after it (held,
+    # paper Fig. 19), so its first events are late by up to ~one 2^-15 s step ...
+    assert np.max(np.abs(fast[:4] - ref[:4])) < 2 * 2.0**-15
+    # ... which shifts the orbit's phase later on, but not its frequency
+    f_fast = summarize(case1_result)["stick_slip_frequency_hz"]
+    f_paper = summarize(paper)["stick_slip_frequency_hz"]
+    assert f_fast == pytest.approx(f_paper, rel=1e-3)
