@@ -43,7 +43,7 @@ def test_parallel_equals_serial(case_ii_map):
         np.testing.assert_array_equal(a, b)
 
 
-def test_two_parameter_grid_and_progress():
+def test_two_parameter_grid_and_progress(tmp_path):
     calls = []
     result = run_sweep(
         SweepSpec(case="II", duration_s=1.0),
@@ -57,6 +57,10 @@ def test_two_parameter_grid_and_progress():
     assert (result.motion[0] != "steady sliding").all()
     assert result.motion_codes.dtype == np.int8
     assert result.motion_codes[1, 0] == MOTION_CODES["steady sliding"]
+    from groanmeter.plots.sweep_map import plot_sweep_map
+
+    out = plot_sweep_map(result, tmp_path / "map.svg")
+    assert b"steady sliding" in out.read_bytes()  # the legend names the types present
 
 
 def test_every_kind_of_parameter_reaches_the_model():

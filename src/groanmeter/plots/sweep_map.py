@@ -5,8 +5,11 @@
   number of stick phases per period (the paper's types I-III of growing
   complexity); points without a frequency (stuck, steady sliding,
   irregular) sit on a strip below the frequency axis;
-- two swept parameters: an image of the motion types over the grid with
-  contour lines of the stick-slip frequency (Hz) where it exists.
+- two swept parameters: an image over the grid, coloured by the stick-slip
+  frequency (Hz, with the value in each cell of small grids) where the
+  motion is a stick-slip orbit and by the motion type elsewhere. Frequency
+  contours would mislead: coexisting orbit families make the frequency jump
+  (e.g. 31 <-> 88 Hz in Case II) between neighbouring cells.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import numpy as np
 
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.atomic import atomic_path
-from groanmeter.sim.sweep import MOTION_CODES, SweepResult
+from groanmeter.sim.sweep import SweepResult
 
 TYPE_COLOURS = {
     "stuck": "0.55",
@@ -80,19 +83,35 @@ def _one_axis(ax, result: SweepResult) -> None:
 
 
 def _two_axes(fig, ax, result: SweepResult) -> None:
-    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
 
     x, y = result.axes
-    codes = result.motion_codes.T.astype(float)  # rows follow the second parameter
-    names = sorted(MOTION_CODES, key=MOTION_CODES.get)
-    cmap = ListedColormap([TYPE_COLOURS[n] for n in names])
-    norm = BoundaryNorm(np.arange(len(names) + 1) - 0.5, cmap.N)
-    mesh = ax.pcolormesh(x, y, codes, cmap=cmap, norm=norm, shading="nearest")
-    bar = fig.colorbar(mesh, ax=ax, ticks=range(len(names)))
-    bar.ax.set_yticklabels(names)
-    freq = result.frequency_hz.T
-    if np.isfinite(freq).sum() >= 4 and len(x) > 1 and len(y) > 1:
-        lines = ax.contour(x, y, np.ma.masked_invalid(freq), colors="k", linewidths=0.8)
-        ax.clabel(lines, fmt="%.0f Hz", fontsize="small")
+    freq = result.frequency_hz.T  # rows follow the second parameter
+    motion = result.motion.T
+    others = [m for m in TYPE_COLOURS if m != "stick-slip" and (motion == m).any()]
+    if others:
+        codes = np.full(motion.shape, np.nan)
+        for k, m in enumerate(others):
+            codes[motion == m] = k
+        cmap = ListedColormap([TYPE_COLOURS[m] for m in others])
+        ax.pcolormesh(x, y, np.ma.masked_invalid(codes), cmap=cmap, vmin=-0.5,
+                      vmax=len(others) - 0.5, shading="nearest")  # fmt: skip
+    stick_slip = np.where(motion == "stick-slip", freq, np.nan)
+    if np.isfinite(stick_slip).any():
+        mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(stick_slip), cmap="viridis",
+                             shading="nearest")  # fmt: skip
+        fig.colorbar(mesh, ax=ax, label="stick-slip frequency (Hz)")
+        if len(x) * len(y) <= 400:  # small grids: the number in each cell
+            middle = 0.5 * (np.nanmin(stick_slip) + np.nanmax(stick_slip))
+            for j, yy in enumerate(y):
+                for i, xx in enumerate(x):
+                    if np.isfinite(stick_slip[j, i]):
+                        ax.text(xx, yy, f"{stick_slip[j, i]:.0f}", ha="center", va="center",
+                                fontsize="x-small",
+                                color="k" if stick_slip[j, i] > middle else "w")  # fmt: skip
+    handles = [Patch(color=TYPE_COLOURS[m], label=m) for m in others]
+    if handles:
+        ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.8)
     ax.set_xlabel(result.label(0))
     ax.set_ylabel(result.label(1))
