@@ -393,7 +393,7 @@ def test_campaign_stats_occurrence_and_history(tmp_path):
     stats = campaign_stats(campaign)
     assert stats.occurrence["fraction_of_recordings"] == pytest.approx(0.5)
     assert stats.occurrence["fraction_of_releases"] == pytest.approx(1.0)
-    assert stats.severity == {"metric": "sqrt_Q4", "channel": "caliper", "unit": "g"}
+    assert stats.severity == {"metric": "sqrt_Q4", "channel": "caliper", "unit": "g s^0.5"}
     assert [h["recording_index"] for h in stats.history] == [0, 2]
     assert stats.history[1]["severity"] > stats.history[0]["severity"]
     per_procedure = campaign_stats(campaign, releases_per_recording=10)

@@ -267,11 +267,20 @@ def campaign_stats(
             "severity": distribution([r[metric] for r in rated]),
             "duration_s": distribution([r.get("duration_s") for r in rated]),
         },
-        severity={"metric": metric, "channel": channel, "unit": _unit(rated)},
+        severity={"metric": metric, "channel": channel, "unit": metric_unit(metric, rated)},
         history=history,
     )
 
 
-def _unit(rows: Sequence[dict]) -> str:
+#: Unit of each Q metric given the channel unit ``u`` (paper Table 1: g, g^2, s, g^2 s).
+METRIC_UNITS = {"Q1": "{u}", "Q2": "{u}^2", "Q3": "s", "Q4": "{u}^2 s", "sqrt_Q4": "{u} s^0.5"}
+
+
+def metric_unit(metric: str, rows: Sequence[dict]) -> str:
+    """Unit of ``metric`` on the rated channel (its channel unit), "" when not known."""
     units = {r.get("unit") for r in rows if r.get("unit")}
-    return units.pop() if len(units) == 1 else ""
+    if len(units) != 1:
+        return ""
+    unit = units.pop()
+    template = METRIC_UNITS.get(metric)
+    return template.format(u=unit) if template else ""

@@ -82,7 +82,10 @@ def history_png(stats: CampaignStats) -> bytes:
     failed = [r["index"] for r in stats.recordings if r["status"] != "ok"]
     for index in failed:
         ax.axvline(index, color="grey", alpha=0.3, lw=1)
+    from matplotlib.ticker import MaxNLocator
+
     ax.set_xlim(-0.5, max(len(stats.recordings) - 0.5, 0.5))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("recording (campaign order)" + ("; grey: failed" if failed else ""))
     ax.set_ylabel(_severity_label(stats))
     ax.set_title("Severity history")
