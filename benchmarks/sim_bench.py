@@ -18,7 +18,7 @@ Accuracy: the largest pairwise difference of the transition times of (a),
 (b), (c) from (ref). Throughput (d): Case II sweeps of 1 s simulated runs
 with ``--jobs 1`` and ``--jobs 2``, in runs per minute.
 
-    python benchmarks/sim_bench.py [--points 240] [--skip-paper]
+    python benchmarks/sim_bench.py [--points 1200] [--skip-paper]
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def sweep_rate(jobs: int, points: int) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--points", type=int, default=240, help="sweep points per job count")
+    parser.add_argument("--points", type=int, default=1200, help="sweep points per job count")
     parser.add_argument("--skip-paper", action="store_true", help="skip the paper solver (c)")
     args = parser.parse_args()
     from groanmeter.sim.fast import simulate_fast
