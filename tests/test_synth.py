@@ -56,7 +56,7 @@ def test_force_channel_is_the_command_before_a_hydraulic_lag():
     assert truth["effects"] == [{"effect": "hydraulic_lag", "params": {"tau_h": 0.08}}]
     force = data[:, -1]
     event = truth["events"][0]
-    slip_line = event["forcing"]["slip_line"]
+    slip_line = event["forcing"]["release"]["slip_line"]
     # the measured force crosses below the slip line before the lagged groan starts
     i0 = int(event["start_s"] * FS)
     below = i0 + np.argmax(force[i0:] < slip_line)

@@ -6,7 +6,9 @@ brake slowly ``n_events`` times, the brake fully applied between events.
 Each release is drawn at random: Case I-like (eqs. 11-12: fast tanh
 release, hold, re-apply; random depth gamma, slope beta and hold L) or
 Case II-like (a slow fall through the slip line as in the reconstructed
-Case II, a settled hold below it, then a re-application). The base
+Case II, a settled hold below it, then a re-application), followed by the
+driver applying the brake fully (1.6-2 times the slip line), which ends the
+groan. The base
 parameters (mu_k, kb, cb, Td, mu_s) are perturbed by a few per cent, the
 model (with any hidden effects) is simulated event by event, and the caliper
 and rotor accelerations (rb theta'' / g) are mapped through plausible sensor
@@ -231,14 +233,57 @@ def perturbed_params(rng: np.random.Generator, base: ModelParams | None = None) 
     return base.replace(**values)
 
 
+@dataclass(frozen=True)
+class FullApplication(Forcing):
+    """A release followed by the driver applying the brake fully, as between events.
+
+    Fn(t) = inner(t) + (full_n - inner(t)) s(t), s(t) = (1 + tanh(k (t - at_s - rise_s/2)
+    / rise_s)) / 2, k = 2 atanh(0.99): the force leaves the release's end level at
+    ``at_s`` and reaches ``full_n`` within ``rise_s``. A stick-slip orbit can persist
+    somewhat above the slip line (the dynamic sticking torque exceeds rb mu_s Fn); only
+    a force well above it ends the groan, as the paper's Case I does ("an abrupt end
+    when Fn rises well above the slip line").
+    """
+
+    inner: Forcing
+    full_n: float
+    at_s: float
+    rise_s: float
+    kind: str = "full_application"
+
+    @property
+    def end_s(self) -> float:
+        return self.at_s + self.rise_s
+
+    def __call__(self, t_s):
+        t = np.asarray(t_s, dtype=float)
+        k = 2 * np.arctanh(0.99)
+        s = 0.5 * (1 + np.tanh(k * (t - self.at_s - self.rise_s / 2) / self.rise_s))
+        inner = self.inner(t)
+        return inner + (self.full_n - inner) * s
+
+    def describe(self) -> dict:
+        return {
+            "kind": self.kind,
+            "release": self.inner.describe(),
+            "full_n": self.full_n,
+            "at_s": self.at_s,
+            "rise_s": self.rise_s,
+        }
+
+
 def draw_forcing(rng: np.random.Generator, slip_line_n: float, max_window_s: float) -> Forcing:
     """One random driver release that ends (with ring-down) within ``max_window_s`` s.
 
     Case I-like: gamma 120-400 N, beta 15-50 1/s, hold L 0.5-1.6 s.
     Case II-like: depth 100-400 N, fall 0.15-0.5 s, hold 0.5-1.4 s, re-application
-    0.05-0.2 s, applied force 100-300 N above the slip line.
+    0.05-0.2 s to 100-300 N above the slip line.
+    Either is followed by the full application (:class:`FullApplication`) to
+    1.6-2.0 times the slip line within 0.1-0.3 s.
     """
-    budget = max_window_s - RING_DOWN_S
+    full_rise_s = rng.uniform(0.1, 0.3)
+    full_n = slip_line_n * rng.uniform(1.6, 2.0)
+    budget = max_window_s - RING_DOWN_S - full_rise_s
     if rng.random() < 0.5:
         beta = rng.uniform(15.0, 50.0)
         gamma = rng.uniform(120.0, 400.0)
@@ -246,14 +291,15 @@ def draw_forcing(rng: np.random.Generator, slip_line_n: float, max_window_s: flo
         length_s = min(rng.uniform(0.5, 1.6), budget - ramps_s)
         if length_s <= 0.2:
             raise ModelError(f"no room for a Case I event in a {max_window_s:.2f} s window")
-        return CaseI(slip_line_n, gamma=gamma, beta=beta, length_s=length_s)
+        inner = CaseI(slip_line_n, gamma=gamma, beta=beta, length_s=length_s)
+        return FullApplication(inner, full_n, inner.end_s, full_rise_s)
     fall_s = rng.uniform(0.15, 0.5)
     rise_s = rng.uniform(0.05, 0.2)
     hold_s = min(rng.uniform(0.5, 1.4), budget - fall_s - rise_s - 0.05)
     if hold_s <= 0.2:
         raise ModelError(f"no room for a Case II event in a {max_window_s:.2f} s window")
     fall_at = 0.05 + fall_s / 2
-    return ReleaseForcing(
+    inner = ReleaseForcing(
         slip_line=slip_line_n,
         gamma=rng.uniform(100.0, 400.0),
         applied_n=slip_line_n + rng.uniform(100.0, 300.0),
@@ -262,6 +308,7 @@ def draw_forcing(rng: np.random.Generator, slip_line_n: float, max_window_s: flo
         fall_at_s=fall_at,
         rise_at_s=fall_at + fall_s / 2 + hold_s + rise_s / 2,
     )
+    return FullApplication(inner, full_n, inner.end_s, full_rise_s)
 
 
 #: Ranges (lo, hi, "log" or "lin") within which tests and benchmarks draw hidden effect

@@ -119,7 +119,7 @@ def command(
             {
                 "start_s": e["start_s"],
                 "end_s": e["end_s"],
-                "kind": e["forcing"]["kind"],
+                "kind": e["forcing"]["release"]["kind"],
                 "groan_onset_s": e["groan_onset_s"],
                 "groan_end_s": e["groan_end_s"],
             }

@@ -11,11 +11,10 @@ fits features on its own):
    coefficient or stiffness is calibration, not a missing effect.
 2. **Candidates.** Every effect in the registry (built-ins, entry points,
    ``--effect-file`` plug-ins) is fitted with the baseline's free parameters
-   (started at the baseline's optimum, within a factor
-   :data:`RECALIBRATION_RANGE` of it, and at the effect's vanishing limit,
-   :func:`neutral_effect`) plus all of its own parameters, in
-   parallel (``ProcessPoolExecutor``). Effects that acceleration channels
-   cannot reveal (``Effect.identifiable_from_acceleration = False``) are not
+   plus all of its own parameters (two stages from the start model and the
+   effect's vanishing limit, :func:`neutral_effect`; see
+   :func:`_fit_candidate`), in parallel (``ProcessPoolExecutor``). Effects
+   that acceleration channels cannot reveal (``Effect.identifiable_from_acceleration = False``) are not
    fitted on features; they are reported as not identifiable unless the
    recording has a normal-force channel and the effect acts on the force
    path, in which case they get the force-timing test below.
@@ -249,10 +248,14 @@ def _fit_candidate(job: _Job) -> dict:
 
     Two stages through :func:`~groanmeter.compare.fit.fit_model`: (1) the
     effect's parameters and the forcing level in their search boxes
-    (:func:`search_bounds`) with the calibration held, a wide scan, because
-    coexisting orbits make the landscape discontinuous; (2) every parameter
-    from that optimum, the calibrated ones within a factor
-    :data:`RECALIBRATION_RANGE`.
+    (:func:`search_bounds`) with the model at the *start* (uncalibrated)
+    parameters, a wide scan, because coexisting orbits make the landscape
+    discontinuous; (2) every parameter from that optimum, the calibrated ones
+    within a factor :data:`RECALIBRATION_RANGE`. Stage 1 starts from the
+    start parameters, not the baseline's optimum: a calibration that has
+    absorbed part of a missing effect (kb lowered to mimic an extra caliper
+    mode's frequency shift) leads the effect's search astray, while the
+    paper's parameters plus the effect find its basin (docs/design/diagnose.md).
     """
     for path in job.effect_files:
         load_effect_file(path)
@@ -405,9 +408,10 @@ def diagnose(
         load_effect_file(path)
     measured = extract_features(recording, channel=channel)
     force_name = force_channel(recording)
+    start = ModelParams(dt=200.0) if params is None else params
     baseline = fit_model(
         measured,
-        params=params,
+        params=start,
         free=list(BASELINE_FREE),
         max_evaluations=max_evaluations,
         seed=seed,
@@ -432,8 +436,8 @@ def diagnose(
                 _Job(
                     measured,
                     name,
-                    baseline.params,
-                    baseline.forcing_level,
+                    start,
+                    None,
                     tuple(BASELINE_FREE),
                     tuple(str(p) for p in effect_files),
                     seed,
