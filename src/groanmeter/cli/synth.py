@@ -6,26 +6,14 @@ import logging
 
 import click
 
+from groanmeter.cli.model_options import effect_options, effects_from_options
 from groanmeter.cli.options import echo_json, json_option
 
 log = logging.getLogger(__name__)
 
 
 @click.command("synth")
-@click.option(
-    "--effect",
-    "effect_specs",
-    multiple=True,
-    metavar="NAME[:K=V,...]",
-    help="Effect to hide in the model, e.g. stribeck:vs=0.04 (repeatable).",
-)
-@click.option(
-    "--effect-file",
-    "effect_files",
-    multiple=True,
-    type=click.Path(exists=True, dir_okay=False),
-    help="Python file defining Effect subclasses to make available (repeatable).",
-)
+@effect_options
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option(
     "--events",
@@ -85,14 +73,11 @@ def command(
 ):
     """Write a measured-like recording (strut, caliper, wheel_arch, driver_ear) with the
     model's effects hidden in it; the truth goes to OUTPUT.truth.json, not the sidecar."""
-    from groanmeter.effects.registry import load_effect_file, parse_effect
     from groanmeter.synth import truth_path, write_synth
 
     if not output.lower().endswith((".wav", ".flac")):
         raise click.BadParameter(f"{output!r} must end in .wav or .flac", param_hint="-o")
-    for path in effect_files:
-        load_effect_file(path)
-    effects = [parse_effect(spec) for spec in effect_specs]
+    effects = effects_from_options({"effect_specs": effect_specs, "effect_files": effect_files})
     log.info(
         "synthesizing %d events, %g s, seed %d, effects %s",
         n_events,
