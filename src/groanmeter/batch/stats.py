@@ -16,7 +16,13 @@ Definitions (``docs/design/batch.md``):
 - **Occurrence**: fraction of analysed recordings with at least one groan
   event, and fraction of brake releases that are groan releases.
 - **Severity**: a Q metric (default ``sqrt_Q4``, g s^0.5 for acceleration)
-  of each event on one channel (default the channel rated most often).
+  of each event detected on one channel, rated on that channel (default the
+  channel with the most such events). Every event is rated on all channels
+  and a release is usually detected on several, so only the events detected
+  on the severity channel enter the history and distributions: each release
+  seen there counts once.
+- **Events** in the totals are detections per channel (one release seen on
+  strut and caliper is two events); releases count it once.
 """
 
 from __future__ import annotations
@@ -119,8 +125,12 @@ def distribution(values: Sequence[float]) -> dict:
 
 
 def severity_channel(rows: Sequence[dict], metric: str) -> str | None:
-    """The channel rated most often with ``metric`` (ties: first in name order)."""
-    counts = Counter(r["channel"] for r in rows if r.get(metric) is not None)
+    """The channel with most events detected and rated on it (ties: first in name order)."""
+    counts = Counter(
+        r["channel"]
+        for r in rows
+        if r.get(metric) is not None and r["channel"] == r.get("event_channel")
+    )
     if not counts:
         return None
     return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
@@ -180,7 +190,16 @@ def campaign_stats(
         channel = matches[0] if matches else channel
     else:
         channel = severity_channel(rows, metric)
-    rated = [r for r in rows if r["channel"] == channel and r.get(metric) is not None]
+    # Each event is rated on every channel, and a release is usually detected on
+    # several channels: rating only the events detected on the severity channel
+    # counts every release seen there once.
+    rated = [
+        r
+        for r in rows
+        if r["channel"] == channel
+        and r.get("event_channel") == channel
+        and r.get(metric) is not None
+    ]
 
     per_recording, history = [], []
     n_releases = n_groan_releases = 0
@@ -235,7 +254,7 @@ def campaign_stats(
         release_count, release_source = releases_per_recording * n_ok, "procedure"
     else:
         release_count, release_source = n_releases, "detected event windows"
-    groan_rows = [r for r in rows if r.get("kind") == "groan"]
+    groan_rows = [r for r in rated if r.get("kind") == "groan"]
     return CampaignStats(
         recordings=per_recording,
         totals={
@@ -258,12 +277,8 @@ def campaign_stats(
         distributions={
             "events_per_recording": distribution([p["n_events"] for p in ok]),
             "groan_events_per_recording": distribution([p["n_groan"] for p in ok]),
-            "fundamental_hz": distribution(
-                [r.get("fundamental_hz") for r in groan_rows if r["channel"] == channel]
-            ),
-            "impulse_rate_hz": distribution(
-                [r.get("impulse_rate_hz") for r in groan_rows if r["channel"] == channel]
-            ),
+            "fundamental_hz": distribution([r.get("fundamental_hz") for r in groan_rows]),
+            "impulse_rate_hz": distribution([r.get("impulse_rate_hz") for r in groan_rows]),
             "severity": distribution([r[metric] for r in rated]),
             "duration_s": distribution([r.get("duration_s") for r in rated]),
         },
