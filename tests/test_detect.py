@@ -272,3 +272,16 @@ def test_cli_detect_hdf5_and_merge(tmp_path):
     payload = json.loads(result.output)
     assert [e["channel"] for e in payload["events"]] == ["caliper+rotor"]
     assert payload["events"][0]["impulse_rate_hz"] == pytest.approx(70.0, rel=0.01)
+
+
+def test_groan_filling_most_of_a_silent_record():
+    # like a Case I simulation: stick-slip over 80 % of the record, exact zeros elsewhere
+    x = np.zeros(int(2.5 * FS))
+    times = groan_times(0.05, 1.95, 37.0)
+    add_impulses(x, times, 2.0, freq_hz=300.0, tau_s=0.002)
+    det = detect_events(recording(x))
+    assert len(det.events) == 1
+    ev = det.events[0]
+    assert ev.kind == "groan" and ev.n_impulses == len(times)
+    assert ev.impulse_rate_hz == pytest.approx(37.0, rel=0.01)
+    assert abs(ev.start_s - 0.05) < 0.010

@@ -17,10 +17,11 @@ Detection, per channel (:func:`detect_events`):
    maximum: 0.25 s worth of windows must reach it), which for a record with
    groan is the steady-groan peak-to-peak. The automatic cutoff is guarded by
    the noise floor: it is never below ``floor_factor`` (:data:`FLOOR_FACTOR`,
-   3) times the background half-range, the 25th percentile of the window
+   3) times the background half-range, the 5th percentile of the window
    peak-to-peak ranges divided by 2. A record without groan (engine idle and
    noise only) therefore gives no events; the guard assumes groan fills less
-   than 75 % of the record.
+   than 95 % of the record (a simulation that stick-slips from start to end
+   needs a given cutoff or reference range).
 2. **Spikes and events.** Samples with ``|x| > cutoff`` are spikes; spikes
    less than ``max_gap_s`` (default 0.15 s, about 11 stick-slip cycles at
    76 Hz) apart belong to one event. Start and end are the first and last
@@ -77,7 +78,7 @@ WINDOW_S = 0.05
 REFERENCE_RANK = 5
 
 #: Percentile of window ranges taken as the background (noise floor).
-FLOOR_PERCENTILE = 25.0
+FLOOR_PERCENTILE = 5.0
 
 #: The automatic cutoff is at least FLOOR_FACTOR x the background half-range.
 FLOOR_FACTOR = 3.0
@@ -137,6 +138,8 @@ class Event:
 
     @classmethod
     def from_dict(cls, d: Mapping) -> Event:
+        if not isinstance(d, Mapping) or d.get("kind") not in ("creak", "groan"):
+            raise GroanmeterError(f"invalid event {d!r}: kind must be 'creak' or 'groan'")
         try:
             rate = d.get("impulse_rate_hz")
             return cls(
@@ -171,7 +174,7 @@ class ChannelDetection:
     reference_source : str or None
         ``"given"`` or ``"automatic"``.
     noise_floor : float or None
-        Background half-range (unit): 25th percentile of 50 ms window
+        Background half-range (unit): 5th percentile of 50 ms window
         peak-to-peak ranges / 2; None when no statistics pass was needed.
     n_events : int
     """
@@ -301,8 +304,12 @@ class _WindowStats:
         self.carry = data[n_full * self.window :]
 
     def finish(self) -> np.ndarray:
-        """(n_windows, n_channels) ranges; a short tail counts as one window."""
-        if len(self.carry) or not self.ranges:
+        """(n_windows, n_channels) ranges of the full windows.
+
+        A partial last window is left out (its range is biased low), unless the
+        record is shorter than one window; then it is the only window.
+        """
+        if not self.ranges:
             tail = self.carry if len(self.carry) else np.zeros((1, self.carry.shape[1]))
             self.ranges.append((tail.max(axis=0) - tail.min(axis=0))[None, :])
         return np.concatenate(self.ranges)

@@ -163,6 +163,7 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     "--max-gap",
     "max_gap_s",
     type=float,
+    metavar="SECONDS",
     default=ev.MAX_GAP_S,
     show_default=True,
     callback=_positive,
@@ -172,6 +173,7 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     "--impulse-spacing",
     "impulse_spacing_s",
     type=float,
+    metavar="SECONDS",
     default=ev.IMPULSE_SPACING_S,
     show_default=True,
     callback=_positive,
@@ -208,7 +210,7 @@ def command(
     --cutoff, or --cutoff-fraction (0.125) times the reference peak-to-peak
     range (--reference-range, or found automatically: the 5th largest 50 ms
     window range, i.e. a range held for 0.25 s, never giving a cutoff below
-    3 x the background half-range, the 25th percentile of window ranges / 2,
+    3 x the background half-range, the 5th percentile of window ranges / 2,
     so an engine-idle record gives no events). Spikes closer than --max-gap
     form one event, from its first to its last spike (the paper's Q3).
     Impulses are the extrema of one polarity, one per stick-slip cycle; a

@@ -163,7 +163,12 @@ def plot_time_history(
             ax.fill_between(t, lo[:, j], hi[:, j], color="C0", lw=0.4, step="mid")
         else:
             ax.plot(t, lo[:, j], color="C0", lw=0.6)
-        ymax = float(np.max(np.abs([lo[:, j].min(), hi[:, j].max()]))) or 1.0
+        y0, y1 = float(lo[:, j].min()), float(hi[:, j].max())
+        if y0 < 0 < y1:  # oscillating about zero (accelerations, pressures): symmetric
+            y1 = max(-y0, y1)
+            y0 = -y1
+        pad = 0.08 * (y1 - y0) or max(abs(y1), 1.0) * 0.1
+        y0, y1 = y0 - pad, y1 + pad
         for e in event_list:
             members = [m.lower() for m in e.channel.split("+")]
             if name.lower() not in members:
@@ -172,7 +177,7 @@ def plot_time_history(
             ax.axvspan(max(e.start_s, t0), min(e.end_s, t1), color=color, alpha=0.2, lw=0)
             ax.text(
                 max(e.start_s, t0),
-                0.92 * ymax,
+                y1 - 0.05 * (y1 - y0),
                 f"{e.id} {e.kind}",
                 fontsize=7,
                 color=color,
@@ -180,7 +185,7 @@ def plot_time_history(
                 ha="left",
             )
             drawn.append(e.id)
-        ax.set_ylim(-1.1 * ymax, 1.1 * ymax)
+        ax.set_ylim(y0, y1)
         ax.set_xlim(t0, t1)
         ax.set_ylabel(f"{name} ({ch.unit or 'raw'})")
         ax.grid(True, alpha=0.3)
