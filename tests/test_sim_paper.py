@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from groanmeter.effects.registry import parse_effect
+from groanmeter.effects.registry import available_effects, parse_effect
 from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII
 from groanmeter.model.parameters import ModelParams
@@ -202,3 +202,15 @@ def test_phase_plane_plot(case_i, tmp_path):
     with pytest.raises(Exception, match="fewer than two samples"):
         plot_phase_plane(case_i, tmp_path / "none.png", start_s=5.0, end_s=6.0)
     assert not (tmp_path / "none.png").exists()
+
+
+@pytest.mark.parametrize("name", sorted(available_effects()))
+def test_every_registered_effect_runs_in_the_paper_solver(name):
+    from groanmeter.effects.registry import get_effect
+    from groanmeter.sim.energy import energy_balance
+
+    effect = get_effect(name)()  # the effect's defaults
+    result = simulate_paper(case_i_system(duration_s=0.12, effects=[effect]), fs_hz=48000.0)
+    assert result.transitions and result.transitions[0].kind == "slip"
+    assert np.all(np.isfinite(result.theta)) and np.all(np.isfinite(result.accel))
+    assert abs(energy_balance(result)["relative_residual"]) < 1e-5
