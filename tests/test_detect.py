@@ -285,3 +285,16 @@ def test_groan_filling_most_of_a_silent_record():
     assert ev.kind == "groan" and ev.n_impulses == len(times)
     assert ev.impulse_rate_hz == pytest.approx(37.0, rel=0.01)
     assert abs(ev.start_s - 0.05) < 0.010
+
+
+def test_slowly_ringing_creak_is_not_a_groan():
+    # one impulse exciting a lightly damped 76 Hz mode: its same-polarity peaks
+    # repeat at 76 Hz but each is smaller than the last (a free decay)
+    x = idle_signal(2 * FS, np.random.default_rng(9))
+    add_impulses(x, [0.5], 2.0, freq_hz=76.0, tau_s=0.05)
+    det = detect_events(recording(x))
+    assert len(det.events) == 1
+    assert det.events[0].n_impulses >= 3  # the ring passes the spacing/ratio rules
+    assert det.events[0].kind == "creak"
+    assert classify([0.0, 0.013, 0.026], [1.0, 0.8, 0.6]) == ("creak", None)
+    assert classify([0.0, 0.013, 0.026], [1.0, 1.02, 0.97])[0] == "groan"

@@ -34,7 +34,8 @@ Detection, per channel (:func:`detect_events`):
    otherwise it is part of that impulse's decay.
 4. **Kind.** ``groan``: at least 3 impulses at a steady rate (median absolute
    deviation of the impulse intervals at most :data:`STEADY_TOLERANCE` = 25 %
-   of their median); otherwise ``creak``. A groan's ``impulse_rate_hz`` is
+   of their median) that are not a free decay (each smaller than the last);
+   otherwise ``creak``. A groan's ``impulse_rate_hz`` is
    1 / median interval.
 
 Everything is computed block by block (``Recording.blocks``) in two passes
@@ -332,7 +333,7 @@ class _ChannelDetector:
         self.open: list | None = None  # [start, end, peak] of the current event
         self.pending_idx: list[np.ndarray] = []
         self.pending_val: list[np.ndarray] = []
-        self.done: list[tuple[int, int, float, np.ndarray]] = []
+        self.done: list[tuple[int, int, float, np.ndarray, np.ndarray]] = []
 
     def feed(self, first: int, x: np.ndarray) -> None:
         c = self.cutoff
@@ -377,12 +378,16 @@ class _ChannelDetector:
         self.pending_idx = [cand_idx[later]] if later.any() else []
         self.pending_val = [cand_val[later]] if later.any() else []
         keep = mine & (cand_idx >= start)
-        impulses = find_impulses(cand_idx[keep], cand_val[keep], self.spacing, self.ratio)
-        self.done.append((start, end, peak, impulses))
+        idx, val = cand_idx[keep], cand_val[keep]
+        order = np.argsort(idx, kind="stable")
+        idx, val = idx[order], val[order]
+        impulses = find_impulses(idx, val, self.spacing, self.ratio)
+        magnitudes = np.abs(val[np.searchsorted(idx, impulses)])
+        self.done.append((start, end, peak, impulses, magnitudes))
         self.open = None
 
-    def finish(self) -> list[tuple[int, int, float, np.ndarray]]:
-        """Close the last event; (start, end, peak_abs, impulse indices) per event."""
+    def finish(self) -> list[tuple[int, int, float, np.ndarray, np.ndarray]]:
+        """Close the last event; (start, end, peak_abs, impulse indices, |x| at them)."""
         self._close()
         return self.done
 
@@ -425,16 +430,22 @@ def find_impulses(
     return np.asarray(out_idx, dtype=np.int64)
 
 
-def classify(impulse_times_s: Sequence[float]) -> tuple[Kind, float | None]:
+def classify(
+    impulse_times_s: Sequence[float], magnitudes: Sequence[float] | None = None
+) -> tuple[Kind, float | None]:
     """Kind and repetition rate (Hz) of an event from its impulse times (s).
 
-    ``groan`` when there are at least :data:`GROAN_MIN_IMPULSES` impulses and
-    the median absolute deviation of their intervals is at most
-    :data:`STEADY_TOLERANCE` of the median interval; the rate is then
-    1 / median interval. Otherwise ``creak`` with rate None.
+    ``groan`` when there are at least :data:`GROAN_MIN_IMPULSES` impulses, the
+    median absolute deviation of their intervals is at most
+    :data:`STEADY_TOLERANCE` of the median interval, and (when the impulse
+    ``magnitudes`` are given) they are not a free decay, i.e. not every
+    impulse smaller than the one before (a slowly ringing creak); the rate is
+    then 1 / median interval. Otherwise ``creak`` with rate None.
     """
     t = np.asarray(impulse_times_s, dtype=float)
     if t.size < GROAN_MIN_IMPULSES:
+        return "creak", None
+    if magnitudes is not None and np.all(np.diff(np.asarray(magnitudes, dtype=float)) < 0):
         return "creak", None
     intervals = np.diff(t)
     median = float(np.median(intervals))
@@ -573,9 +584,9 @@ def detect_events(
 
     raw_events: list[tuple[int, str, Event]] = []
     for name, det in zip(names, detectors, strict=True):
-        for s, e, peak, impulses in det.finish():
+        for s, e, peak, impulses, magnitudes in det.finish():
             times = tuple(float(i) / fs for i in impulses)
-            kind, rate = classify(times)
+            kind, rate = classify(times, magnitudes)
             raw_events.append(
                 (
                     s,
