@@ -214,8 +214,8 @@ def command(
     so an engine-idle record gives no events). Spikes closer than --max-gap
     form one event, from its first to its last spike (the paper's Q3).
     Impulses are the extrema of one polarity, one per stick-slip cycle; a
-    groan has 3 or more at a steady rate (intervals within 25 %), anything
-    else is a creak.
+    groan has 3 or more at a steady rate (intervals within 25 %) that are not
+    a free decay (each smaller than the last); anything else is a creak.
 
     Microphones are dominated by engine idle below 50 Hz: use --band 50-250
     to detect on them.
