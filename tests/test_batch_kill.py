@@ -1,8 +1,9 @@
 """A batch killed with SIGKILL at random moments, then rerun, ends identical to a clean run.
 
-The killed process is the store's single writer, with a campaign.h5 rebuild
-after every recording (``checkpoint_s=0``) so kills land inside part and
-store writes; after every kill the store that exists must open cleanly.
+The killed process is the store's single writer, with campaign.h5 rebuilt
+as often as allowed (``checkpoint_s=0``: every ~10 rebuild durations) so
+kills land inside part and store writes; after every kill the store that
+exists must open cleanly.
 """
 
 from __future__ import annotations

@@ -24,6 +24,11 @@ log = logging.getLogger("groanmeter.batch")
 #: results can be looked at; parts are written per recording regardless.
 CHECKPOINT_S = 60.0
 
+#: A checkpoint waits at least this many times the duration of the last
+#: rebuild (about 12 ms per recording), so rebuilding a large store never
+#: takes more than ~1/10 of the run.
+CHECKPOINT_COST_FACTOR = 10.0
+
 
 @dataclass
 class BatchRun:
@@ -82,7 +87,9 @@ def run_batch(
     on_outcome : callable, optional
         Called in the parent for each finished (or skipped) recording, for progress.
     checkpoint_s : float
-        Rebuild the store at most this often during the run, s.
+        Rebuild the store at most this often during the run, s (and never
+        more often than :data:`CHECKPOINT_COST_FACTOR` times the last rebuild's
+        duration).
     """
     started = time.perf_counter()
     store = CampaignStore(store_path)
@@ -117,7 +124,7 @@ def run_batch(
             for i, t in enumerate(tasks)
         ]
 
-    last_checkpoint = time.monotonic()
+    last_checkpoint, rebuild_s = time.monotonic(), 0.0
     try:
         for outcome in executor.map_unordered(run_task, [tasks[i] for i in todo]):
             index = by_path[outcome.path]
@@ -135,9 +142,13 @@ def run_batch(
             if not outcome.ok and fail_fast:
                 run.stopped_early = True
                 break
-            if time.monotonic() - last_checkpoint >= checkpoint_s:
+            if time.monotonic() - last_checkpoint >= max(
+                checkpoint_s, CHECKPOINT_COST_FACTOR * rebuild_s
+            ):
+                rebuild_started = time.monotonic()
                 store.write(entries(), settings=settings, settings_hash=settings_hash)
                 last_checkpoint = time.monotonic()
+                rebuild_s = last_checkpoint - rebuild_started
     finally:
         # also when a worker died or the user pressed Ctrl-C: keep what is done
         run.entries = entries()
