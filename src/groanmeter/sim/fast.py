@@ -36,6 +36,7 @@ import time
 import types
 
 import numpy as np
+from scipy.linalg import matrix_balance
 
 from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
@@ -86,7 +87,7 @@ def propagators(A: np.ndarray, B: np.ndarray, h_s: float, order: int = 3) -> tup
     x(h) = Phi x(0) + E0 u(0) + E1 u'(0) + E2 u''(0) (``order`` 3; order 2
     stops at E1), from the matrix exponential of
     [[A, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] h
-    (:func:`groanmeter.sim._kernels.expm_small`, BLAS-free).
+    (balanced, then :func:`groanmeter.sim._kernels.expm_small`, BLAS-free).
     """
     phases, dim, m = B.shape
     size = dim + order * m
@@ -99,7 +100,10 @@ def propagators(A: np.ndarray, B: np.ndarray, h_s: float, order: int = 3) -> tup
         for j in range(order - 1):
             rows = slice(dim + j * m, dim + (j + 1) * m)
             Z[rows, dim + (j + 1) * m : dim + (j + 2) * m] = np.eye(m)
-        M = _kernels.expm_small(Z * h_s)
+        # balance first (T^-1 Z T, powers of 2: exact): the theta and omega rows differ by
+        # ~omega^2 h, and squaring the unbalanced matrix accumulates rounding
+        balanced, (scale, _) = matrix_balance(Z * h_s, permute=False, separate=True)
+        M = _kernels.expm_small(balanced) * scale[:, None] / scale[None, :]
         Phi[k] = M[:dim, :dim]
         for j in range(order):
             E[j, k] = M[:dim, dim + j * m : dim + (j + 1) * m]
