@@ -169,7 +169,8 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     multiple=True,
     type=int,
     metavar="N",
-    help="Only event N (detect's id); repeat for several.",
+    help="Only event N, numbered as in this command's table (merged events, or detect's "
+    "ids with --no-merge); repeat for several.",
 )
 @click.option(
     "--channel",
