@@ -432,3 +432,18 @@ def test_dead_worker_is_one_error_and_finished_results_are_kept(tmp_path):
             run_batch(job, tmp_path / "c.h5", executor)
     stored = open_campaign(tmp_path / "c.h5")
     assert [r.status for r in stored.recordings] == ["ok", "ok", "ok", "pending"]
+
+
+def test_default_analysis_handles_one_sample_events_at_the_record_end():
+    from groanmeter.batch.analysis import analyze_recording, spectrum_window
+    from groanmeter.io import ArrayRecording
+
+    fs = 48000
+    x = 0.001 * np.random.default_rng(1).standard_normal(3 * fs)
+    x[100000], x[-1] = 0.9, 1.0  # two single-sample spikes, the last at the end
+    rec = ArrayRecording(x, fs, [Channel("caliper", "acceleration", "g")])
+    assert spectrum_window(rec, 2.99, 2.995) == (2.0, 3.0)
+    result = analyze_recording(rec, AnalysisSettings())
+    assert len(result.tables["events"]) == 2
+    assert len(result.tables["spectrum"]) == 2
+    assert result.arrays["events_impulse_offsets"].tolist()[0] == 0

@@ -11,7 +11,8 @@ results into store-ready tables (``job.RecordingResult``):
   renamed ``event_id``), plus one whole-record row per channel with
   ``event_id`` = None (:func:`groanmeter.analysis.metrics.record_metrics`);
 - ``spectrum``: per event and channel, the narrowband spectrum over the event
-  window (paper section 3: Hann, df <= 0.183 Hz), its stick-slip
+  window, at least 1 s long (:func:`spectrum_window`; paper section 3: T = 1 s,
+  Hann, df <= 0.183 Hz), its stick-slip
   ``fundamental_hz``, the amplitude of orders 1..N and the 50-250 Hz area;
   the band-limited mean squares (bands of ~10 Hz up to
   ``settings.spectrum_max_hz``) as ragged arrays ``spectrum_band_ms`` and
@@ -28,6 +29,7 @@ import numpy as np
 from groanmeter.analysis.events import detect_events
 from groanmeter.analysis.metrics import event_metrics, record_metrics
 from groanmeter.analysis.spectra import (
+    DEFAULT_RECORD_S,
     area_50_250,
     band_mean_square,
     find_orders,
@@ -68,6 +70,17 @@ def _ragged(chunks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(flat, dtype=float), offsets
 
 
+def spectrum_window(recording: Recording, start_s: float, end_s: float) -> tuple[float, float]:
+    """The event window, at least the paper's T = 1 s long, inside the record, s.
+
+    A creak lasts milliseconds; its spectrum is taken over 1 s from its start
+    (its decay and what follows), moved back when the record ends first.
+    """
+    end_s = min(max(end_s, start_s + DEFAULT_RECORD_S), recording.duration_s)
+    start_s = max(0.0, min(start_s, end_s - DEFAULT_RECORD_S))
+    return start_s, end_s
+
+
 def analyze_recording(recording: Recording, settings: AnalysisSettings) -> RecordingResult:
     """Detect events, rate them (Q1-Q4) and find their stick-slip orders.
 
@@ -104,10 +117,9 @@ def analyze_recording(recording: Recording, settings: AnalysisSettings) -> Recor
 
     spectrum_rows, bands = [], []
     for event in detection.events:
+        start_s, end_s = spectrum_window(recording, event.start_s, event.end_s)
         for name in names:
-            spectrum = recording_spectrum(
-                recording, name, start_s=event.start_s, end_s=max(event.end_s, event.start_s)
-            )
+            spectrum = recording_spectrum(recording, name, start_s=start_s, end_s=end_s)
             orders = find_orders(spectrum, n_orders=N_ORDERS)
             band = band_mean_square(spectrum)
             keep = band.centre_hz <= settings.spectrum_max_hz
