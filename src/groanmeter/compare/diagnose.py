@@ -14,10 +14,11 @@ fits features on its own):
    plus all of its own parameters (two stages from the start model and the
    effect's vanishing limit, :func:`neutral_effect`; see
    :func:`_fit_candidate`), in parallel (``ProcessPoolExecutor``). Effects
-   that acceleration channels cannot reveal (``Effect.identifiable_from_acceleration = False``) are not
-   fitted on features; they are reported as not identifiable unless the
-   recording has a normal-force channel and the effect acts on the force
-   path, in which case they get the force-timing test below.
+   that acceleration channels cannot reveal
+   (``Effect.identifiable_from_acceleration = False``) are not fitted on
+   features; they are reported as not identifiable unless the recording has
+   a normal-force channel and the effect acts on the force path, in which
+   case they get the force-timing test below.
 3. **Score.** An information criterion on the residual vector r of
    :class:`~groanmeter.compare.discrepancy.Discrepancy` (sum r^2 = E^2):
 
@@ -105,6 +106,9 @@ TIMING_PRE_S = 1.0
 TIMING_POST_S = 0.6
 TIMING_DIFF_STEP = 0.05
 TIMING_MAX_NFEV = 12
+#: Residual scale of the robust (soft L1) timing loss, s: the end of a groan is
+#: sometimes a late isolated spike of a dying orbit, which must not dominate.
+TIMING_SCALE_S = 0.03
 #: Channel quantities that measure the brake input.
 FORCE_QUANTITIES = ("force", "pressure")
 
@@ -666,8 +670,9 @@ def force_timing_test(
     onset and end. Baseline: mu_s free (it moves the breakaway threshold, so
     onset and end move in opposite directions). Candidate: mu_s and the
     effect's parameters. Both are fitted by bounded least squares on the
-    2 n_events timing residuals (s); the score is the BIC difference with
-    n = 2 n_events independent times.
+    2 n_events timing residuals (s), with a robust soft-L1 loss
+    (:data:`TIMING_SCALE_S`); the score is the BIC difference with n = 2
+    n_events independent times.
 
     Returns
     -------
@@ -707,6 +712,8 @@ def force_timing_test(
             bounds=(np.zeros(n_par), np.ones(n_par)),
             diff_step=TIMING_DIFF_STEP,
             max_nfev=TIMING_MAX_NFEV,
+            loss="soft_l1",
+            f_scale=TIMING_SCALE_S,
         )
         return sol.x, sol.fun
 
