@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import subprocess
 import sys
@@ -158,15 +159,20 @@ CASES = {"imports": case_imports, "read": case_read, "analyse": case_analyse}
 
 
 def run_case(case: str, path: str, trace: bool) -> dict:
-    """Run one case here (the child side) and return its figures."""
+    """Run one case here (the child side) and return its figures.
+
+    The modules are imported before the clock starts, so wall times compare
+    work, not import time (the ``imports`` case shows what imports cost in RSS).
+    """
     import tracemalloc
 
+    case_imports(path)
     if trace:
         tracemalloc.start()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     info = CASES[case](path)
-    wall = time.perf_counter() - t0
-    out = {"case": case, "wall_s": wall, **info}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {"case": case, "wall_s": wall, "cpu_s": cpu, "load_avg_1min": os.getloadavg()[0], **info}
     if trace:
         out["tracemalloc_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
@@ -196,6 +202,7 @@ def bench_file(label: str, path: Path, n_events: int) -> list[dict]:
                 "scheduled_events": n_events,
                 **timed,
                 "ratio_to_read": timed["wall_s"] / read["wall_s"],
+                "cpu_ratio_to_read": timed["cpu_s"] / read["cpu_s"],
                 "tracemalloc_peak_mb": traced["tracemalloc_peak_mb"],
                 "imports_rss_mb": base["maxrss_mb"],
                 "file_mb": path.stat().st_size / 2**20,
@@ -207,7 +214,9 @@ def bench_file(label: str, path: Path, n_events: int) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--short-s", type=float, default=60.0, help="short record length, s")
-    parser.add_argument("--long-s", type=float, default=3600.0, help="long record length, s")
+    parser.add_argument(
+        "--long-s", type=float, default=3600.0, help="long record length, s (0: skip)"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument("--case", choices=sorted(CASES), help=argparse.SUPPRESS)
     parser.add_argument("--file", help=argparse.SUPPRESS)
@@ -218,7 +227,7 @@ def main() -> None:
         return
     rows = []
     with tempfile.TemporaryDirectory(prefix="groanmeter-bench-") as tmp:
-        for seconds in (args.short_s, args.long_s):
+        for seconds in [s for s in (args.short_s, args.long_s) if s > 0]:
             label = f"{seconds / 60:g} min" if seconds < 3600 else f"{seconds / 3600:g} h"
             path = Path(tmp) / f"bench-{int(seconds)}s.wav"
             t0 = time.perf_counter()
@@ -234,19 +243,21 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     print(
-        "| record | case | wall (s) | x read | detect / metrics / spectra (s) | peak RSS (MB) "
-        "| imports RSS (MB) | tracemalloc peak (MB) | events found |"
+        "| record | case | wall (s) | x read | CPU (s) | x read (CPU) "
+        "| detect / metrics / spectra wall (s) | peak RSS (MB) | imports RSS (MB) "
+        "| tracemalloc peak (MB) | events found | load avg |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         split = "-"
         if "detect_s" in r:
             split = f"{r['detect_s']:.2f} / {r['metrics_s']:.2f} / {r['spectra_s']:.2f}"
         print(
             f"| {r['record']} ({r['file_mb']:.0f} MB) | {r['case']} | {r['wall_s']:.3f} "
-            f"| {r['ratio_to_read']:.2f} | {split} | {r['maxrss_mb']:.0f} "
-            f"| {r['imports_rss_mb']:.0f} | {r['tracemalloc_peak_mb']:.1f} "
-            f"| {r.get('events', '-')} |"
+            f"| {r['ratio_to_read']:.2f} | {r['cpu_s']:.3f} | {r['cpu_ratio_to_read']:.2f} "
+            f"| {split} | {r['maxrss_mb']:.0f} | {r['imports_rss_mb']:.0f} "
+            f"| {r['tracemalloc_peak_mb']:.1f} | {r.get('events', '-')} "
+            f"| {r['load_avg_1min']:.1f} |"
         )
     if not all(math.isfinite(r["wall_s"]) for r in rows):
         sys.exit(1)
