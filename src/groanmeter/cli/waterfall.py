@@ -97,7 +97,9 @@ def command(
     --start/--end in s, or by default the whole record (at most 120 s).
     Prints the dominant-frequency track (time s, frequency Hz, peak
     amplitude in the channel's unit); -o draws the figure, --data stores the
-    matrix. Give -o, --data or --json (or read the table).
+    matrix.
+
+    Example: groanmeter waterfall data-samples/groan-run.wav --event 7 -o wf.png
     """
     from groanmeter.analysis.spectra import select_window
     from groanmeter.analysis.waterfall import recording_waterfall, write_waterfall_hdf5
