@@ -121,6 +121,8 @@ def command(
     pressure), the band-limited mean square psi_ms (unit^2/Hz) and each
     band's mean square (unit^2) at the band centres, and the paper's
     50-250 Hz area (integral of the density psi^2: the band's mean square).
+
+    Example: groanmeter spectrum data-samples/groan-run.wav --event 7 --plot spec.png
     """
     from groanmeter.analysis.spectra import spectra_report
     from groanmeter.io import open_recording
