@@ -198,6 +198,6 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
             f"{row['transitions']:14d}",
         ]
         click.echo("  ".join(cells))
-    click.echo(
-        f"{len(rows)} points in {result.wall_time_s:.2f} s with {result.jobs} job(s)", err=True
+    log.info(
+        "sweep: %d points in %.2f s with %d job(s)", len(rows), result.wall_time_s, result.jobs
     )
