@@ -167,6 +167,10 @@ def test_discover_folders_globs_and_exclusions(tmp_path):
     make_recording(store.path, 0.0)
     found = discover([tmp_path / "a"], exclude=[store.path, store.parts_dir])
     assert [p.name for p in found] == ["run000.h5", "top.h5"]
+    other_run = tmp_path / "a" / "deep" / "old.h5"
+    run_batch(BatchJob(paths=[found[0]], analyze=tiny_analysis), other_run, SerialExecutor())
+    again = discover([tmp_path / "a"], exclude=[store.path])  # old.h5 and its parts skipped
+    assert [p.name for p in again] == ["run000.h5", "top.h5"]
     globbed = discover([str(tmp_path / "a" / "**" / "*.h5")], exclude=[store.path, store.parts_dir])
     assert sorted(p.name for p in globbed) == ["run000.h5", "top.h5"]
     explicit = discover([tmp_path / "a" / "notes.txt"])

@@ -282,6 +282,27 @@ def run_task(task: RecordingTask) -> TaskOutcome:
     return outcome
 
 
+#: Root attribute ``format`` of the batch's own HDF5 files (store and parts).
+_OWN_FORMAT_PREFIX = "groanmeter-campaign"
+
+
+def _is_own_output(path: Path) -> bool:
+    """A campaign store or result part (of any run), not a recording."""
+    if any(part.endswith(".parts") for part in path.parent.parts):
+        return True
+    if path.suffix.lower() not in (".h5", ".hdf5"):
+        return False
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as fh:
+            value = fh.attrs.get("format", "")
+    except OSError:
+        return False  # unreadable: let the reader report it as a failed recording
+    value = value.decode() if isinstance(value, bytes) else str(value)
+    return value.startswith(_OWN_FORMAT_PREFIX)
+
+
 def _is_hidden(path: Path) -> bool:
     return any(part.startswith(".") for part in path.parts if part not in (".", ".."))
 
@@ -289,8 +310,8 @@ def _is_hidden(path: Path) -> bool:
 def discover(inputs: Iterable[str | Path], *, exclude: Iterable[str | Path] = ()) -> list[Path]:
     """Recordings named by files, folders (recursively, by known suffix) and globs.
 
-    Sidecars (``.json``), hidden files and anything under ``exclude`` (the
-    results store and its parts directory) are skipped. An explicitly named
+    Sidecars (``.json``), hidden files, anything under ``exclude`` and any
+    campaign store or parts directory (of this or another run) are skipped. An explicitly named
     file is kept whatever its suffix, so an unknown format is reported as a
     failed recording rather than silently dropped. The result is sorted and
     free of duplicates, so recording order is reproducible.
@@ -330,6 +351,7 @@ def discover(inputs: Iterable[str | Path], *, exclude: Iterable[str | Path] = ()
                 and path.suffix.lower() not in _SIDECAR_SUFFIXES
                 and not _is_hidden(rel)
                 and keep(path)
+                and not _is_own_output(path)
             ):
                 found.add(path)
     return sorted(found)
