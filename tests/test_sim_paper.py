@@ -214,3 +214,14 @@ def test_every_registered_effect_runs_in_the_paper_solver(name):
     assert result.transitions and result.transitions[0].kind == "slip"
     assert np.all(np.isfinite(result.theta)) and np.all(np.isfinite(result.accel))
     assert abs(energy_balance(result)["relative_residual"]) < 1e-5
+
+
+@pytest.mark.slow
+def test_case_i_rk45_full_record_matches_rk23(case_i):
+    rk45 = simulate_paper(case_i_system(), fs_hz=8000.0, method="RK45")
+    assert len(rk45.transitions) == len(case_i.transitions)
+    assert steady_frequency_hz(rk45) == pytest.approx(steady_frequency_hz(case_i), rel=1e-3)
+    q = rk45.quality
+    assert 0 < q["breakaway_overshoot_max_percent"] < 0.6  # paper RK45: max 0.41 %, mean 0.206 %
+    assert 0 < q["residual_slip_velocity_max_rad_s"] < 5e-3  # paper RK45: 2.18e-3 rad/s
+    assert q["rhs_evaluations"] >= 6 * q["steps_accepted"]
