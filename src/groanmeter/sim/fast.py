@@ -18,8 +18,8 @@ of a general-purpose integrator the solver
    restarts the new phase at the event time.
 
 The input is the quadratic through Fn at t_k, t_k + h/2 and t_k + h; its
-error (``quality["input_interp_error_n"]``, measured here at the quarter
-points) is ~1e-8 N for the paper's tanh forcing at 48 kHz.
+error (``quality["input_interp_error_n"]``, from third differences) is
+~5e-9 N for the paper's tanh ramp at 48 kHz.
 
 State-dependent effects (friction law, extra friction torque, nonlinear
 forces) enter as an extra input linear over each step, by a
@@ -27,7 +27,7 @@ predictor-corrector (exact in the linear part, second order in the effect
 forces). Built-in effects run compiled through the kernel protocol of
 :class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
 any other effect runs through its Python hooks in the same march, uncompiled
-(about two orders of magnitude slower, see docs/design/fast-solver.md).
+(measured ~18x slower than a compiled kernel, see docs/design/fast-solver.md).
 """
 
 from __future__ import annotations
@@ -314,7 +314,8 @@ def _interp_error(fn_half: np.ndarray) -> float:
 
     Quadratic interpolation through samples h/2 apart errs by about
     d3Fn/dt3 (h/2)^3 / 16 at the quarter points, i.e. |third difference| / 16.
-    A jump in the forcing itself (Case I at 2 tau + alpha) shows up in full.
+    A kink or jump in the forcing itself (Case I at 2 tau and 2 tau + alpha)
+    dominates it; the estimate is then only indicative for that one step.
     """
     if fn_half.size < 4:
         return 0.0
