@@ -97,10 +97,10 @@ def write_campaign(folder: Path, n: int, duration_s: float, groan_every: int) ->
         write_soundfile(folder / f"run{i:04d}.wav", data, FS_HZ, CHANNELS, subtype="PCM_16")
 
 
-def run(folder: Path, workers: int, store: Path) -> dict:
+def run(folder: Path, workers: int, store: Path, own_sessions: bool) -> dict:
     job = BatchJob(paths=discover([folder]))
     started = time.perf_counter()
-    with ProcessExecutor(workers) as executor:
+    with ProcessExecutor(workers, initializer=os.setsid if own_sessions else None) as executor:
         result = run_batch(job, store, executor)
     elapsed = time.perf_counter() - started
     peak_by_pid: dict[int, int] = {}
@@ -108,6 +108,7 @@ def run(folder: Path, workers: int, store: Path) -> dict:
         peak_by_pid[o.worker_pid] = max(peak_by_pid.get(o.worker_pid, 0), o.worker_peak_rss_bytes)
     return {
         "workers": workers,
+        "own_sessions": own_sessions,
         "recordings": len(result.entries),
         "failed": len(result.failed),
         "elapsed_s": elapsed,
@@ -125,20 +126,35 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--duration-s", type=float, default=60.0, help="length of each, s")
     parser.add_argument("--groan-every", type=int, default=5, help="every k-th has groan")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument(
+        "--own-sessions",
+        action="store_true",
+        help="each worker in its own session (Linux autogroup scheduling gives CPU per "
+        "session: on a machine shared with other sessions this is what a dedicated "
+        "machine would give each worker)",
+    )
+    parser.add_argument(
+        "--campaign-dir", type=Path, default=None, help="write/reuse the campaign here"
+    )
     parser.add_argument("--json", action="store_true", help="print JSON")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="groanmeter-batch-bench-") as tmp:
-        folder = Path(tmp) / "campaign"
-        folder.mkdir()
+        folder = args.campaign_dir or Path(tmp) / "campaign"
+        folder.mkdir(parents=True, exist_ok=True)
         started = time.perf_counter()
-        write_campaign(folder, args.n, args.duration_s, args.groan_every)
+        if len(list(folder.glob("run*.wav"))) != args.n:
+            write_campaign(folder, args.n, args.duration_s, args.groan_every)
         write_s = time.perf_counter() - started
-        results = [run(folder, w, Path(tmp) / f"store-{w}.h5") for w in args.workers]
+        stores = [Path(tmp) / f"store-{w}.h5" for w in args.workers]
+        results = [
+            run(folder, w, store, args.own_sessions)
+            for w, store in zip(args.workers, stores, strict=True)
+        ]
         base = results[0]["elapsed_s"]
         for r in results:
             r["speedup_vs_first"] = base / r["elapsed_s"]
-        campaigns = [open_campaign(Path(tmp) / f"store-{w}.h5") for w in args.workers]
+        campaigns = [open_campaign(store) for store in stores]
         n_events = [sum(len(r.table("events")) for r in c.recordings) for c in campaigns]
         summary = {
             "n_recordings": args.n,

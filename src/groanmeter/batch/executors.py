@@ -73,18 +73,23 @@ class ProcessExecutor(Executor):
     ----------
     n_workers : int
         Worker processes (``--jobs N``), >= 1.
+    initializer : callable, optional
+        Run once in each worker process when it starts.
     """
 
-    def __init__(self, n_workers: int):
+    def __init__(self, n_workers: int, *, initializer: Callable[[], None] | None = None):
         if n_workers < 1:
             raise GroanmeterError(f"jobs={n_workers} must be >= 1")
         self.n_workers = int(n_workers)
+        self._initializer = initializer
         self._pool: ProcessPoolExecutor | None = None
         self._pending: set[Future] = set()
         self._items: dict[Future, object] = {}
 
     def map_unordered(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
-        self._pool = self._pool or ProcessPoolExecutor(max_workers=self.n_workers)
+        self._pool = self._pool or ProcessPoolExecutor(
+            max_workers=self.n_workers, initializer=self._initializer
+        )
         queue = iter(items)
         limit = self.n_workers * (1 + QUEUED_PER_WORKER)
 
