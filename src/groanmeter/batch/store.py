@@ -21,8 +21,9 @@ Layout of ``campaign.h5``::
 
     /                      attrs: format, schema_version, settings (JSON),
                            settings_hash, n_recordings, n_ok, n_failed, n_pending
-    /recordings/00000      attrs: path, name, key, content_hash, status
-                           ('ok' | 'failed' | 'pending'), error, + the
+    /recordings/00000      attrs: path, name, key, content_hash, settings_hash,
+                           settings (JSON), status ('ok' | 'failed' |
+                           'pending'), error, + the
                            analysis' attrs (sample_rate_hz, duration_s, ...)
         events/            a table: one 1-D dataset per column, attr 'columns'
         metrics/           a table
@@ -317,6 +318,7 @@ class CampaignStore:
                 fh.attrs["settings"] = json.dumps(settings, sort_keys=True)
                 fh.attrs["settings_hash"] = settings_hash
                 fh.attrs["n_recordings"] = len(entries)
+                settings_json = json.dumps(settings, sort_keys=True)
                 for status, count in counts.items():
                     fh.attrs[f"n_{status}"] = count
                 recordings = fh.create_group("recordings")
@@ -329,6 +331,8 @@ class CampaignStore:
                     group.attrs["name"] = Path(entry.path).name
                     group.attrs["key"] = entry.key
                     group.attrs["content_hash"] = entry.content_hash
+                    group.attrs["settings_hash"] = settings_hash
+                    group.attrs["settings"] = settings_json
                     group.attrs["status"] = entry.status
                     group.attrs["error"] = entry.error
 
