@@ -36,11 +36,13 @@ fits features on its own):
    - ``none`` when the fitted baseline error is within the noise floor
      (:data:`NOISE_FLOOR`): the error that calibration alone leaves on
      recordings *without* any hidden effect (synth control recordings,
-     different seeds; docs/design/diagnose.md), or when no candidate's score
-     beats :data:`SCORE_MARGIN` and the baseline is below
-     :data:`UNEXPLAINED_FLOOR`;
-   - the best-scoring candidate when its score is below -:data:`SCORE_MARGIN`
-     and it removes at least :data:`MIN_REDUCTION` of the baseline error;
+     different seeds; docs/design/diagnose.md). On such recordings the
+     candidates still lower the error by up to half, fitting noise, so a
+     score alone would name an effect in a control recording;
+   - otherwise the best-scoring candidate whose score is below
+     -:data:`SCORE_MARGIN` and which removes at least :data:`MIN_REDUCTION`
+     of the baseline error (a force-timing candidate may also explain a
+     baseline within the floor: it tests other observations);
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").
 
@@ -85,8 +87,6 @@ NOISE_FLOOR = 0.30
 SCORE_MARGIN = 6.0
 #: ... and remove at least this fraction of the baseline error.
 MIN_REDUCTION = 0.25
-#: Baseline error above which a failure of every candidate is reported as unexplained.
-UNEXPLAINED_FLOOR = NOISE_FLOOR
 #: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
 RECALIBRATION_RANGE = 1.3
 #: A candidate's parameters are searched up to this factor times their default.
@@ -245,6 +245,8 @@ class _Job:
     free: tuple[str, ...]
     effect_files: tuple[str, ...]
     seed: int
+    baseline_params: ModelParams
+    baseline_level: float | None
 
 
 def _fit_candidate(job: _Job) -> dict:
@@ -255,7 +257,9 @@ def _fit_candidate(job: _Job) -> dict:
     (:func:`search_bounds`) with the model at the *start* (uncalibrated)
     parameters, a wide scan, because coexisting orbits make the landscape
     discontinuous; (2) every parameter from that optimum, the calibrated ones
-    within a factor :data:`RECALIBRATION_RANGE`. Stage 1 starts from the
+    within a factor :data:`RECALIBRATION_RANGE`, started from the stage-1
+    optimum or, when better, from the calibrated baseline with the effect at
+    its vanishing limit (the candidate nests the baseline). Stage 1 starts from the
     start parameters, not the baseline's optimum: a calibration that has
     absorbed part of a missing effect (kb lowered to mimic an extra caliper
     mode's frequency shift) leads the effect's search astray, while the
@@ -281,18 +285,31 @@ def _fit_candidate(job: _Job) -> dict:
             use_measured_force=False,
             **level,
         )
+        # stage 2 starts from stage 1 or from the calibrated baseline with the effect at its
+        # vanishing limit, whichever is better: the candidate nests the baseline
+        origin_params, origin_effects, origin_level = (
+            first.params,
+            first.effects,
+            first.forcing_level,
+        )
+        at_baseline = _error_of(
+            job.measured, job.baseline_params, [neutral_effect(cls)], job.baseline_level
+        )
+        if at_baseline < first.error_after:
+            origin_params, origin_effects = job.baseline_params, [neutral_effect(cls)]
+            origin_level = job.baseline_level
         bounds = dict(box)
         for name in job.free:
-            value = first.forcing_level if name == "forcing_level" else getattr(first.params, name)
+            value = origin_level if name == "forcing_level" else getattr(origin_params, name)
             bounds[name] = (value / RECALIBRATION_RANGE, value * RECALIBRATION_RANGE)
         if "mu_k" in bounds:
-            hi = min(bounds["mu_k"][1], 0.99 * first.params.mu_s)
+            hi = min(bounds["mu_k"][1], 0.99 * origin_params.mu_s)
             bounds["mu_k"] = (min(bounds["mu_k"][0], 0.98 * hi), hi)
-        level = {} if first.forcing_level is None else {"forcing_level": first.forcing_level}
+        level = {} if origin_level is None else {"forcing_level": origin_level}
         second = fit_model(
             job.measured,
-            params=first.params,
-            effects=first.effects,
+            params=origin_params,
+            effects=origin_effects,
             free=list(job.free) + own,
             bounds=bounds,
             max_evaluations=STAGE2_EVALUATIONS,
@@ -317,6 +334,22 @@ def _fit_candidate(job: _Job) -> dict:
         "n_evaluations": first.n_evaluations + second.n_evaluations,
         "wall_time_s": first.wall_time_s + second.wall_time_s,
     }
+
+
+def _error_of(
+    measured: Features, params: ModelParams, effects: list[Effect], level: float | None
+) -> float:
+    """Overall feature error of one model under the fit's steady forcing (inf: no orbit)."""
+    from groanmeter.compare.discrepancy import compare_features
+    from groanmeter.compare.fit import DEFAULT_FORCING_LEVEL, simulate_features
+
+    try:
+        simulated = simulate_features(
+            params, effects, forcing_level=DEFAULT_FORCING_LEVEL if level is None else level
+        )
+    except GroanmeterError:
+        return math.inf
+    return compare_features(measured, simulated).error
 
 
 def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
@@ -445,6 +478,8 @@ def diagnose(
                     tuple(BASELINE_FREE),
                     tuple(str(p) for p in effect_files),
                     seed,
+                    baseline.params,
+                    baseline.forcing_level,
                 )
             )
         elif force_name is not None and acts_on_force_path(cls):
