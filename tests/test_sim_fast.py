@@ -116,6 +116,10 @@ def test_other_sample_rate_gives_the_same_transitions(case1_result):
     )
     assert worst < 1e-7
     assert other.time_s[1] == pytest.approx(1 / 25600)
+    # a coarse output grid marches internally at <= 1/8000 s: same events
+    coarse = simulate_fast(case1(), fs_hz=500)
+    assert coarse.quality["substeps"] == 16 and coarse.time_s.size == 1251
+    assert np.allclose(coarse.transition_times(), case1_result.transition_times(), atol=1e-7)
 
 
 def test_runs_are_bit_identical_and_neutral_effects_change_nothing(case1_result):

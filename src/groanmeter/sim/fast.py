@@ -32,6 +32,7 @@ any other effect runs through its Python hooks in the same march, uncompiled
 
 from __future__ import annotations
 
+import math
 import time
 import types
 
@@ -45,6 +46,8 @@ from groanmeter.sim import _kernels
 from groanmeter.sim.result import SimResult, Transition
 
 STICK, SLIP_POSITIVE, SLIP_NEGATIVE = 0, 1, 2
+#: Longest internal step (s): below ~8 kHz output, samples are split into substeps.
+MAX_STEP_S = 1.0 / 8000.0
 #: Width of a compiled effect's parameter row.
 KERNEL_PARAM_WIDTH = 4
 
@@ -199,8 +202,10 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     fs_hz : float
         Output sample rate (Hz); samples at k / fs_hz, k = 0 .. round(duration fs).
     substeps : int
-        Internal steps per output sample (default 1). Only state-dependent
-        effects gain from more; the linear phases are exact at any step.
+        Internal steps per output sample (default 1; raised so that the
+        internal step is at most ``MAX_STEP_S`` = 1/8000 s). Only
+        state-dependent effects gain from more; the linear phases are exact
+        at any step.
 
     Returns
     -------
@@ -215,6 +220,9 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     n_out = int(round(system.duration_s * fs_hz))
     if n_out < 1:
         raise ModelError(f"duration {system.duration_s:g} s is shorter than one sample")
+    # a coarse output grid still marches internally at <= MAX_STEP_S, so guard sign
+    # changes are not missed (a slip lasts >= a few ms) and the input stays smooth
+    substeps = max(int(substeps), math.ceil(1.0 / (fs_hz * MAX_STEP_S) - 1e-9))
     h = 1.0 / (fs_hz * substeps)
     n_steps = n_out * substeps
     A, B = phase_matrices(system)
