@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from groanmeter.errors import GroanmeterError
@@ -288,12 +289,10 @@ _OWN_FORMAT_PREFIX = "groanmeter-campaign"
 
 def _is_own_output(path: Path) -> bool:
     """A campaign store or result part (of any run), not a recording."""
-    if any(part.endswith(".parts") for part in path.parent.parts):
+    if any(part.lower().endswith((".h5.parts", ".hdf5.parts")) for part in path.parent.parts):
         return True
     if path.suffix.lower() not in (".h5", ".hdf5"):
         return False
-    import h5py
-
     try:
         with h5py.File(path, "r") as fh:
             value = fh.attrs.get("format", "")
@@ -311,9 +310,9 @@ def discover(inputs: Iterable[str | Path], *, exclude: Iterable[str | Path] = ()
     """Recordings named by files, folders (recursively, by known suffix) and globs.
 
     Sidecars (``.json``), hidden files, anything under ``exclude`` and any
-    campaign store or parts directory (of this or another run) are skipped. An explicitly named
-    file is kept whatever its suffix, so an unknown format is reported as a
-    failed recording rather than silently dropped. The result is sorted and
+    campaign store or parts directory (of this or another run) are skipped.
+    An explicitly named file is kept whatever its suffix, so an unknown
+    format is reported as a failed recording rather than silently dropped. The result is sorted and
     free of duplicates, so recording order is reproducible.
 
     Raises
