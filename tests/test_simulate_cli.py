@@ -169,6 +169,8 @@ def test_bad_option_values_exit_2(tmp_path):
     assert r.exit_code == 2
     r = CliRunner().invoke(cli, ["simulate", "--case", "constant"])
     assert r.exit_code == 2 and "--force" in r.output
+    r = CliRunner().invoke(cli, ["simulate", "--fs", "44100.5", "--wav", str(tmp_path / "a.wav")])
+    assert r.exit_code == 2 and list(tmp_path.iterdir()) == []
 
 
 def test_help_mentions_units_and_defaults():

@@ -59,7 +59,8 @@ ROWS = (
     "--wav",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Also write the channels as 32-bit float WAV (or .flac) plus JSON sidecar.",
+    help="Also write the channels as a 32-bit float WAV plus JSON sidecar (needs a "
+    "whole-number --fs).",
 )
 @click.option(
     "--plot",
@@ -92,6 +93,11 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     from groanmeter.sim import simulate
     from groanmeter.sim.orbit import classify_motion, summarize
 
+    if wav and (Path(wav).suffix.lower() != ".wav" or opts["fs_hz"] != round(opts["fs_hz"])):
+        raise click.BadParameter(
+            f"{wav}: needs a .wav name and a whole-number --fs (got {opts['fs_hz']:g} Hz)",
+            param_hint="--wav",
+        )
     system = system_from_options(opts)
     kwargs = {"substeps": opts["substeps"]} if opts["solver"].lower() == "fast" else {}
     if opts["substeps"] != 1 and not kwargs:
