@@ -137,7 +137,10 @@ def forcing_options(f):
             "gamma below the slip line).",
         ),
         click.option(
-            "--beta", type=float, default=None, help="Case I slope beta, 1/s (default 50)."
+            "--beta",
+            type=float,
+            default=None,
+            help="Slope beta, 1/s: Case I (default 50); Case II sets tau = atanh(0.995)/beta.",
         ),
         click.option(
             "--length",
@@ -292,8 +295,14 @@ def forcing_from_options(opts: dict, params):
         _unused(given, "constant")
         return Constant(float(opts["force_n"]))
     if case == "II":
-        _unused({k: given[k] for k in ("beta", "length_s", "delay_s", "eps")}, "II")
+        _unused({k: given[k] for k in ("length_s", "delay_s", "eps")}, "II")
         values = {k: v for k, v in given.items() if k in CASE_II_DEFAULTS and v is not None}
+        if given["beta"] is not None:  # Case II slope: tau = atanh(0.995)/beta
+            if given["tau_s"] is not None:
+                raise click.BadParameter("give --beta or --tau for Case II, not both")
+            if not given["beta"] > 0:
+                raise click.BadParameter(f"--beta {given['beta']:g} must be > 0 1/s")
+            values["tau_s"] = math.atanh(0.995) / given["beta"]
         return CaseII(params.slip_line_force_n, **{**CASE_II_DEFAULTS, **values})
     values = {**CASE_I_DEFAULTS}
     values.update({k: given[k] for k in ("gamma", "beta", "eps") if given[k] is not None})
