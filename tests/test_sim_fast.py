@@ -43,7 +43,10 @@ def test_case1_accelerations_and_abrupt_end(case1_result):
     r = case1_result
     assert 0.3 < np.max(np.abs(r.accel_g(ROTOR))) < 0.75  # "about +-0.5 g"
     assert 1.5 < np.max(np.abs(r.accel_g(CALIPER))) < 2.5  # "about +-2 g"
-    end = summarize(r)["stick_slip_end_s"]
+    summary = summarize(r)
+    assert 0.3 < summary["steady_peak_rotor_g"] <= summary["peak_rotor_g"]
+    assert 1.5 < summary["steady_peak_caliper_g"] <= summary["peak_caliper_g"]
+    end = summary["stick_slip_end_s"]
     forcing = r.system.forcing
     # stick-slip stops for good shortly after Fn rises back through the slip line
     assert forcing.length_s + forcing.tau_s - 0.05 < end < forcing.length_s + forcing.tau_s + 0.05

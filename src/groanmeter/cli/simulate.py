@@ -37,6 +37,8 @@ ROWS = (
     ("stick_slip_end_s", "end of stick-slip", "s", "{:.4f}"),
     ("peak_rotor_g", "peak rotor accel.", "g", "{:.3f}"),
     ("peak_caliper_g", "peak caliper accel.", "g", "{:.3f}"),
+    ("steady_peak_rotor_g", "steady-orbit rotor peak", "g", "{:.3f}"),
+    ("steady_peak_caliper_g", "steady-orbit caliper peak", "g", "{:.3f}"),
     ("solver", "solver", "", "{}"),
     ("wall_time_s", "wall time", "s", "{:.3f}"),
 )
@@ -142,6 +144,6 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     for key, label, unit, fmt in ROWS:
         value = summary.get(key)
         text = "-" if value is None else fmt.format(value)
-        click.echo(f"{label:<25} {text:>12} {unit}".rstrip())
+        click.echo(f"{label:<26} {text:>12} {unit}".rstrip())
     for path in written:
         log.info("wrote %s", Path(path))

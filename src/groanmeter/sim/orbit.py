@@ -81,8 +81,9 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         ``stick_slip_period_s``, ``stick_slip_frequency_hz``,
         ``stick_phases_per_period``, ``steady_window_s`` [start, end],
         ``steady_cycles``; peak |accelerations| ``peak_rotor_g``,
-        ``peak_caliper_g`` (rb theta''/g); ``stick_slip_end_s``, the last
-        re-stick when the run ends in a stick held longer than three of its
+        ``peak_caliper_g`` (rb theta''/g) over the run and
+        ``steady_peak_rotor_g``, ``steady_peak_caliper_g`` over the steady
+        window; ``stick_slip_end_s``, the last re-stick when the run ends in a stick held longer than three of its
         stick phases (the stick-slip has ended; else None).
         Values that do not exist (no slip, no orbit) are None.
     """
@@ -100,6 +101,8 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         "stick_slip_frequency_hz": None,
         "stick_phases_per_period": None,
         "steady_window_s": None,
+        "steady_peak_rotor_g": None,
+        "steady_peak_caliper_g": None,
         "steady_cycles": 0,
         "stick_slip_end_s": None,
     }
@@ -123,7 +126,10 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         slipping = (chosen[:, :, 1] - chosen[:, :, 0]).sum(axis=1)
         sticking = (chosen[:, :, 2] - chosen[:, :, 1]).sum(axis=1)
         period = float(np.mean(periods[start:stop]))
+        window = (result.time_s >= chosen[0, 0, 0]) & (result.time_s <= chosen[-1, -1, 2])
         out.update(
+            steady_peak_rotor_g=float(np.max(np.abs(result.accel_g(ROTOR)[window]))),
+            steady_peak_caliper_g=float(np.max(np.abs(result.accel_g(CALIPER)[window]))),
             steady_sticking_s=float(np.mean(sticking)),
             steady_slipping_s=float(np.mean(slipping)),
             stick_slip_period_s=period,
