@@ -83,8 +83,9 @@ def summarize(result, *, steady_from_s: float | None = None, tolerance: float = 
         ``steady_cycles``; peak |accelerations| ``peak_rotor_g``,
         ``peak_caliper_g`` (rb theta''/g) over the run and
         ``steady_peak_rotor_g``, ``steady_peak_caliper_g`` over the steady
-        window; ``stick_slip_end_s``, the last re-stick when the run ends in a stick held longer than three of its
-        stick phases (the stick-slip has ended; else None).
+        window; ``stick_slip_end_s``, the last re-stick when the run ends in
+        a stick held longer than three of its stick phases (the stick-slip has
+        ended; else None).
         Values that do not exist (no slip, no orbit) are None.
     """
     slips = result.transition_times("slip")
