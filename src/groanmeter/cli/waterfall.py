@@ -156,7 +156,7 @@ def command(
     unit = wf.unit or "unit"
     click.echo(
         f"{recording}: channel {wf.channel}, {window.start_s:.3f}-{window.end_s:.3f} s "
-        f"({window.source}); T = {wf.record_s:g} s, df = {wf.df_hz:.3f} Hz, "
+        f"({window.source}); T = {wf.record_s:.4g} s, df = {wf.df_hz:.3f} Hz, "
         f"cut-off {wf.low_cut_hz:g} Hz"
     )
     click.echo(f"  {'time_s':>8} {'dominant_Hz':>11} {'amp_' + unit:>12}")

@@ -67,7 +67,7 @@ def plot_spectra(
         f0 = orders.fundamental_hz
         head = f"{spec.channel}: f0 = {f0:.2f} Hz" if f0 else f"{spec.channel}: no orders found"
         ax_nb.set_title(
-            f"{head}  (T = {spec.record_s:g} s, Hann, df = {spec.df_hz:.3f} Hz)", fontsize=9
+            f"{head}  (T = {spec.record_s:.4g} s, Hann, df = {spec.df_hz:.3f} Hz)", fontsize=9
         )
         ax_nb.set_xlim(0, top)
         if np.any(spec.amplitude[keep] > 0):

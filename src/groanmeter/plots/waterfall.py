@@ -56,7 +56,7 @@ def plot_waterfall(
     ax3.set_zlabel(f"amplitude ({unit}, peak)")
     ax3.view_init(elev=35, azim=-60)
     ax3.set_title(
-        f"{wf.channel}: T = {wf.record_s:g} s, Hann, df = {wf.df_hz:.3f} Hz, "
+        f"{wf.channel}: T = {wf.record_s:.4g} s, Hann, df = {wf.df_hz:.3f} Hz, "
         f"cut-off {wf.low_cut_hz:g} Hz",
         fontsize=9,
     )
