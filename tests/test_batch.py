@@ -229,8 +229,9 @@ def test_serial_run_then_rerun_skips_done_and_reruns_changed(tmp_path):
     assert campaign.recordings[1].table("events") == []
     snapshot = store_snapshot(store_path)
 
-    again = run_batch(job, store_path, SerialExecutor())
-    assert again.outcomes == [] and again.n_skipped == 3
+    skipped: list[int] = []
+    again = run_batch(job, store_path, SerialExecutor(), on_skipped=skipped.append)
+    assert again.outcomes == [] and again.n_skipped == 3 and skipped == [3]
     assert store_snapshot(store_path) == snapshot
 
     make_recording(paths[1], 3.0)

@@ -71,6 +71,7 @@ def run_batch(
     *,
     fail_fast: bool = False,
     on_outcome: Callable[[TaskOutcome], None] | None = None,
+    on_skipped: Callable[[int], None] | None = None,
     checkpoint_s: float = CHECKPOINT_S,
 ) -> BatchRun:
     """Analyse every recording of ``job`` not already in the store.
@@ -85,7 +86,10 @@ def run_batch(
         Stop at the first failed recording; recordings not yet analysed are
         listed as ``pending``. Default: keep going (every recording is tried).
     on_outcome : callable, optional
-        Called in the parent for each finished (or skipped) recording, for progress.
+        Called in the parent for each analysed recording, for progress.
+    on_skipped : callable, optional
+        Called once with the number of recordings not analysed because done
+        already or unreadable, before the analysis starts.
     checkpoint_s : float
         Rebuild the store at most this often during the run, s (and never
         more often than :data:`CHECKPOINT_COST_FACTOR` times the last rebuild's
@@ -117,6 +121,8 @@ def run_batch(
         executor.description,
     )
     by_path = {tasks[i].path: i for i in todo}
+    if on_skipped is not None:
+        on_skipped(len(status))
 
     def entries() -> list[StoreEntry]:
         return [

@@ -209,6 +209,7 @@ def command(
                     executor,
                     fail_fast=not keep_going,
                     on_outcome=lambda _: bar.update(1),
+                    on_skipped=bar.update,
                 )
         else:
             run = run_batch(job, store.path, executor, fail_fast=not keep_going)
