@@ -290,3 +290,27 @@ def test_cli_spectrum_on_simulated_hdf5_at_other_rate(tmp_path):
     assert c["unit"] == "g"
     assert c["fundamental_hz"] == pytest.approx(36.76, abs=0.2)
     assert c["df_hz"] == pytest.approx(PAPER_DF_HZ, rel=0.01)
+
+
+def test_cli_event_window(tmp_path):
+    fs = 48000
+    x = 0.005 * np.random.default_rng(9).standard_normal(4 * fs)
+    x[int(1.5 * fs) : int(2.5 * fs)] += impulse_train(fs, 76.3, 1.0, noise=0.0)
+    path = tmp_path / "event.wav"
+    write_soundfile(path, x[:, None], fs, [Channel("caliper", "acceleration", "g")], "FLOAT")
+    result = CliRunner().invoke(cli, ["spectrum", str(path), "--event", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert out["window"]["channel"] == "caliper"
+    assert out["window"]["start_s"] == pytest.approx(1.5, abs=0.01)
+    assert out["window"]["end_s"] == pytest.approx(2.5, abs=0.02)
+    assert out["channels"][0]["record_s"] == pytest.approx(1.0, abs=0.03)
+    assert out["channels"][0]["fundamental_hz"] == pytest.approx(76.3, abs=0.2)
+    result = CliRunner().invoke(cli, ["waterfall", str(path), "--event", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    wf = json.loads(result.output)
+    assert wf["channel"] == "caliper"
+    assert 1.5 < wf["track"][0]["time_s"] < wf["track"][-1]["time_s"] < 2.5
+    result = CliRunner().invoke(cli, ["spectrum", str(path), "--event", "5"])
+    assert result.exit_code == 1
+    assert f"{path}: no event 5; events are 1" in result.output
