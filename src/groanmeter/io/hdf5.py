@@ -28,14 +28,14 @@ class HDF5Recording(Recording):
         self.path = Path(path)
         try:
             self._file = h5py.File(self.path, "r")
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RuntimeError) as exc:
             raise RecordingError(self.path, f"unreadable HDF5 file ({_short(exc)})") from None
         try:
             self._load(group)
         except RecordingError:
             self.close()
             raise
-        except (OSError, KeyError, ValueError, TypeError) as exc:
+        except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
             self.close()
             raise RecordingError(self.path, f"invalid HDF5 recording ({_short(exc)})") from None
 
@@ -101,7 +101,7 @@ class HDF5Recording(Recording):
     def _read_raw(self, start: int, stop: int) -> np.ndarray:
         try:
             return np.stack([ds[start:stop].astype(float) for ds in self._datasets], axis=1)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RuntimeError) as exc:
             raise RecordingError(self.path, f"read failed ({_short(exc)})") from None
 
     def close(self) -> None:
