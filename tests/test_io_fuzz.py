@@ -25,7 +25,7 @@ from groanmeter.io import Channel, open_recording
 from groanmeter.io.hdf5 import write_hdf5_recording
 
 FUZZ = settings(
-    max_examples=120,
+    max_examples=150,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
@@ -93,8 +93,8 @@ def exercise(data: bytes, suffix: str, sidecar: str | None = None) -> None:
 
 
 def h5_text(max_size: int) -> st.SearchStrategy[str]:
-    """Text HDF5 attributes can hold (no embedded NUL)."""
-    return st.text(st.characters(blacklist_characters="\x00"), max_size=max_size)
+    """Text HDF5 attributes can hold (UTF-8, no embedded NUL)."""
+    return st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=max_size)
 
 
 suffixes = st.sampled_from([".wav", ".flac", ".h5", ".hdf5"])
@@ -116,16 +116,21 @@ def test_random_bytes_behind_a_real_magic(data, suffix):
     exercise(magic[suffix] + data, suffix)
 
 
+#: (suffix, index into VALID[suffix]): drawn by name so failing examples print short.
+VALID_KEYS = [(suffix, i) for suffix in sorted(VALID) for i in range(len(VALID[suffix]))]
+
+
 @st.composite
 def valid_file(draw):
-    suffix = draw(st.sampled_from(sorted(VALID)))
-    return suffix, draw(st.sampled_from(VALID[suffix]))
+    suffix, i = draw(st.sampled_from(VALID_KEYS))
+    return suffix, i
 
 
 @FUZZ
 @given(file=valid_file(), fraction=st.floats(0.0, 1.0))
 def test_valid_files_cut_off(file, fraction):
-    suffix, data = file
+    suffix, i = file
+    data = VALID[suffix][i]
     exercise(data[: int(len(data) * fraction)], suffix)
 
 
@@ -136,7 +141,8 @@ def test_valid_files_cut_off(file, fraction):
     header_only=st.booleans(),
 )
 def test_valid_files_with_bytes_overwritten(file, flips, header_only):
-    suffix, data = file
+    suffix, i = file
+    data = VALID[suffix][i]
     buf = bytearray(data)
     span = min(len(buf), 200) if header_only else len(buf)
     for where, value in flips:
