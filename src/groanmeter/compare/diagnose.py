@@ -32,17 +32,21 @@ fits features on its own):
    significant. ``n_eff`` is the number of *independent* observations: the
    cycle counts as its number of resolved harmonics (:data:`CYCLE_DOF`) and
    every other component as one, see :func:`effective_observations`.
-4. **Verdict.**
+4. **Verdict.** Two safeguards, both calibrated on control recordings
+   without any hidden effect (synth, dev seeds 1-14, plus backlash
+   recordings that turned out identical to them: 18 noise-only recordings):
    - ``none`` when the fitted baseline error is within the noise floor
-     (:data:`NOISE_FLOOR`): the error that calibration alone leaves on
-     recordings *without* any hidden effect (synth control recordings,
-     different seeds; docs/design/diagnose.md). On such recordings the
-     candidates still lower the error by up to half, fitting noise, so a
-     score alone would name an effect in a control recording;
-   - otherwise the best-scoring candidate whose score is below
-     -:data:`SCORE_MARGIN` and which removes at least :data:`MIN_REDUCTION`
-     of the baseline error (a force-timing candidate may also explain a
-     baseline within the floor: it tests other observations);
+     :data:`NOISE_FLOOR` = 0.22, the largest baseline error of those
+     recordings (0.212), unless a force-timing candidate explains its own
+     observations (onset/end against the force, which the feature error
+     does not see);
+   - otherwise the best-scoring candidate that *explains* the discrepancy:
+     score below -:data:`SCORE_MARGIN` and at least :data:`MIN_REDUCTION`
+     (half) of the baseline error removed. Half, because on the noise-only
+     recordings the best candidate still removed up to 49 % (fitting noise
+     and the mismatch between the fit's steady forcing and the measured
+     releases), with scores down to -22: the score alone would name an
+     effect in a control recording;
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").
 
@@ -82,20 +86,21 @@ BASELINE_FREE = ("mu_k", "kb", "forcing_level")
 #: Independent observations credited to the phase-averaged cycle: the harmonics it resolves.
 CYCLE_DOF = 12
 #: Fitted baseline error below which the model is adequate (noise-only variation).
-NOISE_FLOOR = 0.30
+NOISE_FLOOR = 0.22
 #: A candidate must improve the criterion by at least this much (BIC units: "strong").
 SCORE_MARGIN = 6.0
-#: ... and remove at least this fraction of the baseline error.
-MIN_REDUCTION = 0.25
+#: ... and remove at least this fraction of the baseline error (noise-only: up to 0.49).
+MIN_REDUCTION = 0.5
 #: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
 RECALIBRATION_RANGE = 1.3
 #: A candidate's parameters are searched up to this factor times their default.
 SEARCH_FACTOR = 8.0
-#: Simulations of the baseline fit.
-MAX_EVALUATIONS = 100
+#: Simulations (cap) and Sobol scan points of the baseline fit.
+MAX_EVALUATIONS = 200
+BASELINE_SCAN = 64
 #: Simulations (and Sobol scan points) of the two stages of a candidate fit.
-STAGE1_EVALUATIONS, STAGE1_SCAN = 80, 48
-STAGE2_EVALUATIONS, STAGE2_SCAN = 30, 2
+STAGE1_EVALUATIONS, STAGE1_SCAN = 160, 96
+STAGE2_EVALUATIONS, STAGE2_SCAN = 60, 4
 #: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz) of the measured
 #: force, rate (Hz) of the tabulated force, window before/after each event (s),
 #: least-squares step (fraction of each parameter's box) and evaluations.
@@ -451,6 +456,7 @@ def diagnose(
         params=start,
         free=list(BASELINE_FREE),
         max_evaluations=max_evaluations,
+        n_scan=min(BASELINE_SCAN, max(1, max_evaluations // 2)),
         seed=seed,
         use_measured_force=False,
     )
@@ -593,12 +599,7 @@ def _feature_note(cand: Candidate, baseline: FitResult) -> str:
 
 
 def _verdict(baseline: FitResult, candidates: list[Candidate]) -> tuple[str, str]:
-    """none / the explaining effect / unexplained (module docstring).
-
-    A baseline within the noise floor leaves nothing for a feature candidate
-    to explain, but a force-timing candidate tests other observations (onset
-    and end against the force) and may still explain them.
-    """
+    """The explaining effect / none / unexplained (module docstring)."""
     error = baseline.error_after
     adequate = error <= NOISE_FLOOR
     explaining = sorted(
