@@ -367,3 +367,13 @@ def test_blocks_concatenate_to_read(tmp_path, suffix):
             assert [f for f, _ in pieces] == list(range(0, x.shape[0], block))
             assert np.array_equal(np.vstack([b for _, b in pieces]), whole)
         assert np.array_equal(rec.read("caliper", 500, 900), whole[500:900, 0])
+
+
+
+def test_scale_that_overflows_to_inf_is_an_error(tmp_path):
+    """Finite stored samples times a huge sidecar scale must not slip through as inf."""
+    path = tmp_path / "big.wav"
+    soundfile.write(str(path), np.full((100, 1), 0.5), 48000, subtype="FLOAT")
+    (tmp_path / "big.json").write_text(json.dumps({"channels": [{"name": "x", "scale": 1e308}]}))
+    with pytest.raises(RecordingError, match="NaN/inf"):
+        open_recording(path).read("x")

@@ -9,7 +9,6 @@ was true for some event. Failures win over the gate.
 from __future__ import annotations
 
 import logging
-import os
 import tomllib
 from pathlib import Path
 
@@ -20,13 +19,6 @@ from groanmeter.errors import GroanmeterError
 
 log = logging.getLogger("groanmeter.batch")
 
-# A batch is parallel over recordings (one worker process per CPU); BLAS
-# threads inside each worker only oversubscribe the CPUs: one OpenBLAS thread
-# made a 60 s recording's analysis 2.7x faster on a busy 2-core machine
-# (5.6 s -> 2.1 s). Numpy is not imported yet when this module loads, and
-# forked workers inherit the setting. Dask workers set it themselves.
-for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_variable, "1")
 
 #: Exit status when every recording was analysed but a --fail-if condition tripped.
 EXIT_GATE = 3

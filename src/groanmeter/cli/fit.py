@@ -3,14 +3,7 @@
 from __future__ import annotations
 
 import logging
-import os
 import sys
-
-# The fit runs hundreds of small simulations (8x8..24x24 matrix exponentials, short
-# dot products): multi-threaded OpenBLAS makes them about 5x slower on a busy 2-core
-# machine (measured 178 vs 35 ms per simulation). Numpy is not imported yet when a
-# subcommand module loads, so one BLAS thread can still be the default here.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click
 

@@ -149,9 +149,9 @@ class Recording:
                 f"truncated: expected {stop - start} samples from {start}, got {raw.shape[0]}",
             )
         raw = raw[:, indices]
-        self._check(raw, indices, start)
-        scales = np.array([self.channels[i].scale for i in indices])
-        return raw * scales
+        physical = raw * np.array([self.channels[i].scale for i in indices])
+        self._check(raw, physical, indices, start)
+        return physical
 
     def blocks(
         self,
@@ -172,8 +172,9 @@ class Recording:
             return list(range(len(self.channels)))
         return [self.channel_index(c) for c in channels]
 
-    def _check(self, raw: np.ndarray, indices: list[int], start: int) -> None:
-        finite = np.isfinite(raw)
+    def _check(self, raw: np.ndarray, physical: np.ndarray, indices: list[int], start: int) -> None:
+        """NaN/inf in physical units (a huge ``scale`` can overflow), clipping in stored units."""
+        finite = np.isfinite(physical)
         if not finite.all():
             row, col = np.argwhere(~finite)[0]
             raise RecordingError(
