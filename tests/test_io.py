@@ -373,7 +373,7 @@ def test_blocks_concatenate_to_read(tmp_path, suffix):
 def test_scale_that_overflows_to_inf_is_an_error(tmp_path):
     """Finite stored samples times a huge sidecar scale must not slip through as inf."""
     path = tmp_path / "big.wav"
-    soundfile.write(str(path), np.full((100, 1), 0.5), 48000, subtype="FLOAT")
+    soundfile.write(str(path), np.full((100, 1), 4.0), 48000, subtype="FLOAT")
     (tmp_path / "big.json").write_text(json.dumps({"channels": [{"name": "x", "scale": 1e308}]}))
     with pytest.raises(RecordingError, match="NaN/inf"):
         open_recording(path).read("x")
