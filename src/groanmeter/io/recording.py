@@ -149,7 +149,8 @@ class Recording:
                 f"truncated: expected {stop - start} samples from {start}, got {raw.shape[0]}",
             )
         raw = raw[:, indices]
-        physical = raw * np.array([self.channels[i].scale for i in indices])
+        with np.errstate(over="ignore"):  # an overflow becomes inf, reported by _check
+            physical = raw * np.array([self.channels[i].scale for i in indices])
         self._check(raw, physical, indices, start)
         return physical
 
