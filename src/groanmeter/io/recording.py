@@ -174,20 +174,27 @@ class Recording:
         return [self.channel_index(c) for c in channels]
 
     def _check(self, raw: np.ndarray, physical: np.ndarray, indices: list[int], start: int) -> None:
-        """NaN/inf in physical units (a huge ``scale`` can overflow), clipping in stored units."""
-        finite = np.isfinite(physical)
-        if not finite.all():
-            row, col = np.argwhere(~finite)[0]
-            raise RecordingError(
-                self.path,
-                f"channel {self.channels[indices[col]].name!r} has NaN/inf samples "
-                f"(first at {(start + row) / self.sample_rate_hz:.6f} s)",
-            )
+        """NaN/inf in physical units (a huge ``scale`` can overflow), clipping in stored units.
+
+        Fast path: one sum tells that every sample is finite; only a non-finite
+        sum (NaN/inf somewhere, or a harmless overflow of the sum) looks closer.
+        """
+        with np.errstate(over="ignore", invalid="ignore"):
+            sum_finite = np.isfinite(physical.sum())
+        if not sum_finite:
+            bad = np.argwhere(~np.isfinite(physical))
+            if bad.size:
+                row, col = bad[0]
+                raise RecordingError(
+                    self.path,
+                    f"channel {self.channels[indices[col]].name!r} has NaN/inf samples "
+                    f"(first at {(start + row) / self.sample_rate_hz:.6f} s)",
+                )
         if self.full_scale is None or raw.shape[0] < CLIP_RUN_SAMPLES:
             return
-        at_limit = np.abs(raw) >= self.full_scale
-        if not at_limit.any():
+        if raw.max() < self.full_scale and raw.min() > -self.full_scale:
             return
+        at_limit = np.abs(raw) >= self.full_scale
         run = at_limit[: raw.shape[0] - CLIP_RUN_SAMPLES + 1].copy()
         for shift in range(1, CLIP_RUN_SAMPLES):
             run &= at_limit[shift : raw.shape[0] - CLIP_RUN_SAMPLES + 1 + shift]
