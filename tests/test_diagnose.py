@@ -8,6 +8,7 @@ at random within ``groanmeter.synth.PLAUSIBLE_RANGES`` (not the defaults)
 with a generator seeded from the same sequence.
 """
 
+import functools
 import json
 import math
 
@@ -132,42 +133,62 @@ FEATURE_EFFECTS = sorted(
 )
 
 
-#: Effects diagnose does NOT identify reliably, with what it measurably does instead
-#: (dev seeds 1-14 and this test's seeds; docs/readme/synth-diagnose.md). The tests keep
-#: asserting the requirement and are expected to fail until features/fit/diagnose improve.
-KNOWN_GAPS = {
+#: What diagnose measurably does NOT achieve (dev seeds 1-14 and the test seeds;
+#: docs/readme/synth-diagnose.md). The tests keep asserting the requirement and are
+#: expected to fail until features / fit / diagnose improve.
+RANKING_GAPS = {
     "stribeck": "compare.cycle finds no slip-onset jumps when mu(0) = mu_s (the caliper "
     "acceleration is continuous at breakaway): extract_features raises on the recording",
-    "pad_viscous": "absorbed by calibration: baseline error 0.14-0.25 stays within the "
-    "noise floor 0.30 (controls 0.05-0.20), verdict none; the candidate fit removes 0-4 %",
-    "backlash": "does not show after calibration: baseline error 0.11-0.14, the same as "
-    "the control recording of the same seed; verdict none",
-    "caliper_mode": "named only when the mode is strong enough that the calibrated baseline "
-    "error exceeds the noise floor (dev seeds 1, 2: yes, error -48 %/-53 %; seed 4 and the "
-    "test seed: baseline 0.27/0.21, verdict none)",
+    "backlash": "invisible in its plausible range (gap 0.002-0.02 rad): the recording's "
+    "baseline error equals that of the same seed without backlash; no candidate helps",
+}
+VERDICT_GAPS = {
+    **RANKING_GAPS,
+    "caliper_mode": "the right candidate halves the error and ranks first (test seed: "
+    "-51 %, score -19), but the calibrated baseline error 0.214 is within the noise floor "
+    "0.22 of noise-only recordings, so the verdict is none (dev seeds: named on 2 of 5)",
+    "pad_viscous": "the right candidate halves the error and ranks first (test seed: -52 %, "
+    "score -24), but the baseline error 0.176 is within the noise floor, verdict none; on "
+    "dev seeds 2 and 3 caliper_mode out-fits it (wrong name)",
 }
 
 
-def _gap(name):
-    reason = KNOWN_GAPS.get(name)
+def _gap(name, gaps):
+    reason = gaps.get(name)
     return [pytest.mark.xfail(reason=reason, strict=False)] if reason else []
+
+
+@functools.cache
+def _diagnosed(index, name):
+    """One full diagnosis per hidden effect, shared by the ranking and verdict tests."""
+    seed = TEST_SEEDS[2 + index % 6]
+    rng = np.random.default_rng(np.random.SeedSequence([20261213, index]))
+    effect = random_effect(name, rng)
+    rec, _ = _recording([effect], seed=seed)
+    return effect, diagnose(rec, jobs=2)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "index,name",
-    [pytest.param(i, n, marks=_gap(n)) for i, n in enumerate(FEATURE_EFFECTS)],
+    [pytest.param(i, n, marks=_gap(n, RANKING_GAPS)) for i, n in enumerate(FEATURE_EFFECTS)],
 )
-def test_hidden_effect_is_named_and_halves_the_error(index, name):
-    seed = TEST_SEEDS[2 + index % 6]
-    rng = np.random.default_rng(np.random.SeedSequence([20261213, index]))
-    effect = random_effect(name, rng)
-    rec, _ = _recording([effect], seed=seed)
-    result = diagnose(rec, jobs=2)
-    by_name = {c.effect: c for c in result.candidates}
-    right = by_name[name]
+def test_right_effect_halves_the_error_and_ranks_first(index, name):
+    effect, result = _diagnosed(index, name)
+    right = next(c for c in result.candidates if c.effect == name)
     assert right.error is not None
-    assert right.error <= 0.5 * result.baseline.error_after, (effect, result.reason)
+    assert right.error <= 0.5 * result.baseline.error_after, (effect, right.note)
+    scored = [c for c in result.candidates if c.score is not None]
+    assert min(scored, key=lambda c: c.score).effect == name, (effect, result.reason)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "index,name",
+    [pytest.param(i, n, marks=_gap(n, VERDICT_GAPS)) for i, n in enumerate(FEATURE_EFFECTS)],
+)
+def test_hidden_effect_is_the_verdict(index, name):
+    effect, result = _diagnosed(index, name)
     assert result.verdict == name, (effect, result.reason)
 
 
