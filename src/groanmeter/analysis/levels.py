@@ -116,25 +116,38 @@ def laeq_db(pressure_pa: np.ndarray, fs_hz: float, *, pre_roll: np.ndarray | Non
     return spl_db(float(np.mean(y**2)))
 
 
-def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINANT_MIN_HZ) -> float:
+def dominant_frequency_hz(
+    x: np.ndarray, fs_hz: float, *, min_hz: float = DOMINANT_MIN_HZ
+) -> float | np.ndarray:
     """Frequency (Hz) of the largest Hann-windowed FFT peak above ``min_hz``.
 
     The signal is zero-padded to at least 2^16 points or 2x its length (a
     frequency step of at most 0.73 Hz at 48 kHz), and a peak that is a local
     maximum is refined by parabolic interpolation of the log magnitude (at most
     half a bin). A window of only a few periods resolves the frequency
-    coarsely. NaN for fewer than 3 samples.
+    coarsely. NaN for fewer than 3 samples. A 2-D ``x`` (samples x channels)
+    is transformed in one call and gives one frequency per column.
     """
     x = np.asarray(x, dtype=float)
-    if x.size < 3:
-        return float("nan")
-    n_fft = 1 << max(16, int(np.ceil(np.log2(2 * x.size))))
-    spec = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size), n_fft))
+    columns = x.reshape(x.shape[0], -1)
+    n = columns.shape[0]
+    if n < 3:
+        found = np.full(columns.shape[1], np.nan)
+        return float(found[0]) if x.ndim == 1 else found
+    n_fft = 1 << max(16, int(np.ceil(np.log2(2 * n))))
+    window = np.hanning(n)[:, None]
+    spec = np.abs(np.fft.rfft((columns - columns.mean(axis=0)) * window, n_fft, axis=0))
     freqs = np.fft.rfftfreq(n_fft, 1.0 / fs_hz)
     above = np.flatnonzero(freqs >= min_hz)
-    if above.size == 0:
-        return float("nan")
-    k = int(above[np.argmax(spec[above])])
+    found = np.full(columns.shape[1], np.nan)
+    if above.size:
+        for j in range(columns.shape[1]):
+            found[j] = _refined_peak_hz(spec[:, j], freqs, int(above[np.argmax(spec[above, j])]))
+    return float(found[0]) if x.ndim == 1 else found
+
+
+def _refined_peak_hz(spec: np.ndarray, freqs: np.ndarray, k: int) -> float:
+    """Parabolic interpolation of the log magnitude around a local maximum at bin k."""
     is_local_max = 0 < k < spec.size - 1 and spec[k] >= max(spec[k - 1], spec[k + 1])
     if is_local_max and spec[k] > 0:
         a, b, c = np.log(spec[k - 1 : k + 2] + 1e-300)

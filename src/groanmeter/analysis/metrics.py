@@ -155,17 +155,18 @@ def measure_window(
     lo = max(start - pre, 0)
     dom_stop = min(max(stop, start + round(DOMINANT_MIN_S * fs)), recording.n_samples)
     data = read_filtered(recording, names, lo, dom_stop, band_hz)
+    seg = data[start - lo :]
+    if seg.shape[0] > DOMINANT_MAX_SAMPLES:
+        mid = (seg.shape[0] - DOMINANT_MAX_SAMPLES) // 2
+        seg = seg[mid : mid + DOMINANT_MAX_SAMPLES]
+    min_hz = max(levels.DOMINANT_MIN_HZ, band_hz[0]) if band_hz else levels.DOMINANT_MIN_HZ
+    dominant_hz = levels.dominant_frequency_hz(seg, fs, min_hz=min_hz)
     rows = []
     for j, name in enumerate(names):
         x = data[start - lo : stop - lo, j]
         row = _base_row(recording, name, start, stop)
         row.update(q_metrics(x, fs))
-        seg = data[start - lo :, j]
-        if seg.size > DOMINANT_MAX_SAMPLES:
-            mid = (seg.size - DOMINANT_MAX_SAMPLES) // 2
-            seg = seg[mid : mid + DOMINANT_MAX_SAMPLES]
-        min_hz = max(levels.DOMINANT_MIN_HZ, band_hz[0]) if band_hz else levels.DOMINANT_MIN_HZ
-        row["dominant_hz"] = levels.dominant_frequency_hz(seg, fs, min_hz=min_hz)
+        row["dominant_hz"] = float(dominant_hz[j])
         if _is_pascal(recording, name):
             row["level_db"] = levels.spl_db(row["Q2"])
             row["level_dba"] = (
