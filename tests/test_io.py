@@ -369,7 +369,6 @@ def test_blocks_concatenate_to_read(tmp_path, suffix):
         assert np.array_equal(rec.read("caliper", 500, 900), whole[500:900, 0])
 
 
-
 def test_scale_that_overflows_to_inf_is_an_error(tmp_path):
     """Finite stored samples times a huge sidecar scale must not slip through as inf."""
     path = tmp_path / "big.wav"
