@@ -145,3 +145,28 @@ def test_idle_recording_has_no_features():
     rec = ArrayRecording(0.02 * rng.standard_normal(48000), FS, ["caliper"])
     with pytest.raises(GroanmeterError):
         extract_features(rec)
+
+
+@pytest.mark.parametrize("gamma", [60.0, 200.0])
+def test_stribeck_cycles_are_cut_without_a_slip_onset_jump(gamma):
+    """mu(0) = mu_s: no acceleration jump at breakaway; cycles still found, right period."""
+    from groanmeter.effects.registry import parse_effect
+
+    p = ModelParams(dt=200.0)
+    forcing = CaseII(p.slip_line_force_n, gamma=gamma, tau_s=0.2)
+    system = ModelSystem(p, forcing, [parse_effect("stribeck:vs=0.05")], duration_s=1.6)
+    result = simulate(system, fs_hz=FS)
+    x = result.accel_g(2)
+    i0 = int(0.8 * FS)
+    cycle = phase_averaged_cycle(x[i0:], FS)
+    slips = result.transition_times("slip")
+    slips = slips[slips > 0.8]
+    true_period = np.mean(np.diff(slips))
+    assert cycle.n_cycles >= 20
+    assert cycle.period_s == pytest.approx(true_period, rel=2e-3)
+    onsets = cycle.impulses.slip_onset_s + 0.8
+    nearest = np.min(np.abs(onsets[:, None] - slips[None, :]), axis=1)
+    assert np.median(nearest) <= 0.3e-3  # the kink is the breakaway, not just a phase
+    assert 0 < cycle.slip_fraction < 1
+    features = extract_features(result.to_recording(), window=(0.8, 1.6))
+    assert features.overall.frequency_hz == pytest.approx(1 / true_period, rel=2e-3)

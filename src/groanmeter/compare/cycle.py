@@ -10,6 +10,12 @@ smaller jump. A measured caliper accelerometer shows both as impulses in the
 first difference of the signal (the paper's Figs. 6-9: "impulses repeating at
 the stick-slip frequency").
 
+With a smooth breakaway (Stribeck friction, mu(0) = mu_s) the slip-onset
+jump is missing and only the re-stick jumps remain; :func:`find_impulses`
+then takes each slip onset as the sharpest kink (second difference) between
+two re-stick jumps (:func:`_kink_onsets`), so the phase convention stays the
+same.
+
 :func:`phase_averaged_cycle` finds those impulses, cuts the record at the
 slip-onset impulses, resamples every cycle to a fixed number of points over
 the phase 0..1 (0 = slip onset) and averages them. The average, normalized by
@@ -41,6 +47,10 @@ STEADY_TOLERANCE = 0.1
 SETTLED_TOLERANCE = 0.03
 #: Fewest cycles a phase average is made of.
 MIN_CYCLES = 3
+#: Fewer slip-onset than this fraction of re-stick jumps: the breakaway is smooth.
+SMOOTH_ONSET_RATIO = 0.5
+#: Lag of the second difference that finds a smooth breakaway's kink, s.
+KINK_LAG_S = 0.0003
 
 
 @dataclass(frozen=True)
@@ -208,6 +218,34 @@ def _jump_side(x: np.ndarray, peaks: np.ndarray, fs_hz: float) -> np.ndarray:
     return midpoint * np.sign(step) / np.maximum(np.abs(step), 1e-300)
 
 
+def _kink_onsets(x: np.ndarray, restick_peaks: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Slip onsets of a smooth breakaway: the sharpest kink between two re-stick jumps.
+
+    With mu(0) = mu_s the caliper acceleration is continuous at breakaway, but
+    its slope changes abruptly there (the friction torque starts to fall, over
+    the Stribeck speed): the second difference at lag :data:`KINK_LAG_S`,
+    ``x[k + L] - 2 x[k] + x[k - L]``, peaks at the onset, with the sign of the
+    re-stick jump (both transitions lower the friction torque's pull on the
+    caliper in the same direction). For each re-stick jump after the first,
+    the onset is that peak within the preceding inter-re-stick interval, away
+    from the jumps by ``L`` + 2 samples (returned as the index of the first
+    sample after the onset, like a jump's).
+    """
+    lag = max(1, int(round(KINK_LAG_S * fs_hz)))
+    curvature = np.zeros(x.size)
+    curvature[lag:-lag] = x[2 * lag :] - 2.0 * x[lag:-lag] + x[: -2 * lag]
+    onsets = []
+    guard = lag + 2
+    for a, b in zip(restick_peaks[:-1], restick_peaks[1:], strict=True):
+        lo, hi = a + 1 + guard, b - guard
+        if hi - lo < 3:
+            continue
+        direction = np.sign(x[b + 1] - x[b])
+        k = lo + int(np.argmax(direction * curvature[lo:hi]))
+        onsets.append(k + 1)
+    return np.asarray(onsets, dtype=int)
+
+
 def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None = None) -> Impulses:
     """Slip-onset and re-stick times from the jumps of an acceleration record.
 
@@ -255,6 +293,13 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
     else:
         is_slip = _jump_side(x, peaks, fs_hz) > 0
         onset_index = peaks[is_slip] + 1
+        n_restick = int(np.count_nonzero(~is_slip))
+        if is_slip.sum() < SMOOTH_ONSET_RATIO * n_restick and n_restick > MIN_CYCLES:
+            # smooth breakaway (mu(0) = mu_s, e.g. Stribeck friction): no slip-onset jump,
+            # only the re-stick jumps; the onset is the kink before each re-stick
+            restick_peaks = peaks[~is_slip]
+            onset_index = _kink_onsets(x, restick_peaks, fs_hz)
+            is_slip = np.zeros(peaks.size, dtype=bool)
     restick_peaks, restick_heights = peaks[~is_slip], heights[~is_slip]
     onset_index = np.asarray(onset_index, dtype=int)
     restick = np.full(onset_index.size, np.nan)
