@@ -87,6 +87,16 @@ def test_force_path_and_ripple_effects_are_not_identifiable_without_force():
     assert result.verdict in ("none", "unexplained")
 
 
+def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it():
+    rec, _ = _recording(n_events=2, duration_s=8.0, fs_hz=16000.0)
+    result = diagnose(rec, candidates=["backlash"], max_evaluations=10)
+    (lash,) = result.candidates
+    assert not lash.identifiable and lash.score is None
+    assert "not identifiable from these channels" in lash.note
+    assert "unloads the driveline" in lash.note
+    assert "never opens" in lash.signature
+
+
 def test_cli_json_and_self_contained_html(tmp_path):
     path = tmp_path / "rec.wav"
     write_synth(path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0)
@@ -139,8 +149,6 @@ FEATURE_EFFECTS = sorted(
 RANKING_GAPS = {
     "stribeck": "compare.cycle finds no slip-onset jumps when mu(0) = mu_s (the caliper "
     "acceleration is continuous at breakaway): extract_features raises on the recording",
-    "backlash": "invisible in its plausible range (gap 0.002-0.02 rad): the recording's "
-    "baseline error equals that of the same seed without backlash; no candidate helps",
 }
 VERDICT_GAPS = {
     **RANKING_GAPS,

@@ -493,12 +493,15 @@ def diagnose(
             timing.append(cls)
         else:
             cand.identifiable = False
-            needs = (
-                "needs a normal-force or brake-pressure channel"
-                if acts_on_force_path(cls)
-                else "needs a channel that sees its input directly (e.g. drive torque or "
-                "engine speed)"
-            )
+            if cls.identifiable_with:
+                needs = f"needs {cls.identifiable_with}"
+            elif acts_on_force_path(cls):
+                needs = "needs a normal-force or brake-pressure channel"
+            else:
+                needs = (
+                    "needs a channel that sees its input directly (e.g. drive torque or "
+                    "engine speed)"
+                )
             cand.note = (
                 f"not identifiable from these channels: {needs}. It would show as: {cls.signature}"
             )

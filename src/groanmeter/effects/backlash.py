@@ -38,7 +38,18 @@ class Backlash(Effect):
     }
     signature = (
         "driveline clearance: low-frequency (drive-mode) content and irregular spacing "
-        "of stick-slip impulses when the slip unloads the driveline; larger static wind-up"
+        "of stick-slip impulses when the slip unloads the driveline; larger static wind-up. "
+        "Not identifiable from caliper/strut acceleration under creep torque: the idle drive "
+        "torque (~77 N m) keeps the driveline wound up far beyond plausible clearances "
+        "(0.002-0.02 rad), the clearance never opens during stick-slip and the recording "
+        "equals one without backlash (measured: same baseline error as the same synth seed "
+        "without it)"
+    )
+    identifiable_from_acceleration = False
+    identifiable_with = (
+        "a manoeuvre that unloads the driveline (drive torque near zero or reversing, e.g. "
+        "neutral or a tip-in/tip-out) or a channel across the clearance (wheel and "
+        "transmission output speed, or drive-shaft torque)"
     )
     kernel = "backlash"
 

@@ -73,6 +73,9 @@ class Effect:
     signature: ClassVar[str] = ""
     #: False when the effect cannot be seen in acceleration/sound channels alone.
     identifiable_from_acceleration: ClassVar[bool] = True
+    #: When not identifiable: the data that would make it identifiable, in words
+    #: (``diagnose`` reports it; empty: a generic phrase by the effect's plug-in point).
+    identifiable_with: ClassVar[str] = ""
     #: Optional compiled twin of the state-dependent hooks for the fast solver: the
     #: name of a kernel in ``groanmeter.sim._kernels.KERNELS`` (with
     #: :meth:`kernel_params` giving its parameter row). It must compute exactly what
