@@ -137,7 +137,17 @@ def assert_same_store(a: Path, b: Path, rel: float = 1e-12) -> None:
     assert snap_a.keys() == snap_b.keys()
     for key in snap_a:
         assert snap_a[key][0] == snap_b[key][0], key
-        assert snap_a[key][1] == pytest.approx(snap_b[key][1], rel=rel, nan_ok=True), key
+        _assert_close(snap_a[key][1], snap_b[key][1], rel, key)
+
+
+def _assert_close(a, b, rel: float, key: str) -> None:
+    """Numeric data equal to ``rel`` (NaN == NaN); anything else (None, strings) exactly."""
+    try:
+        a_num, b_num = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        assert a == b, key
+        return
+    np.testing.assert_allclose(a_num, b_num, rtol=rel, atol=0, equal_nan=True, err_msg=key)
 
 
 def _plain(value):
