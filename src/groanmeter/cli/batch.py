@@ -9,6 +9,7 @@ was true for some event. Failures win over the gate.
 from __future__ import annotations
 
 import logging
+import sys
 import tomllib
 from pathlib import Path
 
@@ -190,7 +191,7 @@ def command(
     job = BatchJob(paths=recordings, settings=settings)
 
     show = progress_enabled()
-    stderr = click.get_text_stream("stderr")
+    stderr = sys.stderr
     with make_executor(jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler")) as executor:
         log.info("analysing %d recordings on %s", len(recordings), executor.description)
         if show:

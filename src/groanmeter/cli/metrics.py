@@ -61,7 +61,7 @@ def _window_cb(ctx, param, value):
 def load_detection(source: str) -> ev.Detection:
     """A Detection from detect's JSON in a file, or on stdin for ``-``."""
     if source == "-":
-        text, where = click.get_text_stream("stdin").read(), "<stdin>"
+        text, where = sys.stdin.read(), "<stdin>"
     else:
         try:
             text, where = Path(source).read_text(), source
