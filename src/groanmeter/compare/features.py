@@ -23,8 +23,14 @@ Per segment:
 - the phase-averaged cycle normalized by its RMS.
 
 The ``overall`` features pool the events whose stick-slip frequency is
-within 10 % of the event with the most steady cycles (events on another
-orbit would blur the pooled cycle), weighted by their number of cycles.
+within 3 % of the event with the most steady cycles (the settled tolerance
+of one orbit, ``compare.cycle.SETTLED_TOLERANCE``), weighted by their number
+of cycles. Events on another orbit would blur the pooled cycle, and events on
+the same orbit type at other brake-force levels (each release holds its own
+level; 80-94 Hz for 100-400 N below the slip line) smear the pooled band
+spectrum in a way no single steady model reproduces: with the earlier 10 %
+the fitted baseline of control recordings (dev seeds 1-20) kept errors up to 0.21, with 3 %
+up to 0.14 (docs/design/diagnose.md).
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ import numpy as np
 from groanmeter.analysis.events import Event, detect_events
 from groanmeter.analysis.metrics import METRIC_KEYS, q_metrics
 from groanmeter.analysis.spectra import Spectrum, band_mean_square, find_orders, narrowband
-from groanmeter.compare.cycle import Cycle, phase_averaged_cycle
+from groanmeter.compare.cycle import SETTLED_TOLERANCE, Cycle, phase_averaged_cycle
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.recording import Recording
 
@@ -50,8 +56,9 @@ BAND_RANGE_HZ = (50.0, 500.0)
 BAND_WIDTH_HZ = 10.0
 #: Points per phase-averaged cycle.
 CYCLE_POINTS = 200
-#: Events pooled into ``overall`` are within this fraction of the leading event's frequency.
-POOL_TOLERANCE = 0.1
+#: Events pooled into ``overall`` are within this fraction of the leading event's frequency
+#: (the settled tolerance of one orbit, compare.cycle.SETTLED_TOLERANCE).
+POOL_TOLERANCE = SETTLED_TOLERANCE
 #: Quantities accepted as the measured brake input.
 FORCE_QUANTITIES = ("force",)
 #: The force history kept per event starts this long before the event, s.
