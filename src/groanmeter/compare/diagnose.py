@@ -350,7 +350,10 @@ def _error_of(
 
     try:
         simulated = simulate_features(
-            params, effects, forcing_level=DEFAULT_FORCING_LEVEL if level is None else level
+            params,
+            effects,
+            forcing_level=DEFAULT_FORCING_LEVEL if level is None else level,
+            target_hz=measured.overall.frequency_hz,
         )
     except GroanmeterError:
         return math.inf

@@ -180,6 +180,9 @@ class Features:
     overall : SegmentFeatures
     skipped : list of str
         Events that gave no steady stick-slip cycles, and why.
+    forcing : Forcing or None
+        The forcing of a simulated recording, when the caller records it
+        (``compare.fit.simulate_features``).
     """
 
     source: str
@@ -189,6 +192,7 @@ class Features:
     events: list[SegmentFeatures]
     overall: SegmentFeatures
     skipped: list[str] = field(default_factory=list)
+    forcing: object | None = field(default=None, repr=False)
 
     @property
     def has_force(self) -> bool:

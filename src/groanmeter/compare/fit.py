@@ -69,6 +69,11 @@ FALL_S = 0.2
 SETTLE_S = 0.8
 #: Length of the features window at the end of the simulation, s.
 STEADY_S = 0.8
+#: Release shapes (offset above the slip line N, fall time s) tried in turn until the
+#: simulated orbit lands near the measured stick-slip frequency (module docstring).
+RELEASE_SHAPES = ((10.0, FALL_S), (150.0, 0.3), (10.0, 0.4), (150.0, 0.15))
+#: A simulated orbit within this fraction of the measured frequency is "the same orbit".
+ORBIT_TOLERANCE = 0.25
 #: Default free parameters.
 DEFAULT_FREE = ("mu_k", "kb", "forcing_level")
 #: Bounds of the forcing level gamma (N below the slip line).
@@ -180,10 +185,17 @@ class FitResult:
 
 
 # -- the model the fit simulates ----------------------------------------------------
-def fit_forcing(params: ModelParams, forcing_level: float, fall_s: float = FALL_S) -> CaseII:
-    """The steady-level Case II-like forcing: falls within ``fall_s`` and settles
-    ``forcing_level`` N below the slip line."""
-    return CaseII(params.slip_line_force_n, gamma=float(forcing_level), tau_s=float(fall_s))
+def fit_forcing(
+    params: ModelParams, forcing_level: float, fall_s: float = FALL_S, offset_n: float = 10.0
+) -> CaseII:
+    """The steady-level Case II-like forcing: falls from ``offset_n`` above the slip line
+    within ``fall_s`` and settles ``forcing_level`` N below it."""
+    return CaseII(
+        params.slip_line_force_n,
+        gamma=float(forcing_level),
+        tau_s=float(fall_s),
+        offset_n=float(offset_n),
+    )
 
 
 def settle_time_s(fall_s: float, settle_s: float = SETTLE_S) -> float:
@@ -201,20 +213,49 @@ def simulate_features(
     fs_hz: float = FIT_FS_HZ,
     settle_s: float = SETTLE_S,
     steady_s: float = STEADY_S,
+    target_hz: float | None = None,
 ) -> Features:
     """Features of the model under the fit's steady forcing (module docstring).
+
+    With ``target_hz`` (the measured stick-slip frequency) and the default
+    ``fall_s``, the release shapes :data:`RELEASE_SHAPES` are tried in turn
+    until the orbit lands within :data:`ORBIT_TOLERANCE` of it (else the one
+    closest to it is kept): which of the coexisting orbits a release reaches
+    depends on how the unmeasured pedal crosses the slip line, not on the
+    brake. The forcing used is in ``Features.forcing``.
 
     Raises
     ------
     GroanmeterError
         No steady stick-slip in the window (sliding, sticking, unphysical).
     """
-    settle = settle_time_s(fall_s, settle_s)
-    duration = settle + steady_s
-    forcing = fit_forcing(params, forcing_level, fall_s)
-    system = ModelSystem(params, forcing, effects, duration_s=duration)
-    result = simulate(system, fs_hz=fs_hz)
-    return extract_features(result.to_recording(), window=(settle, duration))
+    if target_hz is None or fall_s != FALL_S:
+        shapes = [(10.0, fall_s)]
+    else:
+        shapes = list(RELEASE_SHAPES)
+    best, best_off, failure = None, math.inf, None
+    for offset_n, fall in shapes:
+        settle = settle_time_s(fall, settle_s)
+        duration = settle + steady_s
+        forcing = fit_forcing(params, forcing_level, fall, offset_n)
+        system = ModelSystem(params, forcing, effects, duration_s=duration)
+        result = simulate(system, fs_hz=fs_hz)
+        try:
+            features = extract_features(result.to_recording(), window=(settle, duration))
+        except GroanmeterError as exc:
+            failure = failure or exc
+            continue
+        features.forcing = forcing
+        if target_hz is None:
+            return features
+        off = abs(features.overall.frequency_hz / target_hz - 1.0)
+        if off < best_off:
+            best, best_off = features, off
+        if off <= ORBIT_TOLERANCE:
+            break
+    if best is None:
+        raise failure
+    return best
 
 
 def simulate_event_features(
@@ -492,6 +533,7 @@ def fit_model(
                 fs_hz=fs_hz,
                 settle_s=settle_s,
                 steady_s=steady_s,
+                target_hz=measured.overall.frequency_hz,
             )
             d = compare_features(measured, simulated)
             return d.residual_vector, d, simulated
@@ -568,7 +610,10 @@ def fit_model(
         effects=e,
         forcing=None
         if with_force
-        else fit_forcing(p, level, best["values"].get("forcing_fall_s", fall_s)),
+        else (
+            getattr(best["sim"], "forcing", None)
+            or fit_forcing(p, level, best["values"].get("forcing_fall_s", fall_s))
+        ),
         forcing_level=level,
         error_before=error_before,
         error_after=best["error"],
