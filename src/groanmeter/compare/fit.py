@@ -13,6 +13,18 @@ are taken over the last :data:`STEADY_S` (about 30 cycles at 37 Hz, 70 at
 (``Tabulated``) event by event and the events' discrepancies are combined;
 ``forcing_level`` is then not a parameter.
 
+Which of the coexisting stick-slip orbits (e.g. ~30 Hz and ~85-93 Hz at the
+same settled force, MODEL.md) a release reaches depends on how the force
+crosses the slip line, i.e. on the unmeasured pedal. A single fixed fall
+therefore lands on the "wrong" orbit at scattered points of the parameter
+space, and the calibration bends mu_k or kb to find the measured orbit
+elsewhere. :func:`simulate_features` with ``target_hz`` (the measured
+stick-slip frequency; the fit passes it) tries the release shapes
+:data:`RELEASE_SHAPES` (from 10 N or 150 N above the slip line, falls of
+0.15-0.4 s) in turn and keeps the first whose orbit is within
+:data:`ORBIT_TOLERANCE` (25 %) of the measured frequency: a choice between
+orbits, not a fit of the frequency (the orbits are a factor 2.5 apart).
+
 The simulation runs at :data:`FIT_FS_HZ` = 16 kHz rather than 48 kHz: the
 features live below 500 Hz (bands) and in the 200-point phase-averaged cycle
 (0.05-0.14 ms per point for 37-90 Hz orbits, i.e. about one sample at 16 kHz),
