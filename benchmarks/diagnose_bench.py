@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from groanmeter.compare.diagnose import BASELINE_FREE, MAX_EVALUATIONS, diagnose
+from groanmeter.compare.diagnose import BASELINE_FREE, BASELINE_SCAN, MAX_EVALUATIONS, diagnose
 from groanmeter.compare.features import extract_features
 from groanmeter.compare.fit import fit_model
 from groanmeter.io import ArrayRecording
@@ -49,8 +49,11 @@ def main() -> None:
         for seed in _seeds(args.noise_floor):
             data, channels, truth = synthesize(seed=seed)
             rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
-            fit = fit_model(
-                extract_features(rec), free=list(BASELINE_FREE), max_evaluations=MAX_EVALUATIONS
+            fit = fit_model(  # the same baseline fit as diagnose's
+                extract_features(rec),
+                free=list(BASELINE_FREE),
+                max_evaluations=MAX_EVALUATIONS,
+                n_scan=BASELINE_SCAN,
             )
             errors.append(fit.error_after)
             print(json.dumps({"seed": seed, "baseline_error": fit.error_after}), flush=True)
