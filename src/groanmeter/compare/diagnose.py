@@ -33,20 +33,19 @@ fits features on its own):
    cycle counts as its number of resolved harmonics (:data:`CYCLE_DOF`) and
    every other component as one, see :func:`effective_observations`.
 4. **Verdict.** Two safeguards, both calibrated on control recordings
-   without any hidden effect (synth, dev seeds 1-14, plus backlash
-   recordings that turned out identical to them: 18 noise-only recordings):
+   without any hidden effect (synth, dev seeds 1-20):
    - ``none`` when the fitted baseline error is within the noise floor
-     :data:`NOISE_FLOOR` = 0.22, the largest baseline error of those
-     recordings (0.212), unless a force-timing candidate explains its own
-     observations (onset/end against the force, which the feature error
-     does not see);
+     :data:`NOISE_FLOOR` = 0.13: the largest baseline error of the 20
+     control recordings (0.123), rounded up to the next 0.01; unless a
+     force-timing candidate explains its own observations (onset/end
+     against the force, which the feature error does not see);
    - otherwise the best-scoring candidate that *explains* the discrepancy:
      score below -:data:`SCORE_MARGIN` and at least :data:`MIN_REDUCTION`
-     (half) of the baseline error removed. Half, because on the noise-only
-     recordings the best candidate still removed up to 49 % (fitting noise
-     and the mismatch between the fit's steady forcing and the measured
-     releases), with scores down to -22: the score alone would name an
-     effect in a control recording;
+     (half) of the baseline error removed. The floor is the safeguard that
+     matters: on control recordings the best candidate still removes up to
+     70 % (dev seed 10: stribeck 0.118 -> 0.035, score -42; it fits the
+     transient releases the steady fit forcing lacks), so neither the score
+     nor the reduction alone separates a control from an effect;
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").
 
@@ -85,8 +84,10 @@ log = logging.getLogger(__name__)
 BASELINE_FREE = ("mu_k", "kb", "forcing_level")
 #: Independent observations credited to the phase-averaged cycle: the harmonics it resolves.
 CYCLE_DOF = 12
-#: Fitted baseline error below which the model is adequate (noise-only variation).
-NOISE_FLOOR = 0.22
+#: Fitted baseline error below which the model is adequate (noise-only variation): the
+#: largest baseline error of the 20 control recordings (synth dev seeds 1-20, no hidden
+#: effect; 0.037-0.123), rounded up to the next 0.01.
+NOISE_FLOOR = 0.13
 #: A candidate must improve the criterion by at least this much (BIC units: "strong").
 SCORE_MARGIN = 6.0
 #: ... and remove at least this fraction of the baseline error (noise-only: up to 0.49).
