@@ -141,24 +141,22 @@ def test_cli_rejects_a_non_html_report(tmp_path):
 FEATURE_EFFECTS = sorted(
     n for n, c in available_effects().items() if c.identifiable_from_acceleration
 )
+#: Each effect's index into the test seeds and parameter draws: its place among the
+#: effects fitted on features when the held-out recordings were drawn (backlash was one
+#: of them then), so every effect keeps its held-out recording.
+TEST_INDEX = {"backlash": 0, "caliper_mode": 1, "pad_viscous": 2, "stribeck": 3}
 
 
-#: What diagnose measurably does NOT achieve (dev seeds 1-14 and the test seeds;
-#: docs/readme/synth-diagnose.md). The tests keep asserting the requirement and are
-#: expected to fail until features / fit / diagnose improve.
-RANKING_GAPS = {
-    "stribeck": "compare.cycle finds no slip-onset jumps when mu(0) = mu_s (the caliper "
-    "acceleration is continuous at breakaway): extract_features raises on the recording",
-}
-VERDICT_GAPS = {
-    **RANKING_GAPS,
-    "caliper_mode": "the right candidate halves the error and ranks first (test seed: "
-    "-51 %, score -19), but the calibrated baseline error 0.214 is within the noise floor "
-    "0.22 of noise-only recordings, so the verdict is none (dev seeds: named on 2 of 5)",
-    "pad_viscous": "the right candidate halves the error and ranks first (test seed: -52 %, "
-    "score -24), but the baseline error 0.176 is within the noise floor, verdict none; on "
-    "dev seeds 2 and 3 caliper_mode out-fits it (wrong name)",
-}
+def _test_index(name):
+    return TEST_INDEX.get(name, len(TEST_INDEX) + FEATURE_EFFECTS.index(name))
+
+
+#: What diagnose measurably does NOT achieve on the held-out recordings (reason as
+#: measured; docs/readme/synth-diagnose.md), as strict=False xfails. Empty since the
+#: stribeck cycle cut, the 3 % pooling, the release shapes and the 0.13 floor: every
+#: effect fitted on features ranks first, halves the error and is the verdict.
+RANKING_GAPS: dict[str, str] = {}
+VERDICT_GAPS: dict[str, str] = {**RANKING_GAPS}
 
 
 def _gap(name, gaps):
@@ -179,7 +177,7 @@ def _diagnosed(index, name):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "index,name",
-    [pytest.param(i, n, marks=_gap(n, RANKING_GAPS)) for i, n in enumerate(FEATURE_EFFECTS)],
+    [pytest.param(_test_index(n), n, marks=_gap(n, RANKING_GAPS)) for n in FEATURE_EFFECTS],
 )
 def test_right_effect_halves_the_error_and_ranks_first(index, name):
     effect, result = _diagnosed(index, name)
@@ -193,7 +191,7 @@ def test_right_effect_halves_the_error_and_ranks_first(index, name):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "index,name",
-    [pytest.param(i, n, marks=_gap(n, VERDICT_GAPS)) for i, n in enumerate(FEATURE_EFFECTS)],
+    [pytest.param(_test_index(n), n, marks=_gap(n, VERDICT_GAPS)) for n in FEATURE_EFFECTS],
 )
 def test_hidden_effect_is_the_verdict(index, name):
     effect, result = _diagnosed(index, name)

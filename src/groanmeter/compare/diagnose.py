@@ -577,14 +577,19 @@ def diagnose(
 def residual_signature(discrepancy: Discrepancy) -> list[str]:
     """Where the residual lives, in words: cycle part with its peak, worst bands."""
     part = discrepancy.failing_part
-    info = discrepancy.cycle_parts[part]
-    gerund = {"slip": "slipping", "stick": "sticking"}[part]
     lines = []
-    if np.isfinite(info["peak_hz"]):
-        lines.append(
-            f"residual peak at {info['peak_hz']:.0f} Hz while {gerund} "
-            f"({100 * info['share']:.0f} % of the cycle residual)"
-        )
+    if part == "unknown":  # no re-stick impulses split the measured cycle: the whole cycle
+        info = discrepancy.cycle_parts["stick"]
+        if np.isfinite(info["peak_hz"]):
+            lines.append(f"residual peak at {info['peak_hz']:.0f} Hz over the whole cycle")
+    else:
+        info = discrepancy.cycle_parts[part]
+        gerund = {"slip": "slipping", "stick": "sticking"}[part]
+        if np.isfinite(info["peak_hz"]):
+            lines.append(
+                f"residual peak at {info['peak_hz']:.0f} Hz while {gerund} "
+                f"({100 * info['share']:.0f} % of the cycle residual)"
+            )
     lines += [line for line in discrepancy.where_it_fails() if not line.startswith("cycle ")]
     return lines
 
