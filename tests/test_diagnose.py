@@ -152,7 +152,7 @@ def _test_index(name):
 
 
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
-#: measured; docs/readme/synth-diagnose.md), as strict=False xfails. Empty since the
+#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Empty since the
 #: stribeck cycle cut, the 3 % pooling, the release shapes and the 0.13 floor: every
 #: effect fitted on features ranks first, halves the error and is the verdict.
 RANKING_GAPS: dict[str, str] = {}
