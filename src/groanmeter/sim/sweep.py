@@ -27,14 +27,12 @@ Grid parameter names (case-sensitive):
 
 Points run in a :class:`concurrent.futures.ProcessPoolExecutor` in chunks
 (several points per task, so the per-task overhead is amortized). Workers
-are forked (they inherit the imports and compiled kernels) and, with
-``threadpoolctl`` installed, the sweep runs with one BLAS thread per process
-(no oversubscription); results do not depend on the number of jobs.
+are forked (they inherit the imports and compiled kernels, and the one-BLAS-
+thread environment the CLI sets); results do not depend on the number of jobs.
 """
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import logging
 import math
@@ -422,8 +420,7 @@ def run_sweep(
     ]
     total = len(points)
     started = time.perf_counter()
-    with _single_threaded_blas():
-        results = _execute(spec, points, jobs, progress)
+    results = _execute(spec, points, jobs, progress)
     ordered = [results[k] for k in range(total)]
     shape = tuple(a.size for a in axes)
     return SweepResult(
@@ -460,42 +457,9 @@ def _execute(spec, points, jobs, progress) -> dict[int, PointResult]:
         with ProcessPoolExecutor(
             max_workers=min(jobs, len(tasks)),
             mp_context=context,
-            initializer=_limit_worker_threads,
         ) as pool:
             for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
                 results.update(future.result())
                 if progress:
                     progress(len(results), total)
     return results
-
-
-@contextlib.contextmanager
-def _single_threaded_blas():
-    """One BLAS thread in this process (and the workers it forks) while a sweep runs.
-
-    Process parallelism and a multi-threaded BLAS oversubscribe the cores; on
-    a loaded 2-core machine the fast solver's small matrix exponentials took
-    ~260x longer (66 ms vs 0.25 ms per point) with OpenBLAS's default threads.
-    Uses ``threadpoolctl`` when it is installed; without it nothing changes.
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        log.debug("threadpoolctl not installed: BLAS threads not limited during the sweep")
-        yield
-        return
-    import scipy.linalg  # noqa: F401  (load scipy's BLAS now, so the limit covers it)
-
-    with threadpool_limits(limits=1):
-        yield
-
-
-def _limit_worker_threads() -> None:
-    """Worker initializer: one BLAS thread (a forked worker inherits it already)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return
-    import scipy.linalg  # noqa: F401
-
-    threadpool_limits(limits=1)
