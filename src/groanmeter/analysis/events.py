@@ -92,6 +92,20 @@ GROAN_MIN_IMPULSES = 3
 
 Kind = Literal["creak", "groan"]
 
+#: Scalar fields of an event (``Event.to_dict`` keys without the impulse times),
+#: the columns of event tables (``detect --csv`` adds ``unit``; batch's events table).
+EVENT_FIELDS = (
+    "id",
+    "channel",
+    "kind",
+    "start_s",
+    "end_s",
+    "duration_s",
+    "n_impulses",
+    "impulse_rate_hz",
+    "peak_abs",
+)
+
 
 @dataclass(frozen=True)
 class Event:

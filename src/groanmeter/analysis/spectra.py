@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import fft as sp_fft
@@ -41,6 +42,9 @@ from scipy import ndimage, signal
 
 from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io.recording import Recording
+
+if TYPE_CHECKING:
+    from groanmeter.analysis.events import Detection
 
 #: The paper's frequency spacing, Hz: 48 kHz zero-padded to 2^18 points.
 PAPER_DF_HZ = 48000.0 / 2**18
@@ -288,6 +292,7 @@ def select_window(
     start_s: float | None = None,
     end_s: float | None = None,
     default_s: float | None = DEFAULT_RECORD_S,
+    detection: Detection | None = None,
 ) -> Window:
     """The window a command analyses: an event, explicit bounds, or a default span.
 
@@ -295,14 +300,18 @@ def select_window(
     ----------
     recording : Recording
     event : int, optional
-        Id of an event found by :func:`groanmeter.analysis.events.detect_events`
-        with its default settings; its [start_s, end_s] is the window.
+        Id of an event in ``detection``, or when that is None of one found by
+        :func:`groanmeter.analysis.events.detect_events` with its default
+        settings; its [start_s, end_s] is the window.
     start_s, end_s : float, optional
         Explicit bounds, s; a missing end is ``start_s + default_s`` (or the
         record's end when ``default_s`` is None).
     default_s : float or None
         Span from the start when no end is given, s; None means to the end
         of the record. Default 1 s (the paper's T).
+    detection : Detection, optional
+        Events to pick ``event`` from (e.g. ``detect --json`` read back), so
+        that ids are those of a detection with custom settings.
 
     Raises
     ------
@@ -314,7 +323,7 @@ def select_window(
         from groanmeter.analysis.events import detect_events
 
         try:
-            ev = detect_events(recording).event(event)
+            ev = (detection if detection is not None else detect_events(recording)).event(event)
         except RecordingError:
             raise
         except GroanmeterError as exc:
@@ -759,13 +768,17 @@ def spectra_report(
     n_orders: int = 11,
     search_hz: tuple[float, float] = DEFAULT_SEARCH_HZ,
     resolution_hz: float | None = None,
+    detection: Detection | None = None,
 ) -> SpectraReport:
     """Narrowband spectrum, bands and orders of each channel over one window.
 
     The window is chosen by :func:`select_window` (event, bounds, or the
-    first 1 s); each channel reads only that slice.
+    first 1 s); each channel reads only that slice. ``event`` is an id of
+    ``detection`` when given, else of a default detection.
     """
-    window = select_window(recording, event=event, start_s=start_s, end_s=end_s)
+    window = select_window(
+        recording, event=event, start_s=start_s, end_s=end_s, detection=detection
+    )
     keys = list(range(len(recording.channels))) if channels is None else channels
     rows = []
     for key in keys:

@@ -26,7 +26,7 @@ import json
 
 import numpy as np
 
-from groanmeter.analysis.events import detect_events
+from groanmeter.analysis.events import EVENT_FIELDS, detect_events
 from groanmeter.analysis.metrics import event_metrics, record_metrics
 from groanmeter.analysis.spectra import (
     DEFAULT_RECORD_S,
@@ -42,17 +42,7 @@ from groanmeter.io.recording import Recording
 N_ORDERS = 11
 
 #: Event columns copied from the detection (impulse times go to ragged arrays).
-EVENT_COLUMNS = (
-    "id",
-    "channel",
-    "kind",
-    "start_s",
-    "end_s",
-    "duration_s",
-    "n_impulses",
-    "impulse_rate_hz",
-    "peak_abs",
-)
+EVENT_COLUMNS = EVENT_FIELDS
 
 
 def _scalar(value: object) -> object:

@@ -15,18 +15,8 @@ from groanmeter.io.atomic import atomic_path
 
 log = logging.getLogger(__name__)
 
-EVENT_COLUMNS = (
-    "id",
-    "channel",
-    "kind",
-    "start_s",
-    "end_s",
-    "duration_s",
-    "n_impulses",
-    "impulse_rate_hz",
-    "peak_abs",
-    "unit",
-)
+#: Columns of ``detect --csv``: the event fields and the channel's unit.
+EVENT_COLUMNS = (*ev.EVENT_FIELDS, "unit")
 
 
 def parse_per_channel(values: tuple[str, ...], what: str) -> float | dict[str, float] | None:

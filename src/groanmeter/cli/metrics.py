@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import sys
 from pathlib import Path
@@ -12,7 +11,14 @@ import click
 
 from groanmeter.analysis import events as ev
 from groanmeter.analysis import metrics as mt
-from groanmeter.cli.options import band_option, echo_json, json_option
+from groanmeter.cli.options import (
+    band_option,
+    check_detection_recording,
+    echo_json,
+    events_option,
+    json_option,
+    load_detection,
+)
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
 from groanmeter.io.atomic import atomic_path
@@ -56,25 +62,6 @@ def parse_window(value: str | None) -> tuple[float, float] | None:
 
 def _window_cb(ctx, param, value):
     return parse_window(value)
-
-
-def load_detection(source: str) -> ev.Detection:
-    """A Detection from detect's JSON in a file, or on stdin for ``-``."""
-    if source == "-":
-        text, where = sys.stdin.read(), "<stdin>"
-    else:
-        try:
-            text, where = Path(source).read_text(), source
-        except OSError as exc:
-            raise GroanmeterError(f"{source}: cannot read events ({exc.strerror})") from None
-    try:
-        payload = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise GroanmeterError(f"{where}: not detect --json output ({exc.msg})") from None
-    try:
-        return ev.Detection.from_dict(payload)
-    except GroanmeterError as exc:
-        raise GroanmeterError(f"{where}: {exc}") from None
 
 
 def _fmt(value, spec: str = ".4g") -> str:
@@ -155,12 +142,10 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 @click.command(name="metrics")
 @click.argument("recording", required=False, type=click.Path(path_type=Path))
-@click.option(
-    "--events",
-    "events_source",
-    metavar="FILE.json|-",
-    help="Events from 'groanmeter detect --json' (a file, or - for stdin). Default: "
-    "detect them in RECORDING with detect's defaults; with no RECORDING, read stdin.",
+@events_option(
+    "Events from 'groanmeter detect --json' (a file, or - for stdin); with RECORDING "
+    "they must be RECORDING's. Default: detect them in RECORDING with detect's defaults; "
+    "with no RECORDING, read stdin."
 )
 @band_option
 @click.option(
@@ -274,6 +259,8 @@ def command(
         if detection is None:
             log.info("detecting events in %s", rec.label)
             detection = ev.detect_events(rec)
+        else:
+            check_detection_recording(detection, rec)
         events = ev.merge_events(detection.events) if merge else list(detection.events)
         if event_ids:
             known = {e.id: e for e in events}

@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
+
+from groanmeter.errors import GroanmeterError
+
+if TYPE_CHECKING:
+    from groanmeter.analysis.events import Detection
+    from groanmeter.io.recording import Recording
 
 
 def parse_band(value: str | None) -> tuple[float, float] | None:
@@ -44,6 +52,54 @@ channel_option = click.option(
     metavar="NAME|INDEX",
     help="Channel by name (case-insensitive) or index; repeat for several. Default: all.",
 )
+
+
+def events_option(help_text: str):
+    """``--events FILE.json|-``: detect's JSON, read with :func:`load_detection`."""
+    return click.option("--events", "events_source", metavar="FILE.json|-", help=help_text)
+
+
+def load_detection(source: str) -> Detection:
+    """A Detection from detect's JSON in a file, or on stdin for ``-``."""
+    from groanmeter.analysis.events import Detection
+
+    if source == "-":
+        text, where = sys.stdin.read(), "<stdin>"
+    else:
+        try:
+            text, where = Path(source).read_text(), source
+        except OSError as exc:
+            raise GroanmeterError(f"{source}: cannot read events ({exc.strerror})") from None
+    try:
+        payload = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GroanmeterError(f"{where}: not detect --json output ({exc.msg})") from None
+    try:
+        return Detection.from_dict(payload)
+    except GroanmeterError as exc:
+        raise GroanmeterError(f"{where}: {exc}") from None
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or a.samefile(b)
+    except OSError:
+        return False
+
+
+def check_detection_recording(detection: Detection, recording: Recording) -> None:
+    """Raise unless ``detection`` was made on ``recording`` (same file).
+
+    Events detected in memory (no recording named) and in-memory recordings
+    are not checked.
+    """
+    if detection.recording is None or recording.path is None:
+        return
+    if not _same_file(Path(detection.recording), Path(recording.path)):
+        raise GroanmeterError(
+            f"the events are for {detection.recording}, not {Path(recording.path).resolve()}; "
+            "run 'groanmeter detect' on this recording"
+        )
 
 
 def echo_json(payload: object) -> None:

@@ -8,8 +8,14 @@ from pathlib import Path
 import click
 
 from groanmeter.analysis import events as ev
-from groanmeter.cli.metrics import load_detection
-from groanmeter.cli.options import band_option, echo_json, json_option
+from groanmeter.cli.options import (
+    band_option,
+    check_detection_recording,
+    echo_json,
+    events_option,
+    json_option,
+    load_detection,
+)
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
 from groanmeter.plots.timehistory import WIDTH_PX, plot_time_history
@@ -41,12 +47,9 @@ def _time_cb(ctx, param, value):
 )
 @click.option("--start", "start_s", type=float, callback=_time_cb, help="Start time, s.")
 @click.option("--end", "end_s", type=float, callback=_time_cb, help="End time, s.")
-@click.option(
-    "--events",
-    "events_source",
-    metavar="FILE.json|-",
-    help="Events to shade from 'groanmeter detect --json' (file or - for stdin). "
-    "Default: detect them with detect's defaults.",
+@events_option(
+    "Events to shade from 'groanmeter detect --json' of RECORDING (file or - for stdin). "
+    "Default: detect them with detect's defaults."
 )
 @click.option("--no-events", is_flag=True, help="Draw the signals only.")
 @band_option
@@ -98,7 +101,9 @@ def command(
         events: list[ev.Event] = []
         if not no_events:
             if events_source is not None:
-                events = load_detection(events_source).events
+                detection = load_detection(events_source)
+                check_detection_recording(detection, rec)
+                events = detection.events
             else:
                 log.info("detecting events in %s", rec.label)
                 events = ev.detect_events(rec).events

@@ -6,7 +6,15 @@ import logging
 
 import click
 
-from groanmeter.cli.options import channel_option, echo_json, json_option, parse_band
+from groanmeter.cli.options import (
+    channel_option,
+    check_detection_recording,
+    echo_json,
+    events_option,
+    json_option,
+    load_detection,
+    parse_band,
+)
 
 log = logging.getLogger(__name__)
 
@@ -19,7 +27,7 @@ def _search_callback(ctx, param, value):
 
 
 def window_options(func):
-    """--event / --start / --end, shared by spectrum and waterfall."""
+    """--events / --event / --start / --end, shared by spectrum and waterfall."""
     func = click.option(
         "--end", "end_s", type=float, default=None, metavar="S", help="Window end, s."
     )(func)
@@ -31,12 +39,20 @@ def window_options(func):
         type=click.IntRange(min=0),
         default=None,
         metavar="N",
-        help="Analyse event N as found by 'groanmeter detect' (default settings).",
+        help="Analyse event N: detect's id in --events, else as found by 'groanmeter "
+        "detect' with its default settings.",
+    )(func)
+    func = events_option(
+        "Events from 'groanmeter detect REC --json' (a file, or - for stdin) that "
+        "--event N refers to, so ids match a detect run with custom options. Default: "
+        "detect with default settings."
     )(func)
     return func
 
 
-def check_window_options(event, start_s, end_s) -> None:
+def check_window_options(event, start_s, end_s, events_source=None) -> None:
+    if events_source is not None and event is None:
+        raise click.BadParameter("--events needs --event N", param_hint="--events")
     if event is not None and (start_s is not None or end_s is not None):
         raise click.BadParameter("use either --event or --start/--end", param_hint="--event")
     if start_s is not None and start_s < 0:
@@ -99,6 +115,7 @@ def check_window_options(event, start_s, end_s) -> None:
 def command(
     recording,
     channels,
+    events_source,
     event,
     start_s,
     end_s,
@@ -112,9 +129,10 @@ def command(
     """Narrowband and band-limited spectra of REC and its stick-slip orders.
 
     Hann window, zero-padded to a frequency spacing of 48000/2^18 = 0.183 Hz
-    at any sample rate (paper section 3). The window is event N (--event), or
-    --start/--end in s, or by default the first 1 s of the record (the
-    paper's T = 1 s; the whole record if shorter). Only that slice is read.
+    at any sample rate (paper section 3). The window is event N (--event; the
+    id detect printed when --events gives detect's JSON), or --start/--end in
+    s, or by default the first 1 s of the record (the paper's T = 1 s; the
+    whole record if shorter). Only that slice is read.
 
     Reports per channel: the stick-slip fundamental and its orders (frequency,
     peak amplitude in the channel's unit, and dB re 20 uPa for sound
@@ -122,15 +140,20 @@ def command(
     band's mean square (unit^2) at the band centres, and the paper's
     50-250 Hz area (integral of the density psi^2: the band's mean square).
 
-    Example: groanmeter spectrum data-samples/groan-run.wav --event 7 --plot spec.png
+    \b
+    Examples:
+      groanmeter spectrum data-samples/groan-run.wav --event 7 --plot spec.png
+      groanmeter detect run.wav --cutoff caliper=0.3 --json > ev.json
+      groanmeter spectrum run.wav --events ev.json --event 3
     """
     from groanmeter.analysis.spectra import spectra_report
     from groanmeter.io import open_recording
 
-    check_window_options(event, start_s, end_s)
+    check_window_options(event, start_s, end_s, events_source)
     with open_recording(recording) as rec:
         report = spectra_report(
             rec,
+            detection=window_detection(events_source, rec),
             channels=list(channels) or None,
             event=event,
             start_s=start_s,
@@ -205,3 +228,12 @@ def _print_table(recording, report, bands_max_hz: float) -> None:
             f"  total mean square: {b.mean_square.sum():.4g} {unit}^2 "
             f"(windowed; plain mean square of the record {s.record_mean_square:.4g})"
         )
+
+
+def window_detection(events_source, recording):
+    """detect's events read from ``--events`` and checked against ``recording``, or None."""
+    if events_source is None:
+        return None
+    detection = load_detection(events_source)
+    check_detection_recording(detection, recording)
+    return detection

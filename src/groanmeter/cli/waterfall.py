@@ -7,7 +7,7 @@ import logging
 import click
 
 from groanmeter.cli.options import echo_json, json_option
-from groanmeter.cli.spectrum import check_window_options, window_options
+from groanmeter.cli.spectrum import check_window_options, window_detection, window_options
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,7 @@ log = logging.getLogger(__name__)
 def command(
     recording,
     channel,
+    events_source,
     event,
     start_s,
     end_s,
@@ -93,8 +94,9 @@ def command(
 
     Hann-windowed records of T = 0.2 s zero-padded to a frequency spacing of
     48000/2^16 = 0.732 Hz at any sample rate, kept from the 50 Hz cut-off to
-    --max-freq (paper section 3, Fig. 15). The window is event N (--event),
-    --start/--end in s, or by default the whole record (at most 120 s).
+    --max-freq (paper section 3, Fig. 15). The window is event N (--event;
+    detect's id with --events FILE.json|-), --start/--end in s, or by
+    default the whole record (at most 120 s).
     Prints the dominant-frequency track (time s, frequency Hz, peak
     amplitude in the channel's unit); -o draws the figure, --data stores the
     matrix.
@@ -105,12 +107,20 @@ def command(
     from groanmeter.analysis.waterfall import recording_waterfall, write_waterfall_hdf5
     from groanmeter.io import open_recording
 
-    check_window_options(event, start_s, end_s)
+    check_window_options(event, start_s, end_s, events_source)
     if low_cut_hz >= max_hz:
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
     with open_recording(recording) as rec:
-        window = select_window(rec, event=event, start_s=start_s, end_s=end_s, default_s=None)
-        key = channel if channel is not None else (window.channel or 0)
+        window = select_window(
+            rec,
+            event=event,
+            start_s=start_s,
+            end_s=end_s,
+            default_s=None,
+            detection=window_detection(events_source, rec),
+        )
+        # a merged event ("strut+caliper") is drawn on its first channel
+        key = channel if channel is not None else (window.channel or "").split("+")[0] or 0
         try:
             wf = recording_waterfall(
                 rec,
