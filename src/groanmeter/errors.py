@@ -20,3 +20,8 @@ class RecordingError(GroanmeterError):
 
 class ModelError(GroanmeterError):
     """A model parameter, effect or forcing is not physical or not known."""
+
+
+def short_message(exc: BaseException) -> str:
+    """A library exception as one short line (for ``<file>: <problem> (<why>)``)."""
+    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -18,6 +18,7 @@ from groanmeter.cli.options import (
     events_option,
     json_option,
     load_detection,
+    parse_range,
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
@@ -48,16 +49,7 @@ CSV_COLUMNS = (
 
 def parse_window(value: str | None) -> tuple[float, float] | None:
     """``"0.5-1.5"`` -> (0.5, 1.5) s; raises click.BadParameter otherwise."""
-    if value is None:
-        return None
-    try:
-        lo_text, hi_text = value.split("-")
-        lo, hi = float(lo_text), float(hi_text)
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not START-END in s, e.g. 0.2-1.2") from None
-    if not 0 <= lo < hi:
-        raise click.BadParameter(f"window {value!r} needs 0 <= START < END")
-    return lo, hi
+    return parse_range(value, what="START-END", unit="s", example="0.2-1.2")
 
 
 def _window_cb(ctx, param, value):

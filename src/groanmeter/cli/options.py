@@ -16,18 +16,23 @@ if TYPE_CHECKING:
     from groanmeter.io.recording import Recording
 
 
-def parse_band(value: str | None) -> tuple[float, float] | None:
-    """``"50-250"`` -> (50.0, 250.0) Hz; raises click.BadParameter otherwise."""
+def parse_range(value: str | None, *, what: str, unit: str, example: str):
+    """``"LO-HI"`` -> (LO, HI) as floats with 0 <= LO < HI; click.BadParameter otherwise."""
     if value is None:
         return None
     try:
         lo_text, hi_text = value.replace(",", "-").split("-")
         lo, hi = float(lo_text), float(hi_text)
     except ValueError:
-        raise click.BadParameter(f"{value!r} is not LO-HI in Hz, e.g. 50-250") from None
+        raise click.BadParameter(f"{value!r} is not {what} in {unit}, e.g. {example}") from None
     if not 0 <= lo < hi:
-        raise click.BadParameter(f"band {value!r} needs 0 <= LO < HI")
+        raise click.BadParameter(f"{value!r} needs 0 <= {what.replace('-', ' < ')}")
     return lo, hi
+
+
+def parse_band(value: str | None) -> tuple[float, float] | None:
+    """``"50-250"`` -> (50.0, 250.0) Hz; raises click.BadParameter otherwise."""
+    return parse_range(value, what="LO-HI", unit="Hz", example="50-250")
 
 
 def _band_callback(ctx, param, value):

@@ -16,7 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.atomic import atomic_path
 from groanmeter.io.recording import QUANTITIES, Channel, Recording
 
@@ -29,7 +29,9 @@ class HDF5Recording(Recording):
         try:
             self._file = h5py.File(self.path, "r")
         except (OSError, ValueError, RuntimeError) as exc:
-            raise RecordingError(self.path, f"unreadable HDF5 file ({_short(exc)})") from None
+            raise RecordingError(
+                self.path, f"unreadable HDF5 file ({short_message(exc)})"
+            ) from None
         try:
             self._load(group)
         except RecordingError:
@@ -37,7 +39,9 @@ class HDF5Recording(Recording):
             raise
         except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
             self.close()
-            raise RecordingError(self.path, f"invalid HDF5 recording ({_short(exc)})") from None
+            raise RecordingError(
+                self.path, f"invalid HDF5 recording ({short_message(exc)})"
+            ) from None
 
     def _load(self, group_name: str) -> None:
         if group_name not in self._file:
@@ -102,7 +106,7 @@ class HDF5Recording(Recording):
         try:
             return np.stack([ds[start:stop].astype(float) for ds in self._datasets], axis=1)
         except (OSError, ValueError, RuntimeError) as exc:
-            raise RecordingError(self.path, f"read failed ({_short(exc)})") from None
+            raise RecordingError(self.path, f"read failed ({short_message(exc)})") from None
 
     def close(self) -> None:
         if getattr(self, "_file", None) is not None:
@@ -147,7 +151,3 @@ def _text(value: object) -> str:
     if isinstance(value, np.ndarray) and value.shape == ():
         return _text(value.item())
     return str(value)
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import soundfile
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.recording import QUANTITIES, Channel, Recording
 
 #: Bits per sample of the integer PCM subtypes soundfile reports.
@@ -113,7 +113,9 @@ class SoundFileRecording(Recording):
         try:
             info = soundfile.info(str(self.path))
         except (RuntimeError, soundfile.LibsndfileError, OSError) as exc:
-            raise RecordingError(self.path, f"unreadable audio file ({_short(exc)})") from None
+            raise RecordingError(
+                self.path, f"unreadable audio file ({short_message(exc)})"
+            ) from None
         self.sample_rate_hz = float(info.samplerate)
         self.n_samples = int(info.frames)
         if self.n_samples <= 0:
@@ -138,7 +140,7 @@ class SoundFileRecording(Recording):
             self._file.seek(start)
             return self._file.read(stop - start, dtype="float64", always_2d=True)
         except (RuntimeError, soundfile.LibsndfileError, OSError) as exc:
-            raise RecordingError(self.path, f"read failed ({_short(exc)})") from None
+            raise RecordingError(self.path, f"read failed ({short_message(exc)})") from None
 
     def close(self) -> None:
         if self._file is not None:
@@ -175,7 +177,3 @@ def write_soundfile(
             format=path.suffix.lstrip(".").upper(),
         )
         tmp_side.write_text(json.dumps(sidecar, indent=2) + "\n")
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -24,7 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import quantity_from_unit, rate_from_times
 from groanmeter.io.recording import QUANTITIES, Channel, Recording
 
@@ -52,7 +52,7 @@ class MATRecording(Recording):
             raise
         except Exception as exc:  # noqa: BLE001 - scipy and h5py raise many types on bad files
             self.close()
-            raise RecordingError(self.path, f"unreadable MAT file ({_short(exc)})") from None
+            raise RecordingError(self.path, f"unreadable MAT file ({short_message(exc)})") from None
 
     # -- the two containers -------------------------------------------------------
     def _open_v5(self) -> tuple[dict, dict]:
@@ -172,7 +172,3 @@ def _h5_text(item: object) -> str:
     if not isinstance(item, h5py.Dataset):
         return ""
     return "".join(chr(c) for c in np.asarray(item[()]).ravel())
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import (
     optional_import,
     quantity_from_unit,
@@ -42,7 +42,7 @@ class MDFRecording(Recording):
         try:
             self._mdf = asammdf.MDF(self.path)
         except Exception as exc:  # noqa: BLE001 - asammdf raises many types on bad files
-            raise RecordingError(self.path, f"unreadable MDF file ({_short(exc)})") from None
+            raise RecordingError(self.path, f"unreadable MDF file ({short_message(exc)})") from None
         try:
             self._load()
         except RecordingError:
@@ -50,7 +50,7 @@ class MDFRecording(Recording):
             raise
         except Exception as exc:  # noqa: BLE001
             self.close()
-            raise RecordingError(self.path, f"invalid MDF file ({_short(exc)})") from None
+            raise RecordingError(self.path, f"invalid MDF file ({short_message(exc)})") from None
 
     def _load(self) -> None:
         groups = []
@@ -117,7 +117,3 @@ class MDFRecording(Recording):
         if getattr(self, "_mdf", None) is not None:
             self._mdf.close()
             self._mdf = None
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import (
     optional_import,
     quantity_from_unit,
@@ -37,7 +37,9 @@ class TDMSRecording(Recording):
         try:
             self._file = nptdms.TdmsFile.open(self.path)
         except Exception as exc:  # noqa: BLE001 - npTDMS raises many types on bad files
-            raise RecordingError(self.path, f"unreadable TDMS file ({_short(exc)})") from None
+            raise RecordingError(
+                self.path, f"unreadable TDMS file ({short_message(exc)})"
+            ) from None
         try:
             self._load()
         except RecordingError:
@@ -45,7 +47,7 @@ class TDMSRecording(Recording):
             raise
         except Exception as exc:  # noqa: BLE001
             self.close()
-            raise RecordingError(self.path, f"invalid TDMS file ({_short(exc)})") from None
+            raise RecordingError(self.path, f"invalid TDMS file ({short_message(exc)})") from None
 
     def _load(self) -> None:
         candidates = []
@@ -94,7 +96,3 @@ class TDMSRecording(Recording):
         if getattr(self, "_file", None) is not None:
             self._file.close()
             self._file = None
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import (
     optional_import,
     quantity_from_unit,
@@ -48,7 +48,7 @@ class UFFRecording(Recording):
         try:
             sets = pyuff.UFF(str(self.path)).read_sets()
         except Exception as exc:  # noqa: BLE001 - pyuff raises many types on bad files
-            raise RecordingError(self.path, f"unreadable UFF file ({_short(exc)})") from None
+            raise RecordingError(self.path, f"unreadable UFF file ({short_message(exc)})") from None
         sets = [sets] if isinstance(sets, dict) else list(sets)
         series = [s for s in sets if s.get("type") == 58 and s.get("func_type") == TIME_RESPONSE]
         if not series:
@@ -94,7 +94,3 @@ class UFFRecording(Recording):
 
     def _read_raw(self, start: int, stop: int) -> np.ndarray:
         return self._data[start:stop]
-
-
-def _short(exc: BaseException) -> str:
-    return " ".join(str(exc).split())[:200] or type(exc).__name__
