@@ -17,7 +17,7 @@ from types import ModuleType
 
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import RecordingError, short_message
 
 #: Unit (lower case, spaces removed) -> quantity of DATA-FORMAT.md.
 UNIT_QUANTITIES = {
@@ -82,3 +82,21 @@ def unique_names(names: Sequence[str], qualified: Sequence[str]) -> list[str]:
 
 def same_rate(rates: Sequence[float]) -> bool:
     return max(rates) - min(rates) <= RATE_TOLERANCE * max(rates)
+
+
+def load_or_close(recording, load, kind: str) -> None:
+    """Run ``load()``; on any failure close ``recording`` and raise a RecordingError.
+
+    Test-bench libraries raise many exception types on malformed files; all of
+    them become one line naming the file (``invalid <kind> file (...)``).
+    """
+    try:
+        load()
+    except RecordingError:
+        recording.close()
+        raise
+    except Exception as exc:  # noqa: BLE001 - the libraries raise many types on bad files
+        recording.close()
+        raise RecordingError(
+            recording.path, f"invalid {kind} file ({short_message(exc)})"
+        ) from None

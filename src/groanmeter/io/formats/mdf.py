@@ -18,6 +18,7 @@ import numpy as np
 
 from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import (
+    load_or_close,
     optional_import,
     quantity_from_unit,
     rate_from_step,
@@ -43,14 +44,7 @@ class MDFRecording(Recording):
             self._mdf = asammdf.MDF(self.path)
         except Exception as exc:  # noqa: BLE001 - asammdf raises many types on bad files
             raise RecordingError(self.path, f"unreadable MDF file ({short_message(exc)})") from None
-        try:
-            self._load()
-        except RecordingError:
-            self.close()
-            raise
-        except Exception as exc:  # noqa: BLE001
-            self.close()
-            raise RecordingError(self.path, f"invalid MDF file ({short_message(exc)})") from None
+        load_or_close(self, self._load, "MDF")
 
     def _load(self) -> None:
         groups = []

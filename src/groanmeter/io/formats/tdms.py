@@ -17,6 +17,7 @@ import numpy as np
 
 from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.formats import (
+    load_or_close,
     optional_import,
     quantity_from_unit,
     rate_from_step,
@@ -40,14 +41,7 @@ class TDMSRecording(Recording):
             raise RecordingError(
                 self.path, f"unreadable TDMS file ({short_message(exc)})"
             ) from None
-        try:
-            self._load()
-        except RecordingError:
-            self.close()
-            raise
-        except Exception as exc:  # noqa: BLE001
-            self.close()
-            raise RecordingError(self.path, f"invalid TDMS file ({short_message(exc)})") from None
+        load_or_close(self, self._load, "TDMS")
 
     def _load(self) -> None:
         candidates = []
