@@ -7,9 +7,12 @@ runs the real analysis end to end.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -322,6 +325,63 @@ def test_store_write_is_atomic_when_a_part_is_missing(tmp_path):
         store.write(_entries(store_path), settings={}, settings_hash="")
     assert store_snapshot(store_path) == before
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
+
+
+def lock_is_free(store: CampaignStore) -> bool:
+    """Whether a new open file description could take the store's flock now."""
+    fd = os.open(store.lock_path, os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+    return True
+
+
+def test_store_lock_is_exclusive_and_not_kept_by_forked_workers(tmp_path):
+    store = CampaignStore(tmp_path / "out" / "c.h5")
+    with ProcessExecutor(2) as executor:
+        with store.lock():
+            assert not lock_is_free(store)
+            with pytest.raises(GroanmeterError) as exc_info:
+                with CampaignStore(store.path).lock():
+                    pytest.fail("a second holder got the lock")
+            message = str(exc_info.value)
+            assert message.startswith(f"{store.path}: another groanmeter batch run holds")
+            assert "\n" not in message
+            # forks worker processes that outlive the lock, as a killed run's orphans do
+            assert sorted(executor.map_unordered(abs, [-1, -2, -3])) == [1, 2, 3]
+        assert lock_is_free(store)
+    assert not store.path.exists() and not store.parts_dir.exists()
+
+
+def test_store_lock_of_a_killed_process_does_not_block(tmp_path):
+    store = CampaignStore(tmp_path / "c.h5")
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from groanmeter.batch.store import CampaignStore\n"
+            "with CampaignStore(sys.argv[1]).lock():\n"
+            "    print('locked', flush=True)\n"
+            "    time.sleep(60)\n",
+            str(store.path),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(GroanmeterError, match="another groanmeter batch run holds"):
+            with store.lock():
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with store.lock():
+        assert not lock_is_free(store)
 
 
 def _entries(store_path: Path):

@@ -9,7 +9,9 @@ gate and summary.
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import os
 import re
 import shutil
 from pathlib import Path
@@ -17,7 +19,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from groanmeter.batch.store import open_campaign
+from groanmeter.batch.store import CampaignStore, open_campaign
 from groanmeter.cli.batch import EXIT_GATE
 from groanmeter.cli.main import cli
 
@@ -123,6 +125,40 @@ def test_bad_usage(campaign, tmp_path):
     assert unknown.exit_code == 1 and "unknown name" in unknown.output
     missing = CliRunner().invoke(cli, ["batch", str(tmp_path / "nothing*.wav")])
     assert missing.exit_code == 1 and "no such file" in missing.output
+
+
+def test_second_concurrent_batch_fails_fast_and_writes_nothing(campaign):
+    root, _, store, _ = campaign
+    lock = CampaignStore(store)
+    summary = root / "locked-summary.csv"
+
+    def state():
+        parts = sorted(p.name for p in lock.parts_dir.iterdir())
+        return store.stat().st_ino, store.read_bytes(), parts, sorted(root.iterdir())
+
+    before = state()
+    fd = os.open(lock.lock_path, os.O_RDWR | os.O_CREAT)  # another run (own open file)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        second = _batch(campaign, "--summary", str(summary))
+        assert second.exit_code == 1
+        assert second.output == (
+            f"Error: {store}: another groanmeter batch run holds this store; "
+            "try again when it has finished\n"
+        )
+        assert state() == before and not summary.exists()
+        read = CliRunner().invoke(cli, ["report", str(store), "--json"])  # readers need no lock
+        assert read.exit_code == 0 and json.loads(read.output)["totals"]["n_ok"] == 2
+    finally:
+        os.close(fd)
+    after = _batch(campaign)  # the holder is gone: the next run works and releases the lock
+    assert after.exit_code == 1 and "3 recordings" in after.output
+    assert store.stat().st_ino != before[0]
+    fd = os.open(lock.lock_path, os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    finally:
+        os.close(fd)
 
 
 def test_report_html_and_json(campaign, tmp_path):

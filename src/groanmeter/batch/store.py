@@ -15,7 +15,10 @@ unreadable. So nothing is ever written into the live store:
    end of a run). A kill at any moment leaves the previous store intact and
    every finished part file in place; the rerun rebuilds the same store.
 
-Only the parent process writes (the executors return results to it).
+Only the parent process writes (the executors return results to it), and
+only one run at a time: ``groanmeter batch`` holds :meth:`CampaignStore.lock`
+while it runs. Reading a store needs no lock (the store only ever changes by
+a rename).
 
 Layout of ``campaign.h5``::
 
@@ -35,7 +38,11 @@ Failed recordings are not cached (no part file): a rerun retries them.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +58,20 @@ PART_FORMAT = "groanmeter-campaign-part"
 _STR = h5py.string_dtype()
 _TABLE = "table"
 _NULL = "_null"
+
+#: Descriptors of the store locks this process holds. A forked child (a local
+#: worker process) closes its copies: flock belongs to the open file, so a
+#: worker orphaned by a killed run would otherwise keep the store locked.
+_held_locks: set[int] = set()
+
+
+def _close_held_locks() -> None:
+    for fd in _held_locks:
+        os.close(fd)
+    _held_locks.clear()
+
+
+os.register_at_fork(after_in_child=_close_held_locks)
 
 
 # -- tables -----------------------------------------------------------------------
@@ -273,11 +294,44 @@ class CampaignStore:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.parts_dir = self.path.with_name(self.path.name + ".parts")
+        self.lock_path = self.path.with_name(f".{self.path.name}.lock")
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold the store's write lock for the ``with`` block; fail at once if taken.
+
+        An exclusive non-blocking ``flock`` on the hidden file ``.<store>.lock``
+        beside the store. The OS releases it when the holder dies, so a killed
+        run never blocks the next. The file is left in place: deleting it could
+        let two runs lock two different files.
+
+        Raises
+        ------
+        GroanmeterError
+            Another run holds the lock.
+        """
+        self.lock_path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise GroanmeterError(
+                f"{self.path}: another groanmeter batch run holds this store; "
+                "try again when it has finished"
+            ) from None
+        _held_locks.add(fd)
+        try:
+            yield
+        finally:
+            _held_locks.discard(fd)
+            os.close(fd)
 
     def remove_stale_temporaries(self) -> list[Path]:
         """Delete temporary files a killed run left behind (never read: they are hidden).
 
-        Only one batch may write a store at a time; this is called when a run starts.
+        Called when a run starts, under :meth:`lock`: a live run's temporaries
+        are not stale.
         """
         stale = list(self.path.parent.glob(f".{self.path.name}.*.part"))
         if self.parts_dir.is_dir():

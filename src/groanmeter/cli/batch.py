@@ -192,7 +192,10 @@ def command(
 
     show = progress_enabled()
     stderr = sys.stderr
-    with make_executor(jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler")) as executor:
+    with (
+        store.lock(),
+        make_executor(jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler")) as executor,
+    ):
         log.info("analysing %d recordings on %s", len(recordings), executor.description)
         if show:
             with click.progressbar(length=len(recordings), label="batch", file=stderr) as bar:
