@@ -3,30 +3,33 @@
 Usage::
 
     python benchmarks/diagnose_bench.py [--effect caliper_mode] [--seed 1] [--jobs 2]
-    python benchmarks/diagnose_bench.py --noise-floor 1-8
+    python benchmarks/diagnose_bench.py --controls 1-20 [--jobs 2]
 
 The first form writes nothing and prints one JSON line: wall time of the
 synthesis and of the diagnosis (baseline fit + every candidate in
-``--jobs`` processes), the number of simulations, the verdict and the
-machine's load average (other work on the machine slows it down). The
-second form fits only the baseline to control recordings without any
-hidden effect (synth seeds in the range) and prints their errors: the
-noise-only variation that ``groanmeter.compare.diagnose.NOISE_FLOOR`` is
-set above (docs/design/diagnose.md).
+``--jobs`` processes), the number of simulations, the verdict, every
+candidate's error, score and reduction, and the machine's load average
+(other work on the machine slows it down). The second form diagnoses the
+control recordings without any hidden effect (synth seeds in the range, the
+development seeds) and prints, per recording, the fitted baseline error and
+the best candidate, then the two thresholds of
+``groanmeter.compare.diagnose`` by their rules (docs/design/diagnose.md):
+``NOISE_FLOOR``, the largest baseline error rounded up to the next 0.01, and
+``MIN_REDUCTION``, the largest fraction of the baseline error any candidate
+removed, rounded up to the next 0.05.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
 import numpy as np
 
-from groanmeter.compare.diagnose import BASELINE_FREE, BASELINE_SCAN, MAX_EVALUATIONS, diagnose
-from groanmeter.compare.features import extract_features
-from groanmeter.compare.fit import fit_model
+from groanmeter.compare.diagnose import diagnose
 from groanmeter.io import ArrayRecording
 from groanmeter.synth import random_effect, synthesize
 
@@ -36,53 +39,64 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(lo), int(hi or lo) + 1))
 
 
+def _diagnose(effect: str, seed: int, jobs: int) -> dict:
+    rng = np.random.default_rng(1000 + seed)
+    effects = [] if effect == "none" else [random_effect(effect, rng)]
+    started = time.perf_counter()
+    data, channels, truth = synthesize(effects=effects, seed=seed, n_events=4, duration_s=15)
+    synth_s = time.perf_counter() - started
+    rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
+    started = time.perf_counter()
+    result = diagnose(rec, jobs=jobs)
+    diagnose_s = time.perf_counter() - started
+    scored = [c for c in result.candidates if c.score is not None]
+    return {
+        "hidden": [repr(e) for e in effects],
+        "seed": seed,
+        "jobs": jobs,
+        "cpu_count": os.cpu_count(),
+        "load_average": os.getloadavg(),
+        "synth_s": round(synth_s, 2),
+        "diagnose_s": round(diagnose_s, 2),
+        "baseline_evaluations": result.baseline.n_evaluations,
+        "verdict": result.verdict,
+        "baseline_error": result.baseline.error_after,
+        "candidates": {
+            c.effect: {"error": c.error, "score": c.score, "reduction": c.reduction} for c in scored
+        },
+        "best_reduction": max((c.reduction for c in scored), default=0.0),
+        "best_score": min((c.score for c in scored), default=0.0),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--effect", default="caliper_mode", help="hidden effect ('none': none)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--noise-floor", metavar="A-B", help="baseline errors of control seeds")
+    parser.add_argument("--controls", metavar="A-B", help="diagnose control seeds A..B")
     args = parser.parse_args()
 
-    if args.noise_floor:
-        errors = []
-        for seed in _seeds(args.noise_floor):
-            data, channels, truth = synthesize(seed=seed)
-            rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
-            fit = fit_model(  # the same baseline fit as diagnose's
-                extract_features(rec),
-                free=list(BASELINE_FREE),
-                max_evaluations=MAX_EVALUATIONS,
-                n_scan=BASELINE_SCAN,
-            )
-            errors.append(fit.error_after)
-            print(json.dumps({"seed": seed, "baseline_error": fit.error_after}), flush=True)
-        print(json.dumps({"n": len(errors), "max": max(errors), "mean": float(np.mean(errors))}))
+    if not args.controls:
+        print(json.dumps(_diagnose(args.effect, args.seed, args.jobs)))
         return
-
-    rng = np.random.default_rng(1000 + args.seed)
-    effects = [] if args.effect == "none" else [random_effect(args.effect, rng)]
-    started = time.perf_counter()
-    data, channels, truth = synthesize(effects=effects, seed=args.seed, n_events=4, duration_s=15)
-    synth_s = time.perf_counter() - started
-    rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
-    started = time.perf_counter()
-    result = diagnose(rec, jobs=args.jobs)
-    diagnose_s = time.perf_counter() - started
+    runs = []
+    for seed in _seeds(args.controls):
+        run = _diagnose("none", seed, args.jobs)
+        runs.append(run)
+        print(json.dumps(run), flush=True)
+    largest_error = max(r["baseline_error"] for r in runs)
+    largest_reduction = max(r["best_reduction"] for r in runs)
     print(
         json.dumps(
             {
-                "hidden": [repr(e) for e in effects],
-                "seed": args.seed,
-                "jobs": args.jobs,
-                "cpu_count": os.cpu_count(),
-                "load_average": os.getloadavg(),
-                "synth_s": round(synth_s, 2),
-                "diagnose_s": round(diagnose_s, 2),
-                "baseline_evaluations": result.baseline.n_evaluations,
-                "verdict": result.verdict,
-                "baseline_error": result.baseline.error_after,
-                "candidates": {c.effect: c.error for c in result.candidates},
+                "n": len(runs),
+                "largest_baseline_error": largest_error,
+                "largest_best_reduction": largest_reduction,
+                "most_negative_score": min(r["best_score"] for r in runs),
+                "NOISE_FLOOR": math.ceil(largest_error * 100 - 1e-9) / 100,
+                "MIN_REDUCTION": math.ceil(largest_reduction * 20 - 1e-9) / 20,
+                "verdicts": sorted({r["verdict"] for r in runs}),
             }
         )
     )

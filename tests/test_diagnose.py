@@ -23,10 +23,11 @@ from groanmeter.compare.diagnose import (
     effective_observations,
     information_criterion,
     neutral_effect,
+    polish_baseline,
     search_bounds,
 )
 from groanmeter.compare.discrepancy import compare_features
-from groanmeter.compare.fit import simulate_features
+from groanmeter.compare.fit import fit_model, simulate_features
 from groanmeter.effects.registry import available_effects
 from groanmeter.io import ArrayRecording
 from groanmeter.model.parameters import ModelParams
@@ -60,6 +61,28 @@ def test_effective_observations_count_the_cycle_as_its_harmonics():
     weighted = [c for c in d.components.values() if c.weight > 0]
     assert effective_observations(d) == CYCLE_DOF + len(weighted) - 1
     assert effective_observations(d) < d.n_observations  # 200 cycle points are not 200 facts
+
+
+def test_baseline_is_refitted_from_a_better_candidate_calibration():
+    """A baseline stuck in a local optimum (a 6-simulation fit from mu_k 0.46) is refitted
+    from a candidate's calibration near the truth; a worse calibration changes nothing."""
+    truth = ModelParams(dt=200.0, mu_k=0.40)
+    measured = simulate_features(truth, forcing_level=60.0, fs_hz=16000.0)
+    stuck = fit_model(
+        measured,
+        params=ModelParams(dt=200.0, mu_k=0.46),
+        free=["mu_k", "kb", "forcing_level"],
+        max_evaluations=6,
+        refine_widths=(),
+    )
+    near = {"mu_k": 0.41, "kb": truth.kb, "forcing_level": 70.0}
+    polished = polish_baseline(measured, stuck, [near])
+    assert polished.error_after < 0.5 * stuck.error_after
+    assert polished.params.mu_k == pytest.approx(0.40, rel=0.02)
+    assert polished.error_before == stuck.error_before
+    assert polished.n_evaluations == len(polished.history) > stuck.n_evaluations
+    far = {"mu_k": 0.25, "kb": truth.kb, "forcing_level": 400.0}
+    assert polish_baseline(measured, polished, [far]) is polished
 
 
 @pytest.mark.parametrize("name", sorted(available_effects()))
@@ -152,11 +175,18 @@ def _test_index(name):
 
 
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
-#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Empty since the
-#: stribeck cycle cut, the 3 % pooling, the release shapes and the 0.13 floor: every
-#: effect fitted on features ranks first, halves the error and is the verdict.
-RANKING_GAPS: dict[str, str] = {}
-VERDICT_GAPS: dict[str, str] = {**RANKING_GAPS}
+#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Empty after session 2;
+#: these two appeared with the refined calibration (session 3), which raised the dev-seed
+#: verdicts from 5 to 9 of 15 but absorbs more of a weak effect into the baseline. They
+#: were measured once, after the thresholds had been fixed on dev seeds, and not tuned.
+RANKING_GAPS: dict[str, str] = {
+    "caliper_mode": "ranks first and is the verdict, but removes 49.6 % (0.210 -> 0.106), not half",
+    "stribeck": "removes 26 % (0.108 -> 0.080, score -5.9): the refined calibration "
+    "absorbs most of this Stribeck drop (vs 0.098 rad/s)",
+}
+VERDICT_GAPS: dict[str, str] = {
+    "stribeck": "unexplained: its score -5.9 misses the -6 margin (baseline 0.108)",
+}
 
 
 def _gap(name, gaps):

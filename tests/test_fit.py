@@ -10,6 +10,8 @@ from click.testing import CliRunner
 from groanmeter.cli.main import cli
 from groanmeter.compare.fit import (
     FORCING_LEVEL_BOUNDS,
+    REFINE_EVALUATIONS,
+    REFINE_WIDTHS,
     fit_model,
     fitted_toml,
     free_parameters,
@@ -50,7 +52,9 @@ def test_fit_recovers_mu_k_and_reduces_the_error(measured):
     assert result.error_after <= result.error_before / 5
     assert result.params.mu_k == pytest.approx(0.40, rel=0.03)
     assert result.forcing_level == pytest.approx(TRUE_LEVEL_N, rel=0.25)
-    assert result.n_evaluations <= 40 and len(result.history) == result.n_evaluations
+    refinement = len(REFINE_WIDTHS) * REFINE_EVALUATIONS
+    assert result.n_evaluations <= 40 + refinement
+    assert len(result.history) == result.n_evaluations
     assert all(b <= a for a, b in zip(result.history, result.history[1:], strict=False))
     assert calls[-1][0] == result.n_evaluations and calls[-1][2] == result.history[-1]
     assert result.n_free == 2 and result.free == ["mu_k", "forcing_level"]
@@ -59,6 +63,20 @@ def test_fit_recovers_mu_k_and_reduces_the_error(measured):
         f"fit: {result.n_evaluations} simulations in {wall:.2f} s, "
         f"error {result.error_before:.3f} -> {result.error_after:.4f}"
     )
+
+
+def test_refinement_resolves_what_the_coarse_search_leaves(measured):
+    """A 12-simulation global search ends at its start (mu_k 0.44, error 0.055); the
+    refinement stages around it reach the truth's error floor and mu_k 0.40 within 5 %."""
+    start = ModelParams(dt=200.0, mu_k=0.44)
+    kw = dict(params=start, free=["mu_k", "kb", "forcing_level"], max_evaluations=12)
+    coarse = fit_model(measured, refine_widths=(), **kw)
+    refined = fit_model(measured, **kw)
+    assert coarse.n_evaluations <= 12 < refined.n_evaluations
+    assert refined.error_before == coarse.error_before
+    assert refined.error_after < 0.4 * coarse.error_after
+    assert abs(refined.params.mu_k - 0.40) < abs(coarse.params.mu_k - 0.40)
+    assert refined.params.mu_k == pytest.approx(0.40, rel=0.05)
 
 
 def test_free_parameter_bounds():
@@ -131,7 +149,8 @@ def test_fit_cli_json_schema(measured_h5, tmp_path):
     payload = json.loads(result.stdout)
     assert {"error_before", "error_after", "params", "effects", "history"} <= set(payload)
     assert payload["error_after"] <= payload["error_before"]
-    assert len(payload["history"]) == 6
+    # the global search's 6 simulations, then the refinement stages
+    assert 6 < len(payload["history"]) <= 6 + len(REFINE_WIDTHS) * REFINE_EVALUATIONS
     assert set(payload["params"]) == set(ModelParams.names())
     assert payload["effects"] == {}
     params, effects, forcing = load_fitted(out)

@@ -64,7 +64,8 @@ def _free_callback(ctx, param, value):
     "--max-evaluations",
     type=click.IntRange(min=1),
     default=None,
-    help="Cap on the number of simulations (default 60).",
+    help="Cap on the simulations of the global search (default 60); the two refinement "
+    "stages around its optimum add up to 50 each.",
 )
 @click.option(
     "--forcing",
@@ -95,6 +96,8 @@ def command(measured, free, channel, max_evaluations, forcing_mode, output, as_j
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import (
         DEFAULT_MAX_EVALUATIONS,
+        REFINE_EVALUATIONS,
+        REFINE_WIDTHS,
         default_free,
         fit_model,
         write_fitted,
@@ -111,7 +114,8 @@ def command(measured, free, channel, max_evaluations, forcing_mode, output, as_j
         free = default_free(effects, has_force=False)
     kwargs = {"forcing_level": level} if level is not None else {}
     if progress_enabled():
-        with click.progressbar(length=budget, label="fit", file=sys.stderr) as bar:
+        total = budget + len(REFINE_WIDTHS) * REFINE_EVALUATIONS  # global search + refinement
+        with click.progressbar(length=total, label="fit", file=sys.stderr) as bar:
 
             def progress(done, total, best):
                 bar.label = f"fit (error {best:.4f})"

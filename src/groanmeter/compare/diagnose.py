@@ -18,7 +18,10 @@ fits features on its own):
    (``Effect.identifiable_from_acceleration = False``) are not fitted on
    features; they are reported as not identifiable unless the recording has
    a normal-force channel and the effect acts on the force path, in which
-   case they get the force-timing test below.
+   case they get the force-timing test below. Then the baseline is refitted
+   from the best of the candidates' calibrations when that fits better
+   (:func:`polish_baseline`): a candidate that wins by re-calibrating, with
+   its effect at the vanishing limit, is not evidence of the effect.
 3. **Score.** An information criterion on the residual vector r of
    :class:`~groanmeter.compare.discrepancy.Discrepancy` (sum r^2 = E^2):
 
@@ -32,20 +35,20 @@ fits features on its own):
    significant. ``n_eff`` is the number of *independent* observations: the
    cycle counts as its number of resolved harmonics (:data:`CYCLE_DOF`) and
    every other component as one, see :func:`effective_observations`.
-4. **Verdict.** Two safeguards, both calibrated on control recordings
-   without any hidden effect (synth, dev seeds 1-20):
+4. **Verdict.** Two thresholds, both set by rule from full diagnoses of
+   control recordings without any hidden effect (synth, dev seeds 1-20;
+   ``benchmarks/diagnose_bench.py --controls 1-20``):
    - ``none`` when the fitted baseline error is within the noise floor
-     :data:`NOISE_FLOOR` = 0.13: the largest baseline error of the 20
-     control recordings (0.123), rounded up to the next 0.01; unless a
-     force-timing candidate explains its own observations (onset/end
-     against the force, which the feature error does not see);
+     :data:`NOISE_FLOOR` = 0.07: the largest baseline error of the 20
+     controls (0.062), rounded up to the next 0.01; unless a force-timing
+     candidate explains its own observations (onset/end against the force,
+     which the feature error does not see);
    - otherwise the best-scoring candidate that *explains* the discrepancy:
      score below -:data:`SCORE_MARGIN` and at least :data:`MIN_REDUCTION`
-     (half) of the baseline error removed. The floor is the safeguard that
-     matters: on control recordings the best candidate still removes up to
-     70 % (dev seed 10: stribeck 0.118 -> 0.035, score -42; it fits the
-     transient releases the steady fit forcing lacks), so neither the score
-     nor the reduction alone separates a control from an effect;
+     of the baseline error removed: the largest fraction any candidate
+     removed on the controls (0.2496), rounded up to the next 0.05. On the
+     controls no candidate scored below -2.5, so the score margin alone
+     also separates them;
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").
 
@@ -65,7 +68,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -86,12 +89,13 @@ BASELINE_FREE = ("mu_k", "kb", "forcing_level")
 CYCLE_DOF = 12
 #: Fitted baseline error below which the model is adequate (noise-only variation): the
 #: largest baseline error of the 20 control recordings (synth dev seeds 1-20, no hidden
-#: effect; 0.037-0.123), rounded up to the next 0.01.
-NOISE_FLOOR = 0.13
+#: effect; 0.034-0.062), rounded up to the next 0.01.
+NOISE_FLOOR = 0.07
 #: A candidate must improve the criterion by at least this much (BIC units: "strong").
 SCORE_MARGIN = 6.0
-#: ... and remove at least this fraction of the baseline error (noise-only: up to 0.49).
-MIN_REDUCTION = 0.5
+#: ... and remove at least this fraction of the baseline error: the largest fraction any
+#: candidate removed on the 20 controls (0.2496), rounded up to the next 0.05.
+MIN_REDUCTION = 0.25
 #: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
 RECALIBRATION_RANGE = 1.3
 #: A candidate's parameters are searched up to this factor times their default.
@@ -262,14 +266,16 @@ def _fit_candidate(job: _Job) -> dict:
     effect's parameters and the forcing level in their search boxes
     (:func:`search_bounds`) with the model at the *start* (uncalibrated)
     parameters, a wide scan, because coexisting orbits make the landscape
-    discontinuous; (2) every parameter from that optimum, the calibrated ones
-    within a factor :data:`RECALIBRATION_RANGE`, started from the stage-1
-    optimum or, when better, from the calibrated baseline with the effect at
-    its vanishing limit (the candidate nests the baseline). Stage 1 starts from the
-    start parameters, not the baseline's optimum: a calibration that has
-    absorbed part of a missing effect (kb lowered to mimic an extra caliper
-    mode's frequency shift) leads the effect's search astray, while the
-    paper's parameters plus the effect find its basin (docs/design/diagnose.md).
+    discontinuous; (2) every parameter, the calibrated ones within a factor
+    :data:`RECALIBRATION_RANGE` of the origin and refined, twice: from the
+    stage-1 optimum and from the calibrated baseline with the effect at its
+    vanishing limit (the candidate nests the baseline); the best of the three
+    fits counts. Stage 1 starts from the start parameters, not the baseline's
+    optimum: a calibration that has absorbed part of a missing effect (kb
+    lowered to mimic an extra caliper mode's frequency shift) leads the
+    effect's search astray, while the paper's parameters plus the effect find
+    its basin; yet on other recordings the search from the baseline finds the
+    better fit, hence both (docs/design/diagnose.md).
     """
     for path in job.effect_files:
         load_effect_file(path)
@@ -289,44 +295,36 @@ def _fit_candidate(job: _Job) -> dict:
             n_scan=STAGE1_SCAN,
             seed=job.seed,
             use_measured_force=False,
+            refine_widths=(),  # stage 2 refines
             **level,
         )
-        # stage 2 starts from stage 1 or from the calibrated baseline with the effect at its
-        # vanishing limit, whichever is better: the candidate nests the baseline
-        origin_params, origin_effects, origin_level = (
-            first.params,
-            first.effects,
-            first.forcing_level,
-        )
-        at_baseline = _error_of(
-            job.measured, job.baseline_params, [neutral_effect(cls)], job.baseline_level
-        )
-        if at_baseline < first.error_after:
-            origin_params, origin_effects = job.baseline_params, [neutral_effect(cls)]
-            origin_level = job.baseline_level
-        bounds = dict(box)
-        for name in job.free:
-            value = origin_level if name == "forcing_level" else getattr(origin_params, name)
-            bounds[name] = (value / RECALIBRATION_RANGE, value * RECALIBRATION_RANGE)
-        if "mu_k" in bounds:
-            hi = min(bounds["mu_k"][1], 0.99 * origin_params.mu_s)
-            bounds["mu_k"] = (min(bounds["mu_k"][0], 0.98 * hi), hi)
-        level = {} if origin_level is None else {"forcing_level": origin_level}
-        second = fit_model(
-            job.measured,
-            params=origin_params,
-            effects=origin_effects,
-            free=list(job.free) + own,
-            bounds=bounds,
-            max_evaluations=STAGE2_EVALUATIONS,
-            n_scan=STAGE2_SCAN,
-            seed=job.seed,
-            use_measured_force=False,
-            **level,
-        )
+        # stage 2 (refined) from the stage-1 optimum and from the calibrated baseline with the
+        # effect at its vanishing limit (the candidate nests the baseline)
+        origins = [
+            (first.params, first.effects, first.forcing_level),
+            (job.baseline_params, [neutral_effect(cls)], job.baseline_level),
+        ]
+        fits = [first]
+        for origin_params, origin_effects, origin_level in origins:
+            bounds = {**box, **recalibration_bounds(job.free, origin_params, origin_level)}
+            level = {} if origin_level is None else {"forcing_level": origin_level}
+            fits.append(
+                fit_model(
+                    job.measured,
+                    params=origin_params,
+                    effects=origin_effects,
+                    free=list(job.free) + own,
+                    bounds=bounds,
+                    max_evaluations=STAGE2_EVALUATIONS,
+                    n_scan=STAGE2_SCAN,
+                    seed=job.seed,
+                    use_measured_force=False,
+                    **level,
+                )
+            )
     except GroanmeterError as exc:
         return {"effect": job.effect, "failed": str(exc)}
-    fit = min((first, second), key=lambda f: f.error_after)
+    fit = min(fits, key=lambda f: f.error_after)
     return {
         "effect": job.effect,
         "error": fit.error_after,
@@ -337,28 +335,81 @@ def _fit_candidate(job: _Job) -> dict:
         },
         "effect_params": dict(fit.effects[0].values),
         "discrepancy": fit.discrepancy,
-        "n_evaluations": first.n_evaluations + second.n_evaluations,
-        "wall_time_s": first.wall_time_s + second.wall_time_s,
+        "n_evaluations": sum(f.n_evaluations for f in fits),
+        "wall_time_s": sum(f.wall_time_s for f in fits),
     }
 
 
-def _error_of(
-    measured: Features, params: ModelParams, effects: list[Effect], level: float | None
-) -> float:
-    """Overall feature error of one model under the fit's steady forcing (inf: no orbit)."""
-    from groanmeter.compare.discrepancy import compare_features
-    from groanmeter.compare.fit import DEFAULT_FORCING_LEVEL, simulate_features
+def recalibration_bounds(
+    free: Sequence[str], params: ModelParams, level: float | None
+) -> dict[str, tuple[float, float]]:
+    """Boxes of the calibrated parameters around an origin: value / and * RECALIBRATION_RANGE
+    (mu_k kept below mu_s)."""
+    bounds = {}
+    for name in free:
+        value = level if name == "forcing_level" else getattr(params, name)
+        bounds[name] = (value / RECALIBRATION_RANGE, value * RECALIBRATION_RANGE)
+    if "mu_k" in bounds:
+        hi = min(bounds["mu_k"][1], 0.99 * params.mu_s)
+        bounds["mu_k"] = (min(bounds["mu_k"][0], 0.98 * hi), hi)
+    return bounds
 
-    try:
-        simulated = simulate_features(
-            params,
-            effects,
-            forcing_level=DEFAULT_FORCING_LEVEL if level is None else level,
-            target_hz=measured.overall.frequency_hz,
-        )
-    except GroanmeterError:
-        return math.inf
-    return compare_features(measured, simulated).error
+
+def polish_baseline(
+    measured: Features, baseline: FitResult, calibrations: Sequence[dict], seed: int = 0
+) -> FitResult:
+    """The baseline refitted from the best of the candidates' calibrations, if better.
+
+    Every candidate nests the baseline and its fits search the calibrated
+    parameters from other origins; when one lands where the baseline alone
+    would fit better (on a synth control recording, dev seed 14: stribeck
+    with vs ~ 2e-5, i.e. at its vanishing limit, at mu_k 0.418 against the
+    baseline's 0.340), the difference is calibration, not an effect. The
+    baseline model is simulated at each candidate's calibrated values
+    (``calibrations``: dicts of :data:`BASELINE_FREE` values), refitted from
+    the best within :func:`recalibration_bounds`, and kept when it beats the
+    baseline.
+    """
+    from groanmeter.compare.discrepancy import compare_features
+    from groanmeter.compare.fit import simulate_features
+
+    best_start, best_error = None, math.inf
+    for values in calibrations:
+        model = {k: v for k, v in values.items() if k != "forcing_level"}
+        params = baseline.params.replace(**model)
+        level = values.get("forcing_level", baseline.forcing_level)
+        try:
+            simulated = simulate_features(
+                params, forcing_level=level, target_hz=measured.overall.frequency_hz
+            )
+        except GroanmeterError:
+            continue
+        error = compare_features(measured, simulated).error
+        if error < best_error:
+            best_start, best_error = (params, level), error
+    if best_start is None:
+        return baseline
+    params, level = best_start
+    refit = fit_model(
+        measured,
+        params=params,
+        free=list(BASELINE_FREE),
+        bounds=recalibration_bounds(BASELINE_FREE, params, level),
+        forcing_level=level,
+        max_evaluations=STAGE2_EVALUATIONS,
+        n_scan=STAGE2_SCAN,
+        seed=seed,
+        use_measured_force=False,
+    )
+    if refit.error_after >= baseline.error_after:
+        return baseline
+    return replace(
+        refit,
+        error_before=baseline.error_before,
+        history=baseline.history + [min(h, baseline.history[-1]) for h in refit.history],
+        n_evaluations=baseline.n_evaluations + refit.n_evaluations,
+        wall_time_s=baseline.wall_time_s + refit.wall_time_s,
+    )
 
 
 def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
@@ -516,6 +567,16 @@ def diagnose(
             outcomes = list(pool.map(_fit_candidate, jobs_to_run))
     else:
         outcomes = [_fit_candidate(job) for job in jobs_to_run]
+    fitted = [out for out in outcomes if "failed" not in out]
+    polished = polish_baseline(measured, baseline, [out["values"] for out in fitted], seed)
+    if polished is not baseline:
+        say(
+            f"baseline refitted from a candidate's calibration: error {baseline.error_after:.3f}"
+            f" -> {polished.error_after:.3f}"
+        )
+        baseline = polished
+        n_eff = effective_observations(baseline.discrepancy)
+        bic_base = information_criterion(baseline.error_after, baseline.n_free, n_eff)
     for out in outcomes:
         cand = by_name[out["effect"]]
         cand.baseline_error = baseline.error_after

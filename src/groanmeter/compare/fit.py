@@ -41,8 +41,17 @@ coexisting stick-slip orbits make the error landscape discontinuous (MODEL.md:
 "the transient decides"); then ``least_squares`` (trust-region reflective,
 bounded, forward differences of 2 % of the box) refines the best two scan
 points on :attr:`Discrepancy.residual_vector`, whose squared sum is the
-overall error. The total number of simulations is capped by
-``max_evaluations``. A simulation that gives no steady stick-slip (steady
+overall error. The total number of simulations of this global search is
+capped by ``max_evaluations``. Then the fit is *refined*: the same search
+(scan + least squares) is repeated in boxes of half-width
+:data:`REFINE_WIDTHS` (8 %, then 3 % of each parameter's box) around the
+optimum, each with :data:`REFINE_EVALUATIONS` simulations. The coarse scan
+over a box of start/2 .. 2 start cannot resolve the few-percent calibration
+errors that decide the fit, and ``least_squares`` from a scan point often
+stops at once (its 2 % difference steps straddle orbit jumps and
+band-edge crossings); on the 20 synth control recordings the refinement
+lowered the fitted baseline error to about the error of the synth's own
+true parameters (docs/design/diagnose.md). A simulation that gives no steady stick-slip (steady
 sliding, sticking, or an unphysical parameter set) scores the residual of
 error :data:`FAILED_ERROR`.
 """
@@ -53,7 +62,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +115,11 @@ DEFAULT_MAX_EVALUATIONS = 60
 LEVEL_LINE_POINTS = 8
 #: Forward-difference step of least_squares, fraction of each parameter's box.
 DIFF_STEP = 0.02
+#: Half-widths of the refinement boxes around the optimum, fraction of each parameter's
+#: box (in the unit coordinates, i.e. relative for log-scaled parameters), in turn.
+REFINE_WIDTHS = (0.08, 0.03)
+#: Simulations (cap) and Sobol scan points of each refinement stage.
+REFINE_EVALUATIONS, REFINE_SCAN = 50, 16
 
 
 @dataclass(frozen=True)
@@ -461,6 +475,8 @@ def fit_model(
     n_scan: int | None = None,
     seed: int = 0,
     use_measured_force: bool | None = None,
+    refine_widths: Sequence[float] = REFINE_WIDTHS,
+    refine_evaluations: int = REFINE_EVALUATIONS,
     progress: Callable[[int, int, float], None] | None = None,
 ) -> FitResult:
     """Calibrate model and effect parameters to measured features (module docstring).
@@ -493,8 +509,13 @@ def fit_model(
     use_measured_force : bool, optional
         Drive the model with the measured force; default when every event has one
         and ``forcing_level`` is not asked to be free.
+    refine_widths : sequence of float
+        Half-widths (fraction of each parameter's box) of the refinement stages
+        after the global search; ``()``: none.
+    refine_evaluations : int
+        Cap on the simulations of each refinement stage (on top of ``max_evaluations``).
     progress : callable(n_done, n_max, best_error), optional
-        Called after every simulation.
+        Called after every simulation (``n_max``: the cap of all stages).
 
     Returns
     -------
@@ -518,6 +539,8 @@ def fit_model(
         params, effects, names, forcing_level=forcing_level, fall_s=fall_s, bounds=bounds
     )
     n_free = len(space)
+    refine_widths = tuple(refine_widths) if n_free else ()
+    total_evaluations = max_evaluations + len(refine_widths) * refine_evaluations
     n_residual = compare_features(measured, measured).n_observations
     n_events = len(measured.events)
 
@@ -569,7 +592,7 @@ def fit_model(
             )
         history.append(min(error, history[-1]) if history else error)
         if progress is not None:
-            progress(len(history), max_evaluations, history[-1])
+            progress(len(history), total_evaluations, history[-1])
         log.info("fit evaluation %d: error %.4f (best %.4f)", len(history), error, history[-1])
         return r
 
@@ -617,7 +640,7 @@ def fit_model(
         level = None
     elif level is None:
         level = forcing_level
-    return FitResult(
+    result = FitResult(
         params=p,
         effects=e,
         forcing=None
@@ -639,6 +662,43 @@ def fit_model(
         wall_time_s=time.perf_counter() - started,
         measured_force=with_force,
     )
+    for width in refine_widths:
+        done, so_far = len(history), history[-1]
+
+        def offset_progress(n, _total, best_error, done=done, so_far=so_far):
+            if progress is not None:
+                progress(done + n, total_evaluations, min(best_error, so_far))
+
+        zoom = {
+            fp.name: (fp.from_unit(u - width), fp.from_unit(u + width))
+            for fp, u in zip(space, best["u"], strict=True)
+        }
+        finer = fit_model(
+            measured,
+            params=result.params,
+            effects=result.effects,
+            free=result.free,
+            bounds=zoom,
+            forcing_level=forcing_level if result.forcing_level is None else result.forcing_level,
+            fall_s=result.values.get("forcing_fall_s", fall_s),
+            fs_hz=fs_hz,
+            settle_s=settle_s,
+            steady_s=steady_s,
+            max_evaluations=refine_evaluations,
+            n_scan=REFINE_SCAN,
+            seed=seed,
+            use_measured_force=with_force,
+            refine_widths=(),
+            progress=offset_progress,
+        )
+        history += [min(h, so_far) for h in finer.history]
+        if finer.error_after < result.error_after:
+            best["u"] = np.array([fp.to_unit(finer.values[fp.name]) for fp in space])
+            result = replace(finer, error_before=result.error_before, history=history)
+        result.history = history
+        result.n_evaluations = len(history)
+    result.wall_time_s = time.perf_counter() - started
+    return result
 
 
 # -- parameter files -----------------------------------------------------------------
