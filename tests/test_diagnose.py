@@ -76,13 +76,14 @@ def test_baseline_is_refitted_from_a_better_candidate_calibration():
         refine_widths=(),
     )
     near = {"mu_k": 0.41, "kb": truth.kb, "forcing_level": 70.0}
-    polished = polish_baseline(measured, stuck, [near])
+    polished, origin = polish_baseline(measured, stuck, {"stribeck": near})
+    assert origin == "stribeck"
     assert polished.error_after < 0.5 * stuck.error_after
     assert polished.params.mu_k == pytest.approx(0.40, rel=0.02)
     assert polished.error_before == stuck.error_before
     assert polished.n_evaluations == len(polished.history) > stuck.n_evaluations
     far = {"mu_k": 0.25, "kb": truth.kb, "forcing_level": 400.0}
-    assert polish_baseline(measured, polished, [far]) is polished
+    assert polish_baseline(measured, polished, {"pad_viscous": far}) == (polished, None)
 
 
 @pytest.mark.parametrize("name", sorted(available_effects()))
@@ -144,6 +145,7 @@ def test_cli_json_and_self_contained_html(tmp_path):
     report = json.loads(result.stdout)
     assert set(report) >= {"baseline", "candidates", "verdict", "reason"}
     assert report["baseline"]["error"] > 0 and "mu_k" in report["baseline"]["params"]
+    assert report["baseline"]["refit"] is None  # no candidate fitted on features
     (cand,) = report["candidates"]
     assert cand["effect"] == "torque_ripple" and cand["identifiable"] is False
     assert report["verdict"] in ("none", "unexplained")

@@ -85,6 +85,8 @@ def command(measured, channel, effect_files, candidates, jobs, max_evaluations, 
         f"baseline: error {b.error_before:.3f} -> {b.error_after:.3f} "
         f"({', '.join(f'{k}={v:.4g}' for k, v in b.values.items())})"
     )
+    if result.refit_note:
+        click.echo(f"  {result.refit_note}")
     click.echo(f"{'effect':<16}{'error':>8}{'score':>9}  tested")
     for c in result.candidates:
         error = "-" if c.error is None else f"{c.error:.3g}"

@@ -221,6 +221,20 @@ class Diagnosis:
     residual_signature: list[str]
     has_force: bool
     settings: dict
+    #: How :func:`polish_baseline` changed the baseline: ``{"from": effect,
+    #: "error_before_refit", "error"}``, or None when it did not.
+    baseline_refit: dict | None = None
+
+    @property
+    def refit_note(self) -> str:
+        """The baseline refit in words, or ""."""
+        r = self.baseline_refit
+        if r is None:
+            return ""
+        return (
+            f"refitted from {r['from']}'s calibrated {', '.join(BASELINE_FREE)} (without "
+            f"the effect): {r['error_before_refit']:.3f} -> {r['error']:.3f}"
+        )
 
     def to_dict(self) -> dict:
         b = self.baseline
@@ -235,6 +249,7 @@ class Diagnosis:
                 "n_free": b.n_free,
                 "n_eff": self.n_eff,
                 "where_it_fails": b.discrepancy.where_it_fails(),
+                "refit": self.baseline_refit,
             },
             "candidates": [c.to_dict() for c in self.candidates],
             "verdict": self.verdict,
@@ -356,8 +371,8 @@ def recalibration_bounds(
 
 
 def polish_baseline(
-    measured: Features, baseline: FitResult, calibrations: Sequence[dict], seed: int = 0
-) -> FitResult:
+    measured: Features, baseline: FitResult, calibrations: dict[str, dict], seed: int = 0
+) -> tuple[FitResult, str | None]:
     """The baseline refitted from the best of the candidates' calibrations, if better.
 
     Every candidate nests the baseline and its fits search the calibrated
@@ -366,15 +381,16 @@ def polish_baseline(
     with vs ~ 2e-5, i.e. at its vanishing limit, at mu_k 0.418 against the
     baseline's 0.340), the difference is calibration, not an effect. The
     baseline model is simulated at each candidate's calibrated values
-    (``calibrations``: dicts of :data:`BASELINE_FREE` values), refitted from
-    the best within :func:`recalibration_bounds`, and kept when it beats the
-    baseline.
+    (``calibrations``: candidate name -> dict of :data:`BASELINE_FREE`
+    values), refitted from the best within :func:`recalibration_bounds`, and
+    kept when it beats the baseline. Returns the baseline to use and the name
+    of the calibration it was refitted from (None: unchanged).
     """
     from groanmeter.compare.discrepancy import compare_features
     from groanmeter.compare.fit import simulate_features
 
-    best_start, best_error = None, math.inf
-    for values in calibrations:
+    best_start, best_error, origin = None, math.inf, None
+    for name, values in calibrations.items():
         model = {k: v for k, v in values.items() if k != "forcing_level"}
         params = baseline.params.replace(**model)
         level = values.get("forcing_level", baseline.forcing_level)
@@ -386,9 +402,9 @@ def polish_baseline(
             continue
         error = compare_features(measured, simulated).error
         if error < best_error:
-            best_start, best_error = (params, level), error
+            best_start, best_error, origin = (params, level), error, name
     if best_start is None:
-        return baseline
+        return baseline, None
     params, level = best_start
     refit = fit_model(
         measured,
@@ -402,14 +418,15 @@ def polish_baseline(
         use_measured_force=False,
     )
     if refit.error_after >= baseline.error_after:
-        return baseline
-    return replace(
+        return baseline, None
+    polished = replace(
         refit,
         error_before=baseline.error_before,
         history=baseline.history + [min(h, baseline.history[-1]) for h in refit.history],
         n_evaluations=baseline.n_evaluations + refit.n_evaluations,
         wall_time_s=baseline.wall_time_s + refit.wall_time_s,
     )
+    return polished, origin
 
 
 def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
@@ -568,11 +585,19 @@ def diagnose(
     else:
         outcomes = [_fit_candidate(job) for job in jobs_to_run]
     fitted = [out for out in outcomes if "failed" not in out]
-    polished = polish_baseline(measured, baseline, [out["values"] for out in fitted], seed)
-    if polished is not baseline:
+    polished, refit_from = polish_baseline(
+        measured, baseline, {out["effect"]: out["values"] for out in fitted}, seed
+    )
+    baseline_refit = None
+    if refit_from is not None:
+        baseline_refit = {
+            "from": refit_from,
+            "error_before_refit": baseline.error_after,
+            "error": polished.error_after,
+        }
         say(
-            f"baseline refitted from a candidate's calibration: error {baseline.error_after:.3f}"
-            f" -> {polished.error_after:.3f}"
+            f"baseline refitted from {refit_from}'s calibration: error "
+            f"{baseline.error_after:.3f} -> {polished.error_after:.3f}"
         )
         baseline = polished
         n_eff = effective_observations(baseline.discrepancy)
@@ -623,6 +648,7 @@ def diagnose(
         reason=reason,
         residual_signature=residual_signature(baseline.discrepancy),
         has_force=force_name is not None,
+        baseline_refit=baseline_refit,
         settings={
             "baseline_free": list(BASELINE_FREE),
             "noise_floor": NOISE_FLOOR,
@@ -934,8 +960,9 @@ tr.hit {{ background: #e6f4e6; }}
 <p>{escape(diagnosis.reason)}</p>
 <h2>Baseline (calibration only)</h2>
 <p>Free {escape(", ".join(b.free))}: error {b.error_before:.4f} &rarr; {b.error_after:.4f}
-({escape(values)}); noise floor {NOISE_FLOOR:g}; {diagnosis.n_eff} independent
-observations for the criterion.</p>
+({escape(values)}){escape("; " + diagnosis.refit_note if diagnosis.refit_note else "")};
+noise floor {NOISE_FLOOR:g}; {diagnosis.n_eff} independent observations for the
+criterion.</p>
 <ul>{fails}</ul>
 <img alt="phase-averaged cycles" src="data:image/png;base64,{figure}">
 <h2>Candidates</h2>
