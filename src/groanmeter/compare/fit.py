@@ -49,11 +49,12 @@ optimum, each with :data:`REFINE_EVALUATIONS` simulations. The coarse scan
 over a box of start/2 .. 2 start cannot resolve the few-percent calibration
 errors that decide the fit, and ``least_squares`` from a scan point often
 stops at once (its 2 % difference steps straddle orbit jumps and
-band-edge crossings); on the 20 synth control recordings the refinement
-lowered the fitted baseline error to about the error of the synth's own
-true parameters (docs/design/diagnose.md). A simulation that gives no steady stick-slip (steady
-sliding, sticking, or an unphysical parameter set) scores the residual of
-error :data:`FAILED_ERROR`.
+band-edge crossings). On synth control recordings the refinement brought
+the fitted baseline error down to about the error of the synth's own true
+parameters (dev seed 10: 0.118 -> 0.034, truth 0.040; docs/design/diagnose.md).
+A simulation that gives no steady stick-slip (steady sliding, sticking, or
+an unphysical parameter set) scores the residual of error
+:data:`FAILED_ERROR`.
 """
 
 from __future__ import annotations
