@@ -19,6 +19,9 @@ from click.testing import CliRunner
 from groanmeter.cli.main import cli
 from groanmeter.compare.diagnose import (
     CYCLE_DOF,
+    MIN_REDUCTION,
+    NOISE_FLOOR,
+    SCORE_MARGIN,
     diagnose,
     effective_observations,
     information_criterion,
@@ -152,6 +155,21 @@ def test_cli_json_and_self_contained_html(tmp_path):
     text = html.read_text()
     assert "Verdict:" in text and "data:image/png;base64," in text
     assert "http://" not in text and "https://" not in text  # nothing fetched from outside
+
+
+def test_cli_text_names_the_thresholds(tmp_path):
+    path = tmp_path / "rec.wav"
+    write_synth(path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0)
+    args = ["diagnose", str(path), "--candidate", "backlash", "--max-evaluations", "8"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[1].startswith("baseline: error ")
+    assert any(line.startswith("verdict: ") for line in lines)
+    assert lines[-1] == (
+        f"thresholds: noise floor {NOISE_FLOOR:g}, score below -{SCORE_MARGIN:g}, at least "
+        f"{100 * MIN_REDUCTION:.0f} % of the baseline error removed"
+    )
 
 
 def test_cli_rejects_a_non_html_report(tmp_path):

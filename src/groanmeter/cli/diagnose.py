@@ -44,7 +44,8 @@ log = logging.getLogger(__name__)
     "--max-evaluations",
     type=click.IntRange(min=4),
     default=None,
-    help="Simulations of the baseline fit (default groanmeter.compare.diagnose.MAX_EVALUATIONS).",
+    help="Simulations of the baseline fit's global search (default "
+    "groanmeter.compare.diagnose.MAX_EVALUATIONS); its refinement stages add their own.",
 )
 @click.option(
     "-o",
@@ -55,7 +56,23 @@ log = logging.getLogger(__name__)
 @json_option
 def command(measured, channel, effect_files, candidates, jobs, max_evaluations, output, as_json):
     """Fit the baseline model to MEASURED, then every candidate effect, and say which
-    effect explains the discrepancy (or `none`, or `unexplained` with the residual)."""
+    effect explains the discrepancy (or `none`, or `unexplained` with the residual).
+
+    \b
+    1. Baseline: the paper's model with mu_k, kb and the forcing level calibrated
+       (a mis-set parameter is calibration, not a missing effect).
+    2. Candidates: every registered effect (built-ins, plug-ins, --effect-file),
+       fitted with the same parameters plus its own, in --jobs processes; effects
+       these channels cannot reveal are reported with the data that would.
+    3. Verdict: `none` when the baseline error is within the noise floor of
+       recordings without a missing effect; else the best candidate whose BIC
+       score beats the baseline's by a strong margin and that removes a set share
+       of its error; else `unexplained`, with where the residual lives. The
+       thresholds are in the text output and under "settings" in --json; how
+       they were set: docs/guide/synth-diagnose.md.
+
+    A 15 s recording with 4 events takes under a minute on 2 cores.
+    """
     from groanmeter.compare.diagnose import MAX_EVALUATIONS, diagnose
     from groanmeter.io import open_recording
 
@@ -97,3 +114,8 @@ def command(measured, channel, effect_files, candidates, jobs, max_evaluations, 
         click.echo(f"- {c.effect}: {c.note}")
     click.echo(f"verdict: {result.verdict}")
     click.echo(f"reason: {result.reason}")
+    t = result.settings
+    click.echo(
+        f"thresholds: noise floor {t['noise_floor']:g}, score below -{t['score_margin']:g}, "
+        f"at least {100 * t['min_reduction']:.0f} % of the baseline error removed"
+    )
