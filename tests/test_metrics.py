@@ -134,6 +134,46 @@ def test_laeq_of_tones():
     assert levels.laeq_db(low, FS, pre_roll=low[:9600]) == pytest.approx(93.98 - 19.1, abs=0.2)
 
 
+#: IEC 61672-1 Table 3 A-weighting (dB) at the nominal frequencies, which stand
+#: for the exact base-10 frequencies 1000 * 10^(n/10) Hz.
+IEC_A_TABLE = {
+    31.5: (-15, -39.4),
+    63: (-12, -26.2),
+    100: (-10, -19.1),
+    1000: (0, 0.0),
+    4000: (6, 1.0),
+    8000: (9, -1.1),
+    10000: (10, -2.5),
+    12500: (11, -4.3),
+    16000: (12, -6.6),
+    20000: (13, -9.3),
+}
+
+
+@pytest.mark.parametrize("fs, top_hz", [(44100.0, 16000.0), (48000.0, 20000.0), (96000.0, 20000.0)])
+def test_a_weighting_matches_analog_iec61672(fs, top_hz):
+    # The bilinear design was 0.54 dB low at 8 kHz and 6.4 dB low at 16 kHz at 48 kHz.
+    freqs = np.geomspace(10.0, top_hz, 2000)
+    err = levels.a_weighting_db(freqs, fs) - levels.a_weighting_analog_db(freqs)
+    assert np.max(np.abs(err)) < 0.1
+    for nominal, (n, want) in IEC_A_TABLE.items():
+        f = 1000.0 * 10 ** (n / 10)
+        analog = float(levels.a_weighting_analog_db(f)[0])
+        assert analog == pytest.approx(want, abs=0.05), nominal  # the table's rounding
+        if f <= top_hz:
+            # within the rounding too: the filter adds at most 0.01 dB here
+            assert float(levels.a_weighting_db(f, fs)[0]) == pytest.approx(want, abs=0.05), nominal
+
+
+def test_laeq_of_pure_tones_matches_analog():
+    t = np.arange(-FS // 5, FS) / FS  # 0.2 s pre-roll, then 1 s averaged
+    for f in (31.5, 100.0, 1000.0, 4000.0, 8000.0, 12500.0, 16000.0):
+        x = np.sqrt(2) * np.sin(2 * np.pi * f * t)  # 1 Pa rms: 93.98 dB
+        level = levels.laeq_db(x[FS // 5 :], FS, pre_roll=x[: FS // 5])
+        want = levels.spl_db(1.0) + float(levels.a_weighting_analog_db(f)[0])
+        assert level == pytest.approx(want, abs=0.1), f
+
+
 def test_dominant_frequency_and_noise_class():
     t = np.arange(FS // 2) / FS
     x = np.sin(2 * np.pi * 76.3 * t) + 3 * np.sin(2 * np.pi * 12.0 * t)

@@ -6,11 +6,14 @@ metrics are complemented by
 - the sound pressure level ``L = 10 log10(p_ms / p_ref^2)`` dB re
   ``p_ref = 20 uPa`` (:func:`spl_db`),
 - the A-weighted level (:func:`laeq_db`) through the IEC 61672-1 A-weighting
-  filter (:func:`a_weighting_sos`): the analog poles at 20.598997 Hz (double),
-  107.65265 Hz, 737.86223 Hz and 12194.217 Hz (double) and four zeros at 0 Hz,
-  mapped to the sample rate by the bilinear transform and normalised to 0 dB
-  at 1 kHz (the bilinear transform compresses the response near Nyquist: at
-  48 kHz the error stays below 0.1 dB up to about 5 kHz, far above groan),
+  filter (:func:`a_weighting_sos`), a causal IIR filter (second-order
+  sections, so it streams block by block with its state carried) whose
+  magnitude follows the analog A-weighting ``R_A(f)`` normalised to 0 dB at
+  1 kHz (:func:`a_weighting_analog_db`). From 10 Hz up, the largest
+  deviation is 0.01 dB to 16 kHz and 0.03 dB to 20 kHz at 48 kHz, 0.002 dB to
+  20 kHz at 88.2 and 96 kHz, and 0.03 dB to 16 kHz and 0.09 dB to 20 kHz at
+  44.1 kHz; at rates below 42 kHz up to 0.17 dB near 0.95 x Nyquist. The
+  design is described in :func:`a_weighting_sos`,
 - a noise class from the dominant frequency (:func:`noise_class`): the
   largest FFT peak above 20 Hz of the (band-passed) event
   (:func:`dominant_frequency_hz`). Brake NVH practice calls low-frequency
@@ -52,13 +55,57 @@ def spl_db(mean_square_pa2: float | np.ndarray) -> float | np.ndarray:
     return float(level) if level.ndim == 0 else level
 
 
+def a_weighting_analog_db(freq_hz: float | np.ndarray) -> np.ndarray:
+    """IEC 61672-1 analog A-weighting (dB) at the given frequencies.
+
+    ``20 log10(R_A(f) / R_A(1 kHz))`` with
+    ``R_A(f) = f4^2 f^4 / ((f^2 + f1^2) sqrt((f^2 + f2^2)(f^2 + f3^2)) (f^2 + f4^2))``
+    and ``f1..f4`` the :data:`A_WEIGHTING_POLES_HZ`: 0 dB at 1 kHz, and -1.1 dB
+    and -6.6 dB at the exact base-10 frequencies behind the nominal 8 and
+    16 kHz (7943 and 15849 Hz) as in the IEC table. ``-inf`` at 0 Hz.
+    """
+    f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    with np.errstate(divide="ignore"):
+        return _a_weighting_analog_db(f) - _a_weighting_analog_db(np.array([1000.0]))
+
+
+def _a_weighting_analog_db(f: np.ndarray) -> np.ndarray:
+    f1, f2, f3, f4 = A_WEIGHTING_POLES_HZ
+    f2_ = f * f
+    r_a = f4**2 * f2_**2 / ((f2_ + f1**2) * np.sqrt((f2_ + f2**2) * (f2_ + f3**2)) * (f2_ + f4**2))
+    return 20.0 * np.log10(r_a)
+
+
 def a_weighting_sos(fs_hz: float) -> np.ndarray:
     """IEC 61672-1 A-weighting as digital second-order sections at ``fs_hz``.
 
-    Bilinear transform of the analog filter
+    The analog filter is
     ``H(s) = k s^4 / ((s + w1)^2 (s + w2) (s + w3) (s + w4)^2)``,
-    ``wi = 2 pi fi`` with :data:`A_WEIGHTING_POLES_HZ`, gain set so that
-    ``|H| = 1`` (0 dB) at 1 kHz.
+    ``wi = 2 pi fi`` with :data:`A_WEIGHTING_POLES_HZ`. Its digital version
+    is built in two parts and normalised to ``|H| = 1`` (0 dB) at 1 kHz:
+
+    - the four zeros at 0 Hz and the poles at 20.6 Hz (double), 107.7 Hz and
+      737.9 Hz by the bilinear transform; these lie far below Nyquist, where
+      its frequency warping is negligible;
+    - the 12.2 kHz double pole, where the bilinear transform fails (it puts
+      a double zero at Nyquist: the whole filter was 0.5 dB low at 8 kHz and
+      6.4 dB low at 16 kHz at 48 kHz), by its exact image
+      ``exp(-w4 / fs_hz)`` (matched z-transform, double) over a 4th-order
+      minimum-phase FIR numerator fitted so that the magnitude of the whole
+      filter matches :func:`a_weighting_analog_db` from 10 Hz to
+      ``min(20 kHz, 0.95 fs_hz / 2)``: ``|B(e^jw)|^2`` is a cosine polynomial,
+      fitted by linear least squares in relative terms, and ``B`` is its
+      minimum-phase spectral factor.
+
+    Why this design: the callers filter long records block by block with the
+    filter state carried (:func:`scipy.signal.sosfilt` with ``zi``) and
+    settle it on a pre-roll, so the weighting has to stay a causal IIR
+    filter (a frequency-domain weighting per block would need overlapping
+    blocks and a different interface). Fixing the poles keeps it stable and
+    makes the fit linear (no iteration, no starting guess); the numerator is
+    minimum phase, so it adds no delay beyond that of the poles. The
+    magnitude error (see the module docstring) is below the 0.1 dB that
+    tables of A-weighting are rounded to.
 
     Parameters
     ----------
@@ -66,6 +113,12 @@ def a_weighting_sos(fs_hz: float) -> np.ndarray:
         Sample rate in Hz (must be above 2 x 12.2 kHz for a meaningful filter).
     """
     return _a_weighting_sos(float(fs_hz)).copy()
+
+
+#: Order of the fitted FIR numerator of the 12.2 kHz section.
+_A_HIGH_NUMERATOR_ORDER = 4
+#: Upper end of the fitted band, Hz (and at most 0.95 x Nyquist).
+_A_FIT_MAX_HZ = 20000.0
 
 
 @functools.lru_cache(maxsize=16)
@@ -76,10 +129,26 @@ def _a_weighting_sos(fs_hz: float) -> np.ndarray:
             f"got {fs_hz:g} Hz"
         )
     f1, f2, f3, f4 = A_WEIGHTING_POLES_HZ
-    poles = -2 * np.pi * np.array([f1, f1, f2, f3, f4, f4])
-    zeros = np.zeros(4)
-    z, p, k = signal.bilinear_zpk(zeros, poles, 1.0, fs_hz)
-    sos = signal.zpk2sos(z, p, k)
+    poles = -2 * np.pi * np.array([f1, f1, f2, f3])
+    z, p, k = signal.bilinear_zpk(np.zeros(4), poles, 1.0, fs_hz)
+    low = signal.zpk2sos(z, p, k)
+
+    # 12.2 kHz section: matched double pole r, numerator B fitted to what is left.
+    n = _A_HIGH_NUMERATOR_ORDER
+    freqs = np.geomspace(10.0, min(_A_FIT_MAX_HZ, 0.95 * fs_hz / 2), 400)
+    r = np.exp(-2 * np.pi * f4 / fs_hz)
+    _, h_low = signal.sosfreqz(low, worN=freqs, fs=fs_hz)
+    _, h_pole = signal.freqz([1.0], [1.0, -2 * r, r * r], worN=freqs, fs=fs_hz)
+    wanted = 10 ** (a_weighting_analog_db(freqs) / 10) / np.abs(h_low * h_pole) ** 2
+    w = 2 * np.pi * freqs / fs_hz
+    # |B|^2 = c0 + 2 sum_k c_k cos(k w); minimise sum (|B|^2 / wanted - 1)^2.
+    basis = np.column_stack([np.ones_like(w)] + [2 * np.cos(j * w) for j in range(1, n + 1)])
+    c, *_ = np.linalg.lstsq(basis / wanted[:, None], np.ones_like(w), rcond=None)
+    roots = np.roots(np.r_[c[::-1], c[1:]])  # z^n |B|^2: pairs q, 1/conj(q)
+    inside = roots[np.argsort(np.abs(roots))][:n]
+    high = signal.zpk2sos(inside, np.r_[r, r, np.zeros(n - 2)], 1.0)
+
+    sos = np.vstack([low, high])
     _, h = signal.sosfreqz(sos, worN=[1000.0], fs=fs_hz)
     sos[0, :3] /= np.abs(h[0])
     return sos
