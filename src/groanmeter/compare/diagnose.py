@@ -73,7 +73,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
-from groanmeter.compare.features import Features
+from groanmeter.compare.features import Features, force_channel
 from groanmeter.compare.fit import FitResult, fit_model
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
@@ -120,7 +120,7 @@ TIMING_MAX_NFEV = 12
 #: sometimes a late isolated spike of a dying orbit, which must not dominate.
 TIMING_SCALE_S = 0.03
 #: Channel quantities that measure the brake input.
-FORCE_QUANTITIES = ("force", "pressure")
+BRAKE_INPUT_QUANTITIES = ("force", "pressure")
 
 
 # -- the criterion ------------------------------------------------------------------
@@ -467,14 +467,6 @@ def acts_on_force_path(cls: type[Effect]) -> bool:
     return cls.normal_force is not Effect.normal_force
 
 
-def force_channel(recording: Recording) -> str | None:
-    """Name of the first force or brake-pressure channel, or None."""
-    for c in recording.channels:
-        if c.quantity in FORCE_QUANTITIES:
-            return c.name
-    return None
-
-
 # -- the diagnosis ------------------------------------------------------------------
 def diagnose(
     recording: Recording,
@@ -521,7 +513,7 @@ def diagnose(
     for path in effect_files:
         load_effect_file(path)
     measured = extract_features(recording, channel=channel)
-    force_name = force_channel(recording)
+    force_name = force_channel(recording, BRAKE_INPUT_QUANTITIES)
     start = ModelParams(dt=200.0) if params is None else params
     baseline = fit_model(
         measured,

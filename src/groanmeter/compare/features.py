@@ -362,9 +362,10 @@ def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
     )
 
 
-def _force_channel(recording: Recording) -> str | None:
+def force_channel(recording: Recording, quantities: Sequence[str] = FORCE_QUANTITIES) -> str | None:
+    """Name of the first channel whose quantity is one of ``quantities``, or None."""
     for c in recording.channels:
-        if c.quantity in FORCE_QUANTITIES:
+        if c.quantity in quantities:
             return c.name
     return None
 
@@ -420,7 +421,7 @@ def extract_features(
             spans = [("record", None, 0.0, recording.duration_s)]
     if not spans:
         raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
-    force_name = _force_channel(recording)
+    force_name = force_channel(recording)
     segments, skipped = [], []
     for label, event_id, start_s, end_s in spans:
         first, last = recording.seconds_to_index(start_s), recording.seconds_to_index(end_s)
