@@ -33,23 +33,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groanmeter.analysis.events import Event, merge_events
+from groanmeter.analysis.events import EVENT_FIELDS, Event, merge_events
 from groanmeter.batch.store import Campaign, StoredRecording
 from groanmeter.errors import GroanmeterError
 
 #: The severity metric by default (the paper's sqrt(Q4), g s^0.5).
 DEFAULT_SEVERITY = "sqrt_Q4"
 
-#: Event columns joined into every event row.
-_EVENT_FIELDS = (
-    "kind",
-    "start_s",
-    "end_s",
-    "duration_s",
-    "n_impulses",
-    "impulse_rate_hz",
-    "peak_abs",
-)
+#: Event columns joined into every event row (the row keeps its own id and channel).
+_EVENT_FIELDS = tuple(f for f in EVENT_FIELDS if f not in ("id", "channel"))
 
 #: Quantiles reported for every distribution.
 QUANTILES = (0.1, 0.5, 0.9)
