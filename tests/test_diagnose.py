@@ -22,6 +22,7 @@ from groanmeter.compare.diagnose import (
     MIN_REDUCTION,
     NOISE_FLOOR,
     SCORE_MARGIN,
+    SEARCH_FACTOR,
     diagnose,
     effective_observations,
     information_criterion,
@@ -96,8 +97,26 @@ def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
     box = search_bounds(cls)
     for key, spec in cls.parameters.items():
         lo, hi = box[f"{cls.name}.{key}"]
-        assert start.values[key] == spec.lo == lo
+        assert start.values[key] == spec.lo
         assert spec.lo <= lo < hi <= spec.hi
+        # the scan starts at the vanishing limit, or SEARCH_FACTOR**2 below the default
+        assert lo == (max(spec.lo, spec.default / SEARCH_FACTOR**2) if spec.lo > 0 else spec.lo)
+
+
+@pytest.mark.parametrize(
+    "name", sorted(n for n, c in available_effects().items() if c.identifiable_from_acceleration)
+)
+def test_vanishing_limits_leave_the_baseline_features(name):
+    """A candidate nests the baseline: at its lower bounds the effect barely moves the
+    features (the fit's error scale), at forcing levels on both orbit types."""
+    p = ModelParams(dt=200.0)
+    neutral = neutral_effect(available_effects()[name])
+    for level in (150.0, 320.0):
+        base = simulate_features(p, forcing_level=level, target_hz=85.0)
+        with_limit = simulate_features(p, [neutral], forcing_level=level, target_hz=85.0)
+        d = compare_features(base, with_limit)
+        assert d.components["cycle"].error < 0.02, (level, d.components["cycle"].error)
+        assert abs(d.components["frequency_hz"].error) < 0.005
 
 
 # -- identifiability and the CLI (fast: baseline fit only, few evaluations) -----------

@@ -93,6 +93,29 @@ def test_impulses_match_the_simulated_transitions(sim60):
     assert np.max(nearest) <= 2 / FS
 
 
+def test_breakaway_jump_is_the_friction_drop(sim60):
+    """Paper's law (eq. 6-7): at breakaway the caliper acceleration jumps by
+    rb^2 (mu_s - mu_k) Fn / (Jb g); the re-stick jump is the smaller one."""
+    p = sim60.system.params
+    i0 = int(0.8 * FS)
+    cycle = phase_averaged_cycle(sim60.accel_g(2)[i0:], FS)
+    onsets = cycle.impulses.slip_onset_index
+    fn = sim60.normal_force_n[i0:][onsets]
+    predicted_g = p.rb**2 * (p.mu_s - p.mu_k) * fn / (p.Jb * 9.80665)
+    np.testing.assert_allclose(cycle.impulses.jump_slip, predicted_g, rtol=0.03)
+    assert 0.5 < cycle.breakaway_share < 0.8
+    assert cycle.breakaway_share == pytest.approx(np.median(cycle.breakaway_shares))
+
+
+def test_breakaway_share_of_a_known_train():
+    """Jumps of 1.5 (slip onset, from ~0 to -1.5) and ~1 (re-stick, from +1 to ~0)."""
+    x, _ = impulse_train(np.full(12, 0.012), slip_s=0.007)
+    cycle = phase_averaged_cycle(x, FS, steady=False)
+    share = cycle.impulses.jump_slip / (cycle.impulses.jump_slip + cycle.impulses.jump_restick)
+    assert cycle.breakaway_share == pytest.approx(np.nanmedian(share[:-1]), rel=1e-9)
+    assert cycle.breakaway_share == pytest.approx(1.5 / 2.5, abs=0.03)
+
+
 def test_features_of_a_simulation(sim60):
     rec = sim60.to_recording()
     features = extract_features(rec, window=(0.8, 1.6))
@@ -128,6 +151,10 @@ def test_different_mu_k_gives_a_clear_error(sim60):
     assert d.error > 0.05
     assert np.sum(d.residual_vector**2) == pytest.approx(d.error**2)
     assert set(d.worst) <= set(WEIGHTS)
+    breakaway = d.components["breakaway_share"]
+    assert breakaway.weight == WEIGHTS["breakaway_share"] > 0
+    assert breakaway.error == pytest.approx(breakaway.simulated - breakaway.measured)
+    assert breakaway.measured == pytest.approx(measured.overall.breakaway_share)
     assert d.failing_part in ("slip", "stick")
     parts = d.cycle_parts
     assert parts["slip"]["share"] + parts["stick"]["share"] == pytest.approx(1.0)
@@ -168,5 +195,7 @@ def test_stribeck_cycles_are_cut_without_a_slip_onset_jump(gamma):
     nearest = np.min(np.abs(onsets[:, None] - slips[None, :]), axis=1)
     assert np.median(nearest) <= 0.3e-3  # the kink is the breakaway, not just a phase
     assert 0 < cycle.slip_fraction < 1
+    assert cycle.breakaway_share < 0.15  # no breakaway jump: only the kink's slope
     features = extract_features(result.to_recording(), window=(0.8, 1.6))
     assert features.overall.frequency_hz == pytest.approx(1 / true_period, rel=2e-3)
+    assert features.overall.breakaway_share == pytest.approx(cycle.breakaway_share, abs=0.02)

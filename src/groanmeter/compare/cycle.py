@@ -14,7 +14,12 @@ With a smooth breakaway (Stribeck friction, mu(0) = mu_s) the slip-onset
 jump is missing and only the re-stick jumps remain; :func:`find_impulses`
 then takes each slip onset as the sharpest kink (second difference) between
 two re-stick jumps (:func:`_kink_onsets`), so the phase convention stays the
-same.
+same. How much of the two transitions' jumps the breakaway carries,
+``jump_slip / (jump_slip + jump_restick)`` per cycle
+(:attr:`Cycle.breakaway_share`), tells the two friction laws apart: about 0.6
+with the paper's law, 0.02-0.07 with a Stribeck decay over vs = 0.02-0.2
+rad/s (synth recordings, dev seeds 1-5), while the phase-averaged cycle
+carries the missing step only as a few of its 200 points.
 
 :func:`phase_averaged_cycle` finds those impulses, cuts the record at the
 slip-onset impulses, resamples every cycle to a fixed number of points over
@@ -103,6 +108,10 @@ class Cycle:
         impulse was found.
     cycle_start_s : array
         Slip-onset time of each averaged cycle, s from the record start.
+    breakaway_shares : array
+        Per averaged cycle, the slip-onset jump's share of the slip-onset and
+        re-stick jumps, ``jump_slip / (jump_slip + jump_restick)`` (-); NaN
+        where no re-stick impulse was found.
     impulses : Impulses
         Every transition found in the record (also outside the steady run).
     """
@@ -116,6 +125,7 @@ class Cycle:
     stick_s: np.ndarray
     slip_s: np.ndarray
     cycle_start_s: np.ndarray
+    breakaway_shares: np.ndarray
     impulses: Impulses
 
     @property
@@ -165,6 +175,16 @@ class Cycle:
         return self.mean_slip_s / self.period_s
 
     @property
+    def breakaway_share(self) -> float:
+        """Median share of the breakaway in the cycle's two jumps (-, NaN without re-sticks).
+
+        About 0.6 with the paper's instantaneous mu_s -> mu_k drop (eq. 6), near 0
+        with a smooth (Stribeck) breakaway (module docstring).
+        """
+        finite = self.breakaway_shares[np.isfinite(self.breakaway_shares)]
+        return float(np.median(finite)) if finite.size else float("nan")
+
+    @property
     def start_s(self) -> float:
         """Start of the steady run (first averaged slip onset), s."""
         return float(self.cycle_start_s[0])
@@ -182,6 +202,7 @@ class Cycle:
             "stick_s": self.mean_stick_s,
             "slip_s": self.mean_slip_s,
             "slip_fraction": self.slip_fraction,
+            "breakaway_share": self.breakaway_share,
             "spread": self.spread,
             "jitter": self.jitter,
             "rms": self.rms,
@@ -423,6 +444,9 @@ def phase_averaged_cycle(
         raise GroanmeterError("the phase-averaged cycle is zero")
     slip = impulses.restick_s[run] - impulses.slip_onset_s[run]
     per = periods[run]
+    jump_slip, jump_restick = impulses.jump_slip[run], impulses.jump_restick[run]
+    with np.errstate(invalid="ignore"):
+        breakaway = jump_slip / (jump_slip + jump_restick)
     return Cycle(
         phase=phase,
         waveform=waveform,
@@ -433,5 +457,6 @@ def phase_averaged_cycle(
         stick_s=per - slip,
         slip_s=slip,
         cycle_start_s=impulses.slip_onset_s[run],
+        breakaway_shares=breakaway,
         impulses=impulses,
     )

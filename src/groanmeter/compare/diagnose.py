@@ -340,19 +340,55 @@ def _fit_candidate(job: _Job) -> dict:
     except GroanmeterError as exc:
         return {"effect": job.effect, "failed": str(exc)}
     fit = min(fits, key=lambda f: f.error_after)
+    params, effect, level, error, discrepancy = (
+        fit.params,
+        fit.effects[0],
+        fit.forcing_level,
+        fit.error_after,
+        fit.discrepancy,
+    )
+    nested = _nested_error(job, cls)
+    if nested is not None and nested[0] < error:
+        # the calibrated baseline with the effect at its vanishing limit fits better
+        params, effect, level = job.baseline_params, neutral_effect(cls), job.baseline_level
+        error, discrepancy = nested
     return {
         "effect": job.effect,
-        "error": fit.error_after,
+        "error": error,
         "n_free": len(job.free) + len(own),
         "values": {
-            **{n: getattr(fit.params, n) for n in job.free if n != "forcing_level"},
-            **({"forcing_level": fit.forcing_level} if fit.forcing_level is not None else {}),
+            **{n: getattr(params, n) for n in job.free if n != "forcing_level"},
+            **({"forcing_level": level} if level is not None else {}),
         },
-        "effect_params": dict(fit.effects[0].values),
-        "discrepancy": fit.discrepancy,
-        "n_evaluations": sum(f.n_evaluations for f in fits),
+        "effect_params": dict(effect.values),
+        "discrepancy": discrepancy,
+        "n_evaluations": sum(f.n_evaluations for f in fits) + 1,
         "wall_time_s": sum(f.wall_time_s for f in fits),
     }
+
+
+def _nested_error(job: _Job, cls: type[Effect]) -> tuple[float, Discrepancy] | None:
+    """Error of the calibrated baseline with the effect at its vanishing limit (None: no orbit).
+
+    The candidate nests the baseline: this point of its parameter space is
+    always among the candidates' fits, so no candidate ends above the baseline
+    by more than its vanishing limit's own (tiny) change of the features.
+    """
+    from groanmeter.compare.discrepancy import compare_features
+    from groanmeter.compare.fit import simulate_features
+
+    level = {} if job.baseline_level is None else {"forcing_level": job.baseline_level}
+    try:
+        simulated = simulate_features(
+            job.baseline_params,
+            [neutral_effect(cls)],
+            target_hz=job.measured.overall.frequency_hz,
+            **level,
+        )
+    except GroanmeterError:
+        return None
+    discrepancy = compare_features(job.measured, simulated)
+    return discrepancy.error, discrepancy
 
 
 def recalibration_bounds(
@@ -436,17 +472,25 @@ def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
     lower bound (the effect's vanishing limit for the built-ins) to
     :data:`SEARCH_FACTOR` times its default (the effect author's typical
     value); a parameter whose default is its lower bound spans the first
-    1 / :data:`SEARCH_FACTOR` of its bounds. The declared bounds are limits of
-    validity, often decades wide, where a budget of ~100 simulations cannot
-    find a stick-slip orbit's basin.
+    1 / :data:`SEARCH_FACTOR` of its bounds. A positive lower bound more than
+    ``SEARCH_FACTOR**2`` below the default is raised to ``default /
+    SEARCH_FACTOR**2``: such a parameter is scanned on a log scale, and decades
+    of an effect that has already vanished would take the scan's points (the
+    stage-2 fit from the vanishing limit still reaches the bound,
+    :func:`_fit_candidate`). The declared bounds are limits of validity, often
+    decades wide, where a budget of ~100 simulations cannot find a stick-slip
+    orbit's basin.
     """
     out = {}
     for key, spec in cls.parameters.items():
+        lo = spec.lo
         if spec.default > spec.lo:
             hi = min(spec.hi, SEARCH_FACTOR * spec.default) if spec.default > 0 else spec.hi
+            if lo > 0:
+                lo = max(lo, spec.default / SEARCH_FACTOR**2)
         else:
             hi = spec.lo + (spec.hi - spec.lo) / SEARCH_FACTOR
-        out[f"{cls.name}.{key}"] = (spec.lo, hi)
+        out[f"{cls.name}.{key}"] = (lo, hi)
     return out
 
 
@@ -455,8 +499,9 @@ def neutral_effect(cls: type[Effect]) -> Effect:
 
     For every built-in the lower bounds are the effect's vanishing limit (no
     viscous term, no clearance, an instantaneous Stribeck drop, a vanishing
-    caliper mass, no ripple, a negligible lag), so a candidate fit starts at
-    the calibrated baseline's error and cannot end above it.
+    caliper mass, no ripple, a negligible lag), so a candidate fit from the
+    calibrated baseline starts at the baseline's error and cannot end above it
+    (tests/test_diagnose.py checks the features barely move).
     """
     return cls(**{key: spec.lo for key, spec in cls.parameters.items()})
 

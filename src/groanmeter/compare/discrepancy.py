@@ -14,6 +14,9 @@ cycle                RMS(c_m - c_s) / RMS(c_m) of the RMS-normalized         4
                      phase-averaged cycles, best circular alignment
 frequency_hz         (f_s - f_m) / f_m, stick-slip frequency from cycles     4
 slip_fraction        s_s - s_m (slip duration / period)                      1
+breakaway_share      b_s - b_m (slip-onset jump / (slip-onset + re-stick     1
+                     jump), ~0.6 for the paper's friction law, ~0 for a
+                     smooth breakaway)
 band_share           Hellinger distance of the normalized 10 Hz band         1
                      spectra over 50-500 Hz, sqrt(0.5 sum (sqrt p - sqrt q)^2)
 order_ratios         RMS over k = 2..6 of ln(a_k,s / a_k,m) (a_k = order k   0.5
@@ -33,7 +36,7 @@ settling orbit under a changing force: they are reported but not weighted. The o
 
 over the components the measurement has (a component the simulation lacks
 while the measurement has it, e.g. no spectral fundamental, counts e_k = 1).
-The cycle residual and the frequency carry 8 of the 11.75 weight units, so
+The cycle residual and the frequency carry 8 of the 12.75 weight units, so
 they dominate. :attr:`Discrepancy.residual_vector` r holds every component's
 elements scaled by sqrt(w_k / sum w) so that sum(r^2) = E^2 (the cycle gives
 its n_points differences, the bands their sqrt-share differences, the orders
@@ -61,6 +64,7 @@ WEIGHTS: dict[str, float] = {
     "cycle": 4.0,
     "frequency_hz": 4.0,
     "slip_fraction": 1.0,
+    "breakaway_share": 1.0,
     "band_share": 1.0,
     "order_ratios": 0.5,
     "spectral_frequency_hz": 0.5,
@@ -258,7 +262,7 @@ def _peak_hz(difference: np.ndarray, mask: np.ndarray, period_s: float) -> float
 def _scalar(name: str, m: float, s: float) -> float:
     if name in ("frequency_hz", "spectral_frequency_hz", "stick_s", "slip_s", "cycle_rms"):
         return (s - m) / m
-    if name == "slip_fraction":
+    if name in ("slip_fraction", "breakaway_share"):
         return s - m
     if name in ("Q1", "Q3", "sqrt_Q4"):
         return float(np.log(s / m))
@@ -301,7 +305,15 @@ def compare_features(
 
     # scalar features
     ms, ss = m.scalars(), s.scalars()
-    for name in ("frequency_hz", "spectral_frequency_hz", "slip_fraction", "jitter", "Q1", "Q2"):
+    for name in (
+        "frequency_hz",
+        "spectral_frequency_hz",
+        "slip_fraction",
+        "breakaway_share",
+        "jitter",
+        "Q1",
+        "Q2",
+    ):
         value_m, value_s = ms[name], ss[name]
         if not np.isfinite(value_m) or (name.startswith("Q") and value_m <= 0):
             continue

@@ -17,6 +17,9 @@ Per segment:
   orders at 76, 152, 226, ... Hz);
 - the band-limited spectrum psi_ms(n) (paper section 3, 10 Hz bands) over
   50-500 Hz, normalized to unit sum (engine idle lies below 50 Hz);
+- the breakaway share of the transition jumps (the slip-onset jump over the
+  slip-onset plus re-stick jumps, :attr:`groanmeter.compare.cycle.Cycle.breakaway_share`:
+  ~0.6 with the paper's friction law, near 0 with a smooth breakaway);
 - mean stick and slip durations, slip fraction, the cycle-to-cycle spread
   std/mean of the period and its drift-free part, the jitter
   std(P[i+1] - P[i]) / (sqrt(2) mean P);
@@ -92,6 +95,9 @@ class SegmentFeatures:
     stick_s, slip_s, slip_fraction, spread, jitter : float
         Mean sticking and slipping durations (s), slip / period (-),
         std / mean of the period (-) and the cycle-to-cycle jitter (-).
+    breakaway_share : float
+        The slip-onset jump's share of the slip-onset and re-stick jumps (-;
+        NaN without re-stick impulses).
     cycle_phase, cycle_normalized, cycle_waveform, cycle_std : arrays
         The phase-averaged cycle (0 = slip onset): normalized by its RMS,
         in the channel's unit, and its cycle-to-cycle std (unit).
@@ -121,6 +127,7 @@ class SegmentFeatures:
     stick_s: float
     slip_s: float
     slip_fraction: float
+    breakaway_share: float
     spread: float
     jitter: float
     cycle_phase: np.ndarray
@@ -141,6 +148,7 @@ class SegmentFeatures:
             "stick_s": self.stick_s,
             "slip_s": self.slip_s,
             "slip_fraction": self.slip_fraction,
+            "breakaway_share": self.breakaway_share,
             "spread": self.spread,
             "jitter": self.jitter,
             "cycle_rms": self.cycle_rms,
@@ -292,6 +300,7 @@ def segment_features(
         stick_s=cycle.mean_stick_s,
         slip_s=cycle.mean_slip_s,
         slip_fraction=cycle.slip_fraction,
+        breakaway_share=cycle.breakaway_share,
         spread=cycle.spread,
         jitter=cycle.jitter,
         cycle_phase=cycle.phase,
@@ -352,6 +361,7 @@ def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
         stick_s=mean("stick_s"),
         slip_s=mean("slip_s"),
         slip_fraction=mean("slip_fraction"),
+        breakaway_share=mean("breakaway_share"),
         spread=mean("spread"),
         jitter=mean("jitter"),
         cycle_phase=lead.cycle_phase,

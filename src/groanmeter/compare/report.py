@@ -39,6 +39,7 @@ TABLE_FEATURES = {
     "stick_s": "s",
     "slip_s": "s",
     "slip_fraction": "-",
+    "breakaway_share": "-",
     "spread": "-",
     "jitter": "-",
     "Q1": "g",

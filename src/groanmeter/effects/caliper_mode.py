@@ -20,6 +20,11 @@ sqrt(kc / Jc)/2pi (Jc on a fixed caliper), repel each other; for a weakly
 grounded caliper (kb << kc) the upper root tends to sqrt(kc / Jc_eff)/2pi with
 Jc_eff = Jb Jc / (Jb + Jc). With the defaults (Jc = 0.06 kg m^2, kc = 52 kN m/rad:
 95.4 Hz and 148 Hz uncoupled) the slipping system has modes near 79 Hz and 178 Hz.
+
+The vanishing limit is Jc -> 0 at the lower bounds (Jc 1e-5 kg m^2, kc 1e3 N m/rad,
+cc 0): 5e-5 of Jb, on a 1.6 kHz mode. A larger floor is not a vanishing limit:
+Jc = 1e-3 with kc = 1e3 puts an undamped 159 Hz mode inside the groan band, and at
+some forcing levels it moves the model to another orbit (83 -> 31 Hz).
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ class CaliperMode(Effect):
 
     name = "caliper_mode"
     parameters = {
-        "Jc": EffectParam(0.06, 1e-3, 1.0, "kg m^2", "second brake-side inertia"),
+        "Jc": EffectParam(0.06, 1e-5, 1.0, "kg m^2", "second brake-side inertia"),
         "kc": EffectParam(52000.0, 1e3, 1e7, "N m/rad", "stiffness from caliper b to Jc"),
         "cc": EffectParam(2.0, 0.0, 200.0, "N m s/rad", "damping from caliper b to Jc"),
     }

@@ -9,9 +9,13 @@ characteristic speed vs,
 
 so at |v| = 0 it equals mu_s (continuous with the static limit) and for
 |v| >> vs it is the paper's mu_k. The negative slope d mu/d|v| near v = 0
-feeds energy into the slip, lengthening the slip phase and raising the
-stick-slip amplitude. The paper's law is the limit vs -> 0 (the drop is
-instantaneous); a large vs keeps mu near mu_s through the whole slip.
+feeds energy into the slip. Since mu is continuous at breakaway, the
+caliper acceleration has no jump there (the paper's law gives one of
+rb^2 (mu_s - mu_k) Fn / (Jb g), about 1.5 g), only a kink: the breakaway
+share of the transition jumps (``compare.cycle.Cycle.breakaway_share``)
+falls from about 0.6 to 0.02-0.07 for vs = 0.02-0.2 rad/s. The paper's law
+is the limit vs -> 0 (the drop is instantaneous); a large vs keeps mu near
+mu_s through the whole slip.
 """
 
 from __future__ import annotations
@@ -38,9 +42,10 @@ class Stribeck(Effect):
         "delta": EffectParam(1.0, 0.25, 4.0, "-", "shape exponent of the decay"),
     }
     signature = (
-        "velocity-weakening friction: longer slip phases and larger, more impulsive "
-        "caliper acceleration spikes at each slip onset; lower stick-slip frequency "
-        "than the constant mu_k model at the same normal force"
+        "velocity-weakening friction with mu(0) = mu_s: no caliper-acceleration jump at "
+        "breakaway (the friction falls over the Stribeck speed instead of at once), so the "
+        "breakaway's share of the two transition jumps drops from about 0.6 to below 0.1 "
+        "while the re-stick jump stays; the slip onset is a kink, not a step"
     )
     kernel = "stribeck"
 
