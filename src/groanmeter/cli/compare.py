@@ -7,9 +7,30 @@ import logging
 import click
 
 from groanmeter.cli.model_options import effect_options, params_options
-from groanmeter.cli.options import echo_json, json_option
+from groanmeter.cli.options import echo_json, json_option, pressure_gain_option
 
 log = logging.getLogger(__name__)
+
+
+def brake_notes(measured) -> list[str]:
+    """What compare says about a brake-pressure channel (a force channel gets no note).
+
+    compare never drives the model with the measured force (it simulates a
+    fitted steady level or the parameter file's forcing, or reads
+    SIMULATED); ``fit`` and ``diagnose`` do, so the note says how they get it.
+    """
+    brake = measured.brake
+    if brake is None or brake.quantity != "pressure":
+        return []
+    if not brake.usable:
+        return [
+            f"Brake input: {brake.missing_gain} in fit and diagnose (compare does not "
+            "drive the model with the measured force)."
+        ]
+    return [
+        f"Brake input: normal force from the {brake.describe()}; fit and diagnose drive "
+        "the model with it, compare does not."
+    ]
 
 
 @click.command("compare")
@@ -32,8 +53,11 @@ log = logging.getLogger(__name__)
     type=click.Path(dir_okay=False),
     help="HTML report; PNGs and report.json are written beside it.",
 )
+@pressure_gain_option
 @json_option
-def command(measured, simulated, channel, event_id, output, as_json, **opts):
+def command(
+    measured, simulated, channel, event_id, pressure_gain_n_per_bar, output, as_json, **opts
+):
     """Compare MEASURED with SIMULATED (a recording), or with a simulated model.
 
     Features of the steady part of each groan event are compared (cycle,
@@ -60,7 +84,10 @@ def command(measured, simulated, channel, event_id, output, as_json, **opts):
         )
     notes: list[str] = []
     with open_recording(measured) as meas_rec:
-        meas = extract_features(meas_rec, channel=channel)
+        meas = extract_features(
+            meas_rec, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
+        )
+        notes += brake_notes(meas)
         if event_id is not None:
             chosen = meas.event(event_id)
             meas.events = [chosen]

@@ -6,7 +6,7 @@ import logging
 
 import click
 
-from groanmeter.cli.options import echo_json, json_option
+from groanmeter.cli.options import echo_json, json_option, pressure_gain_option
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,7 @@ log = logging.getLogger(__name__)
     help="Simulations of the baseline fit's global search (default "
     "groanmeter.compare.diagnose.MAX_EVALUATIONS); its refinement stages add their own.",
 )
+@pressure_gain_option
 @click.option(
     "-o",
     "--output",
@@ -54,7 +55,17 @@ log = logging.getLogger(__name__)
     help="Write a self-contained HTML report here.",
 )
 @json_option
-def command(measured, channel, effect_files, candidates, jobs, max_evaluations, output, as_json):
+def command(
+    measured,
+    channel,
+    effect_files,
+    candidates,
+    jobs,
+    max_evaluations,
+    pressure_gain_n_per_bar,
+    output,
+    as_json,
+):
     """Fit the baseline model to MEASURED, then every candidate effect, and say which
     effect explains the discrepancy (or `none`, or `unexplained` with the residual).
 
@@ -87,6 +98,7 @@ def command(measured, channel, effect_files, candidates, jobs, max_evaluations, 
             candidates=list(candidates) or None,
             max_evaluations=max_evaluations or MAX_EVALUATIONS,
             progress=lambda line: log.info("%s", line),
+            pressure_gain_n_per_bar=pressure_gain_n_per_bar,
         )
     if output is not None:
         from groanmeter.compare.diagnose import write_report

@@ -13,7 +13,12 @@ from groanmeter.cli.model_options import (
     params_from_options,
     params_options,
 )
-from groanmeter.cli.options import echo_json, json_option, progress_enabled
+from groanmeter.cli.options import (
+    echo_json,
+    json_option,
+    pressure_gain_option,
+    progress_enabled,
+)
 
 log = logging.getLogger(__name__)
 
@@ -74,8 +79,10 @@ def _free_callback(ctx, param, value):
     default="auto",
     show_default=True,
     help="steady: Case II-like level fitted as forcing_level; measured: drive the model "
-    "with the recording's normal_force channel event by event; auto: measured when present.",
+    "with the recording's force channel (or brake-pressure channel with --pressure-gain) "
+    "event by event; auto: measured when present.",
 )
+@pressure_gain_option
 @click.option(
     "-o",
     "--output",
@@ -84,14 +91,25 @@ def _free_callback(ctx, param, value):
     help="Fitted parameter TOML (reusable by compare --params / simulate --params).",
 )
 @json_option
-def command(measured, free, channel, max_evaluations, forcing_mode, output, as_json, **opts):
+def command(
+    measured,
+    free,
+    channel,
+    max_evaluations,
+    forcing_mode,
+    pressure_gain_n_per_bar,
+    output,
+    as_json,
+    **opts,
+):
     """Bounded calibration of MEASURED: error per iteration on stderr, TOML out.
 
-    The brake input is not measured, so unless a force channel drives the
-    model, the level gamma of a steady Case II-like forcing (N below the slip
-    line) is fitted too. Start values: paper defaults with dt = 200 (Case II)
-    < --params file ([model], [effects.NAME], [forcing] gamma) < --set / flags;
-    --effect adds effects (an effect named twice keeps the --effect values).
+    The brake input is not measured, so unless a force channel (or a
+    brake-pressure channel with --pressure-gain) drives the model, the level
+    gamma of a steady Case II-like forcing (N below the slip line) is fitted
+    too. Start values: paper defaults with dt = 200 (Case II) < --params file
+    ([model], [effects.NAME], [forcing] gamma) < --set / flags; --effect adds
+    effects (an effect named twice keeps the --effect values).
     """
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import (
@@ -106,7 +124,14 @@ def command(measured, free, channel, max_evaluations, forcing_mode, output, as_j
 
     params, effects, forcing = model_from_options(opts)
     with open_recording(measured) as recording:
-        features = extract_features(recording, channel=channel)
+        features = extract_features(
+            recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
+        )
+    brake = features.brake
+    if brake is not None and not brake.usable and forcing_mode == "auto":
+        log.warning("fit: %s; fitting a steady forcing level instead", brake.missing_gain)
+    elif brake is not None and features.has_force and forcing_mode != "steady":
+        log.info("fit: driving the model with the %s", brake.describe())
     level = getattr(forcing, "gamma", None)
     budget = max_evaluations or DEFAULT_MAX_EVALUATIONS
     use_force = {"auto": None, "steady": False, "measured": True}[forcing_mode]

@@ -46,6 +46,29 @@ band_option = click.option(
     help="Zero-phase band-pass in Hz before computing, e.g. 50-250.",
 )
 
+
+def _pressure_gain_callback(ctx, param, value):
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"{value:g} N/bar must be a finite number > 0")
+    return value
+
+
+pressure_gain_option = click.option(
+    "--pressure-gain",
+    "pressure_gain_n_per_bar",
+    type=float,
+    default=None,
+    metavar="N_PER_BAR",
+    callback=_pressure_gain_callback,
+    help="Normal force per bar of line pressure, N/bar, to use a brake-pressure channel "
+    "(bar, mbar, hPa, Pa, kPa, MPa, psi) as the normal force when there is no force "
+    "channel: piston area x number of pistons facing one pad x 1e5 Pa/bar, e.g. two "
+    "20 cm^2 pistons: 2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar. Without it a pressure channel "
+    "is not used.",
+)
+
 json_option = click.option(
     "--json", "as_json", is_flag=True, help="Print results as JSON on stdout."
 )

@@ -17,11 +17,14 @@ fits features on its own):
    that acceleration channels cannot reveal
    (``Effect.identifiable_from_acceleration = False``) are not fitted on
    features; they are reported as not identifiable unless the recording has
-   a normal-force channel and the effect acts on the force path, in which
-   case they get the force-timing test below. Then the baseline is refitted
-   from the best of the candidates' calibrations when that fits better
-   (:func:`polish_baseline`): a candidate that wins by re-calibrating, with
-   its effect at the vanishing limit, is not evidence of the effect.
+   a brake input in N (a force channel, or a pressure channel with a
+   pressure-to-force gain: ``compare.features.brake_input``) and the effect
+   acts on the force path, in which case they get the force-timing test
+   below (:func:`identifiability_note` says what is missing). Then the
+   baseline is refitted from the best of the candidates' calibrations when
+   that fits better (:func:`polish_baseline`): a candidate that wins by
+   re-calibrating, with its effect at the vanishing limit, is not evidence
+   of the effect.
 3. **Score.** An information criterion on the residual vector r of
    :class:`~groanmeter.compare.discrepancy.Discrepancy` (sum r^2 = E^2):
 
@@ -53,13 +56,14 @@ fits features on its own):
      (e.g. "residual peak at 150 Hz while sticking").
 
 Force-path effects with a measured force (hydraulic lag): with a force
-channel the groan onset and end of every event can be timed against the
-force. Driving the model with the measured force, a lag delays *both* onset
-and end, while a change of mu_s (the breakaway threshold) moves them in
-opposite directions (DISCOVERY-NOTES.md). :func:`force_timing_test` fits
-mu_s alone (baseline) and mu_s plus the effect's parameters (candidate) to
-the onset and end times of all events and compares them with the same
-criterion (n = 2 events, every time an independent observation).
+channel (or a brake-pressure channel times ``pressure_gain_n_per_bar``) the
+groan onset and end of every event can be timed against the force. Driving
+the model with the measured force, a lag delays *both* onset and end, while
+a change of mu_s (the breakaway threshold) moves them in opposite directions
+(DISCOVERY-NOTES.md). :func:`force_timing_test` fits mu_s alone (baseline)
+and mu_s plus the effect's parameters (candidate) to the onset and end times
+of all events and compares them with the same criterion (n = 2 events, every
+time an independent observation).
 """
 
 from __future__ import annotations
@@ -73,7 +77,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
-from groanmeter.compare.features import Features, force_channel
+from groanmeter.compare.features import BrakeInput, Features
 from groanmeter.compare.fit import FitResult, fit_model
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
@@ -119,8 +123,6 @@ TIMING_MAX_NFEV = 12
 #: Residual scale of the robust (soft L1) timing loss, s: the end of a groan is
 #: sometimes a late isolated spike of a dying orbit, which must not dominate.
 TIMING_SCALE_S = 0.03
-#: Channel quantities that measure the brake input.
-BRAKE_INPUT_QUANTITIES = ("force", "pressure")
 
 
 # -- the criterion ------------------------------------------------------------------
@@ -224,6 +226,8 @@ class Diagnosis:
     #: How :func:`polish_baseline` changed the baseline: ``{"from": effect,
     #: "error_before_refit", "error"}``, or None when it did not.
     baseline_refit: dict | None = None
+    #: The recording's brake input (``compare.features.brake_input``), or None.
+    brake: BrakeInput | None = None
 
     @property
     def refit_note(self) -> str:
@@ -256,6 +260,7 @@ class Diagnosis:
             "reason": self.reason,
             "residual_signature": self.residual_signature,
             "has_force": self.has_force,
+            "brake_input": None if self.brake is None else self.brake.to_dict(),
             "settings": self.settings,
         }
 
@@ -467,6 +472,24 @@ def acts_on_force_path(cls: type[Effect]) -> bool:
     return cls.normal_force is not Effect.normal_force
 
 
+def identifiability_note(cls: type[Effect], brake: BrakeInput | None) -> str:
+    """Why an effect that the acceleration features cannot reveal is not tested, in words.
+
+    For a force-path effect with a brake-pressure channel but no
+    pressure-to-force gain the note says to pass the gain.
+    """
+    if cls.identifiable_with:
+        needs = f"needs {cls.identifiable_with}"
+    elif acts_on_force_path(cls):
+        if brake is not None and not brake.usable:
+            needs = f"needs the brake force in N; {brake.missing_gain}"
+        else:
+            needs = "needs a normal-force or brake-pressure channel"
+    else:
+        needs = "needs a channel that sees its input directly (e.g. drive torque or engine speed)"
+    return f"not identifiable from these channels: {needs}. It would show as: {cls.signature}"
+
+
 # -- the diagnosis ------------------------------------------------------------------
 def diagnose(
     recording: Recording,
@@ -479,13 +502,15 @@ def diagnose(
     seed: int = 0,
     candidates: Sequence[str] | None = None,
     progress: Callable[[str], None] | None = None,
+    pressure_gain_n_per_bar: float | None = None,
 ) -> Diagnosis:
     """Fit the baseline, then every candidate effect, and name the missing one.
 
     Parameters
     ----------
     recording : Recording
-        The measurement (caliper acceleration in g, optionally a force channel).
+        The measurement (caliper acceleration in g, optionally a force or
+        brake-pressure channel).
     channel : str
         Acceleration channel the features are taken from.
     effect_files : sequence of str
@@ -502,6 +527,10 @@ def diagnose(
         Test only these effects (default: every effect in the registry).
     progress : callable(str), optional
         Receives one line per finished step (for stderr).
+    pressure_gain_n_per_bar : float, optional
+        Normal force per bar of a brake-pressure channel, N/bar
+        (``compare.features.brake_input``); without it a pressure channel is
+        not used as the force.
 
     Returns
     -------
@@ -512,8 +541,11 @@ def diagnose(
     say = progress or (lambda line: None)
     for path in effect_files:
         load_effect_file(path)
-    measured = extract_features(recording, channel=channel)
-    force_name = force_channel(recording, BRAKE_INPUT_QUANTITIES)
+    measured = extract_features(
+        recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
+    )
+    brake = measured.brake
+    has_force = brake is not None and brake.usable
     start = ModelParams(dt=200.0) if params is None else params
     baseline = fit_model(
         measured,
@@ -552,23 +584,12 @@ def diagnose(
                     baseline.forcing_level,
                 )
             )
-        elif force_name is not None and acts_on_force_path(cls):
+        elif has_force and acts_on_force_path(cls):
             cand.tested = "force timing"
             timing.append(cls)
         else:
             cand.identifiable = False
-            if cls.identifiable_with:
-                needs = f"needs {cls.identifiable_with}"
-            elif acts_on_force_path(cls):
-                needs = "needs a normal-force or brake-pressure channel"
-            else:
-                needs = (
-                    "needs a channel that sees its input directly (e.g. drive torque or "
-                    "engine speed)"
-                )
-            cand.note = (
-                f"not identifiable from these channels: {needs}. It would show as: {cls.signature}"
-            )
+            cand.note = identifiability_note(cls, brake)
     by_name = {c.effect: c for c in results}
 
     if jobs > 1 and len(jobs_to_run) > 1:
@@ -613,7 +634,7 @@ def diagnose(
     if timing:
         for cls in timing:
             cand = by_name[cls.name.lower()]
-            outcome = force_timing_test(recording, channel, force_name, baseline.params, cls)
+            outcome = force_timing_test(recording, channel, brake, baseline.params, cls)
             cand.tested = "force timing"
             cand.error, cand.baseline_error = outcome["error"], outcome["baseline_error"]
             cand.score, cand.params = outcome["score"], outcome["params"]
@@ -639,8 +660,9 @@ def diagnose(
         verdict=verdict,
         reason=reason,
         residual_signature=residual_signature(baseline.discrepancy),
-        has_force=force_name is not None,
+        has_force=has_force,
         baseline_refit=baseline_refit,
+        brake=brake,
         settings={
             "baseline_free": list(BASELINE_FREE),
             "noise_floor": NOISE_FLOOR,
@@ -730,8 +752,9 @@ class _TimedEvent:
     force_n: np.ndarray
 
 
-def _timed_events(recording: Recording, channel: str, force_name: str):
-    """Detected events with the low-passed measured force around each, and the spike cutoff."""
+def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
+    """Detected events with the low-passed measured force (N) around each, and the spike
+    cutoff."""
     from scipy.signal import butter, sosfiltfilt
 
     from groanmeter.analysis.events import detect_events
@@ -742,7 +765,7 @@ def _timed_events(recording: Recording, channel: str, force_name: str):
         raise GroanmeterError(f"{recording.label}: no event on {channel!r} to time")
     cutoff = detection.channels[0].cutoff
     fs = recording.sample_rate_hz
-    force = recording.read(force_name)
+    force = brake.read_force_n(recording)
     sos = butter(2, TIMING_FORCE_LOWPASS_HZ / (fs / 2), output="sos")
     force = sosfiltfilt(sos, force)
     step = max(1, int(round(fs / TIMING_FORCE_RATE_HZ)))
@@ -785,21 +808,21 @@ def _simulated_times(
 def force_timing_test(
     recording: Recording,
     channel: str,
-    force_name: str,
+    brake: BrakeInput,
     params: ModelParams,
     cls: type[Effect],
 ) -> dict:
     """Onset and end of every event against the measured force (module docstring).
 
     The model (baseline parameters) is driven by the measured, 20 Hz
-    low-passed force on a window around each detected event, and the first
-    and last caliper sample beyond the detection cutoff give the simulated
-    onset and end. Baseline: mu_s free (it moves the breakaway threshold, so
-    onset and end move in opposite directions). Candidate: mu_s and the
-    effect's parameters. Both are fitted by bounded least squares on the
-    2 n_events timing residuals (s), with a robust soft-L1 loss
-    (:data:`TIMING_SCALE_S`); the score is the BIC difference with n = 2
-    n_events independent times.
+    low-passed force (``brake``, in N: ``compare.features.brake_input``) on a
+    window around each detected event, and the first and last caliper sample
+    beyond the detection cutoff give the simulated onset and end. Baseline:
+    mu_s free (it moves the breakaway threshold, so onset and end move in
+    opposite directions). Candidate: mu_s and the effect's parameters. Both
+    are fitted by bounded least squares on the 2 n_events timing residuals
+    (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`); the score is the
+    BIC difference with n = 2 n_events independent times.
 
     Returns
     -------
@@ -807,7 +830,7 @@ def force_timing_test(
     """
     from scipy import optimize
 
-    events, cutoff = _timed_events(recording, channel, force_name)
+    events, cutoff = _timed_events(recording, channel, brake)
     measured = np.array([t for e in events for t in (e.onset_s, e.end_s)])
     mu_lo, mu_hi = max(1.02 * params.mu_k, 0.85 * params.mu_s), 1.15 * params.mu_s
     specs = list(cls.parameters.items())
@@ -854,9 +877,14 @@ def force_timing_test(
     p_b, _ = unpack(u_b)
     onset_delay = float(np.mean(r_b[0::2]))
     end_delay = float(np.mean(r_b[1::2]))
+    source = (
+        repr(brake.channel)
+        if brake.quantity == "force" and brake.n_per_unit == 1.0
+        else f"from the {brake.describe()}"
+    )
     note = (
         f"addresses: {cls.signature}. Timed against the measured force "
-        f"{force_name!r} over {len(events)} events: the baseline (mu_s refitted to "
+        f"{source} over {len(events)} events: the baseline (mu_s refitted to "
         f"{p_b.mu_s:.4f}) puts the groan {-1000 * onset_delay:+.0f} ms (onset) and "
         f"{-1000 * end_delay:+.0f} ms (end) off the measurement; with {cls.name} "
         + ", ".join(f"{k}={v:.4g}" for k, v in values.items())
@@ -934,7 +962,13 @@ def html_report(diagnosis: Diagnosis) -> str:
     figure = base64.b64encode(_cycle_figure_png(diagnosis)).decode("ascii")
     fails = "".join(f"<li>{escape(line)}</li>" for line in b.discrepancy.where_it_fails())
     values = ", ".join(f"{k} = {v:.4g}" for k, v in b.values.items())
-    force_note = ", with a force channel" if diagnosis.has_force else ""
+    brake = diagnosis.brake
+    if not diagnosis.has_force:
+        force_note = f"; {brake.missing_gain}" if brake is not None else ""
+    elif brake is None or (brake.quantity == "force" and brake.n_per_unit == 1.0):
+        force_note = ", with a force channel"
+    else:
+        force_note = f", with the brake force from the {brake.describe()}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>groanmeter diagnose: {escape(diagnosis.source)}</title>

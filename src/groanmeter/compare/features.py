@@ -31,11 +31,18 @@ level; 80-94 Hz for 100-400 N below the slip line) smear the pooled band
 spectrum in a way no single steady model reproduces: with the earlier 10 %
 the fitted baseline of control recordings (dev seeds 1-20) kept errors up to 0.21, with 3 %
 up to 0.14 (docs/design/diagnose.md).
+
+The brake input in newtons (:func:`brake_input`): a ``force`` channel in N,
+daN, kN or lbf, converted to N; else a ``pressure`` channel (bar, mbar, hPa,
+Pa, kPa, MPa, psi) times a pressure-to-force gain in N/bar given by the user
+(piston area x pistons facing one pad; it is not in the recording). A
+pressure channel without a gain is not taken as a force.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -45,7 +52,7 @@ from groanmeter.analysis.events import Event, detect_events
 from groanmeter.analysis.metrics import METRIC_KEYS, q_metrics
 from groanmeter.analysis.spectra import Spectrum, band_mean_square, find_orders, narrowband
 from groanmeter.compare.cycle import SETTLED_TOLERANCE, Cycle, phase_averaged_cycle
-from groanmeter.errors import GroanmeterError
+from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io.recording import Recording
 
 #: Orders of the stick-slip fundamental whose relative amplitudes are features.
@@ -59,8 +66,22 @@ CYCLE_POINTS = 200
 #: Events pooled into ``overall`` are within this fraction of the leading event's frequency
 #: (the settled tolerance of one orbit, compare.cycle.SETTLED_TOLERANCE).
 POOL_TOLERANCE = SETTLED_TOLERANCE
-#: Quantities accepted as the measured brake input.
+#: Quantities of a channel that measures the brake's normal force.
 FORCE_QUANTITIES = ("force",)
+#: Quantities of a channel that measures the brake line pressure (needs a gain to be a force).
+PRESSURE_QUANTITIES = ("pressure",)
+#: Force units (spaces removed, lower case) -> N per unit.
+FORCE_UNITS_N = {"n": 1.0, "dan": 10.0, "kn": 1000.0, "lbf": 4.4482216152605}
+#: Pressure units (spaces removed, lower case; "mpa" is MPa) -> bar per unit.
+PRESSURE_UNITS_BAR = {
+    "bar": 1.0,
+    "mbar": 1e-3,
+    "hpa": 1e-3,
+    "pa": 1e-5,
+    "kpa": 1e-2,
+    "mpa": 10.0,
+    "psi": 6894.757293168e-5,
+}
 #: The force history kept per event starts this long before the event, s.
 FORCE_PRE_ROLL_S = 0.5
 
@@ -104,7 +125,7 @@ class SegmentFeatures:
     force_time_s, force_n : arrays or None
         Measured normal force (N) from ``FORCE_PRE_ROLL_S`` before the event to
         its end, time in s from the start of the recording, when the
-        recording has a force channel.
+        recording has a usable brake input (:func:`brake_input`).
     """
 
     label: str
@@ -183,6 +204,9 @@ class Features:
     forcing : Forcing or None
         The forcing of a simulated recording, when the caller records it
         (``compare.fit.simulate_features``).
+    brake : BrakeInput or None
+        The recording's brake input (:func:`brake_input`), also when it is a
+        pressure channel without a gain and so gave no force.
     """
 
     source: str
@@ -193,6 +217,7 @@ class Features:
     overall: SegmentFeatures
     skipped: list[str] = field(default_factory=list)
     forcing: object | None = field(default=None, repr=False)
+    brake: BrakeInput | None = field(default=None, repr=False)
 
     @property
     def has_force(self) -> bool:
@@ -363,11 +388,180 @@ def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
 
 
 def force_channel(recording: Recording, quantities: Sequence[str] = FORCE_QUANTITIES) -> str | None:
-    """Name of the first channel whose quantity is one of ``quantities``, or None."""
+    """Name of the first channel whose quantity is one of ``quantities``, or None.
+
+    The channel as stored, in its own unit: for the normal force in N use
+    :func:`brake_input`.
+    """
     for c in recording.channels:
         if c.quantity in quantities:
             return c.name
     return None
+
+
+def _unit_key(unit: str) -> str:
+    return unit.strip().replace(" ", "").lower()
+
+
+def _known(table: dict[str, float]) -> str:
+    spelled = {"n": "N", "dan": "daN", "kn": "kN", "hpa": "hPa", "pa": "Pa", "kpa": "kPa"}
+    return ", ".join(spelled.get(k, "MPa" if k == "mpa" else k) for k in table)
+
+
+def check_pressure_gain(pressure_gain_n_per_bar: float | None) -> float | None:
+    """The gain as a float, None when not given; GroanmeterError unless finite and > 0."""
+    if pressure_gain_n_per_bar is None:
+        return None
+    gain = float(pressure_gain_n_per_bar)
+    if not (math.isfinite(gain) and gain > 0):
+        raise GroanmeterError(f"{pressure_gain_n_per_bar=} must be a finite number > 0 (N/bar)")
+    return gain
+
+
+@dataclass(frozen=True)
+class BrakeInput:
+    """The channel that measures the brake input, and how it becomes the normal force in N.
+
+    Attributes
+    ----------
+    channel : str
+        Channel name.
+    quantity : str
+        ``"force"`` or ``"pressure"``.
+    unit : str
+        The channel's unit (``N``, ``kN``, ``bar``, ``kPa``...).
+    n_per_unit : float or None
+        Normal force in N per unit of the channel; None for a pressure
+        channel without a pressure-to-force gain, which gives no force.
+    pressure_gain_n_per_bar : float or None
+        The pressure-to-force gain of a pressure channel, N/bar.
+    """
+
+    channel: str
+    quantity: str
+    unit: str
+    n_per_unit: float | None
+    pressure_gain_n_per_bar: float | None = None
+
+    @property
+    def usable(self) -> bool:
+        """True when the channel gives a normal force (a force, or a pressure with a gain)."""
+        return self.n_per_unit is not None
+
+    def describe(self) -> str:
+        """The brake input in words, e.g. ``brake-pressure channel 'p' (kPa, 400 N/bar)``."""
+        what = "force" if self.quantity == "force" else "brake-pressure"
+        gain = self.pressure_gain_n_per_bar
+        per_bar = "" if gain is None else f", {gain:g} N/bar"
+        return f"{what} channel {self.channel!r} ({self.unit or 'no unit'}{per_bar})"
+
+    @property
+    def missing_gain(self) -> str:
+        """Why a pressure channel gave no force, with what to pass; "" when usable."""
+        if self.usable:
+            return ""
+        return (
+            f"the recording has a brake-pressure channel {self.channel!r} "
+            f"({self.unit or 'no unit'}) but no pressure-to-force gain: pass --pressure-gain "
+            "N_PER_BAR to drive the model with it"
+        )
+
+    def read_force_n(
+        self, recording: Recording, start: int = 0, stop: int | None = None
+    ) -> np.ndarray:
+        """Normal force in N over samples ``[start, stop)`` of ``recording``.
+
+        Raises
+        ------
+        GroanmeterError
+            A pressure channel without a gain (:attr:`missing_gain`).
+        """
+        if self.n_per_unit is None:
+            raise GroanmeterError(self.missing_gain)
+        x = recording.read(self.channel, start, stop)
+        return x if self.n_per_unit == 1.0 else x * self.n_per_unit
+
+    def to_dict(self) -> dict:
+        return {
+            "channel": self.channel,
+            "quantity": self.quantity,
+            "unit": self.unit,
+            "n_per_unit": self.n_per_unit,
+            "pressure_gain_n_per_bar": self.pressure_gain_n_per_bar,
+            "usable": self.usable,
+        }
+
+
+def brake_input(
+    recording: Recording, *, pressure_gain_n_per_bar: float | None = None
+) -> BrakeInput | None:
+    """The recording's brake input: the one place that says how it becomes N.
+
+    The first ``force`` channel, its unit converted to N (N, daN, kN, lbf);
+    without one, the first ``pressure`` channel, its unit converted to bar
+    (bar, mbar, hPa, Pa, kPa, MPa, psi) and multiplied by
+    ``pressure_gain_n_per_bar``. Without a gain the pressure channel is
+    returned with ``usable`` False (and :attr:`BrakeInput.missing_gain` says
+    so). A gain is ignored when there is a force channel.
+
+    Parameters
+    ----------
+    recording : Recording
+    pressure_gain_n_per_bar : float, optional
+        Normal force per bar of line pressure, N/bar: the piston area facing
+        one pad times the number of those pistons, times 1e5 Pa/bar (two
+        20 cm^2 pistons: 2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar).
+
+    Returns
+    -------
+    BrakeInput or None
+        None when the recording has neither a force nor a pressure channel.
+
+    Raises
+    ------
+    GroanmeterError
+        A gain that is not a finite number > 0.
+    RecordingError
+        A force channel, or a pressure channel with a gain, in a unit not
+        listed above (the message names the channel and the unit).
+    """
+    gain = check_pressure_gain(pressure_gain_n_per_bar)
+    name = force_channel(recording, FORCE_QUANTITIES)
+    if name is not None:
+        info = recording.channel(name)
+        n_per_unit = FORCE_UNITS_N.get(_unit_key(info.unit))
+        if n_per_unit is None:
+            raise RecordingError(
+                recording.path,
+                f"force channel {info.name!r}: unit {info.unit!r} is not a force unit "
+                f"({_known(FORCE_UNITS_N)})",
+            )
+        return BrakeInput(info.name, "force", info.unit, n_per_unit)
+    name = force_channel(recording, PRESSURE_QUANTITIES)
+    if name is None:
+        return None
+    info = recording.channel(name)
+    if gain is None:
+        return BrakeInput(info.name, "pressure", info.unit, None)
+    bar_per_unit = PRESSURE_UNITS_BAR.get(_unit_key(info.unit))
+    if bar_per_unit is None or info.unit.strip() == "mPa":
+        raise RecordingError(
+            recording.path,
+            f"brake-pressure channel {info.name!r}: unit {info.unit!r} is not a pressure "
+            f"unit ({_known(PRESSURE_UNITS_BAR)})",
+        )
+    return BrakeInput(info.name, "pressure", info.unit, gain * bar_per_unit, gain)
+
+
+def brake_force_n(
+    recording: Recording, *, pressure_gain_n_per_bar: float | None = None
+) -> tuple[str, np.ndarray] | None:
+    """``(channel, normal force in N over the whole record)`` of :func:`brake_input`, or
+    None when the recording has no usable brake input (none, or a pressure without a gain)."""
+    brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
+    if brake is None or not brake.usable:
+        return None
+    return brake.channel, brake.read_force_n(recording)
 
 
 def extract_features(
@@ -376,6 +570,7 @@ def extract_features(
     channel: str = "caliper",
     events: Sequence[Event] | None = None,
     window: tuple[float, float] | None = None,
+    pressure_gain_n_per_bar: float | None = None,
 ) -> Features:
     """Features of the steady groan in ``recording`` (see the module docstring).
 
@@ -394,6 +589,9 @@ def extract_features(
     window : (start_s, end_s), optional
         Analyse this one window instead of events (e.g. a simulation after
         its transient).
+    pressure_gain_n_per_bar : float, optional
+        Normal force per bar of a brake-pressure channel, N/bar
+        (:func:`brake_input`); without it a pressure channel gives no force.
 
     Returns
     -------
@@ -402,11 +600,12 @@ def extract_features(
     Raises
     ------
     RecordingError
-        Unknown channel.
+        Unknown channel; a force or pressure channel in an unknown unit.
     GroanmeterError
-        No event with at least 3 steady stick-slip cycles.
+        No event with at least 3 steady stick-slip cycles; a gain not > 0.
     """
     info = recording.channel(channel)
+    brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
     fs = recording.sample_rate_hz
     if window is not None:
         spans = [("window", None, float(window[0]), float(window[1]))]
@@ -421,7 +620,6 @@ def extract_features(
             spans = [("record", None, 0.0, recording.duration_s)]
     if not spans:
         raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
-    force_name = force_channel(recording)
     segments, skipped = [], []
     for label, event_id, start_s, end_s in spans:
         first, last = recording.seconds_to_index(start_s), recording.seconds_to_index(end_s)
@@ -433,9 +631,9 @@ def extract_features(
         except GroanmeterError as exc:
             skipped.append(f"{label}: {exc}")
             continue
-        if force_name is not None:
+        if brake is not None and brake.usable:
             f0 = recording.seconds_to_index(start_s - FORCE_PRE_ROLL_S)
-            seg.force_n = recording.read(force_name, f0, last)
+            seg.force_n = brake.read_force_n(recording, f0, last)
             seg.force_time_s = (f0 + np.arange(seg.force_n.size)) / fs
         segments.append(seg)
     if not segments:
@@ -451,4 +649,5 @@ def extract_features(
         events=segments,
         overall=pool(segments),
         skipped=skipped,
+        brake=brake,
     )

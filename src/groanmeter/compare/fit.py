@@ -529,7 +529,9 @@ def fit_model(
         use_measured_force = measured.has_force and (free is None or "forcing_level" not in free)
     with_force = bool(use_measured_force)
     if with_force and not measured.has_force:
-        raise GroanmeterError(f"{measured.source}: events carry no measured normal force")
+        brake = getattr(measured, "brake", None)
+        why = f" ({brake.missing_gain})" if brake is not None and not brake.usable else ""
+        raise GroanmeterError(f"{measured.source}: events carry no measured normal force{why}")
     names = default_free(effects, with_force) if free is None else list(free)
     steady_only = {"forcing_level", "forcing_fall_s"} & set(names)
     if with_force and steady_only:
