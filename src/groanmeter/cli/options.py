@@ -62,11 +62,11 @@ pressure_gain_option = click.option(
     default=None,
     metavar="N_PER_BAR",
     callback=_pressure_gain_callback,
-    help="Normal force per bar of line pressure, N/bar, to use a brake-pressure channel "
-    "(bar, mbar, hPa, Pa, kPa, MPa, psi) as the normal force when there is no force "
-    "channel: piston area x number of pistons facing one pad x 1e5 Pa/bar, e.g. two "
-    "20 cm^2 pistons: 2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar. Without it a pressure channel "
-    "is not used.",
+    help="The model's normal force per bar of line pressure, N/bar, to use a brake-pressure "
+    "channel (bar, mbar, hPa, Pa, kPa, MPa, psi) as the normal force when there is no "
+    "force channel. The brake torque is rb mu Fn, so Fn counts both pad faces: 2 x piston "
+    "area on one side x 1e5 Pa/bar, e.g. one 20 cm^2 piston of a floating caliper: "
+    "2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar. Without it a pressure channel is not used.",
 )
 
 json_option = click.option(

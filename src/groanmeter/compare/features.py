@@ -38,7 +38,8 @@ up to 0.14 (docs/design/diagnose.md).
 The brake input in newtons (:func:`brake_input`): a ``force`` channel in N,
 daN, kN or lbf, converted to N; else a ``pressure`` channel (bar, mbar, hPa,
 Pa, kPa, MPa, psi) times a pressure-to-force gain in N/bar given by the user
-(piston area x pistons facing one pad; it is not in the recording). A
+(the Fn of the model's torque rb mu Fn, which counts both pad faces: 2 x
+the piston area on one side; it is not in the recording). A
 pressure channel without a gain is not taken as a force.
 """
 
@@ -518,9 +519,10 @@ def brake_input(
     ----------
     recording : Recording
     pressure_gain_n_per_bar : float, optional
-        Normal force per bar of line pressure, N/bar: the piston area facing
-        one pad times the number of those pistons, times 1e5 Pa/bar (two
-        20 cm^2 pistons: 2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar).
+        The model's normal force per bar of line pressure, N/bar. The brake
+        torque is rb mu Fn (eq. 6), so Fn counts both pad faces: 2 x the
+        piston area on one side x 1e5 Pa/bar (one 20 cm^2 piston of a floating
+        caliper: 2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar).
 
     Returns
     -------
