@@ -214,18 +214,14 @@ def _test_index(name):
 
 
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
-#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Empty after session 2;
-#: these two appeared with the refined calibration (session 3), which raised the dev-seed
-#: verdicts from 5 to 9 of 15 but absorbs more of a weak effect into the baseline. They
-#: were measured once, after the thresholds had been fixed on dev seeds, and not tuned.
+#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Measured once per
+#: change, after the thresholds had been fixed on dev seeds, and not tuned. Session 4
+#: (breakaway-share feature): stribeck passes both; caliper_mode is named but short of half.
 RANKING_GAPS: dict[str, str] = {
-    "caliper_mode": "ranks first and is the verdict, but removes 49.6 % (0.210 -> 0.106), not half",
-    "stribeck": "removes 26 % (0.108 -> 0.080, score -5.9): the refined calibration "
-    "absorbs most of this Stribeck drop (vs 0.098 rad/s)",
+    "caliper_mode": "ranks first and is the verdict, but removes 45 % (0.202 -> 0.110), not "
+    "half: no candidate fit reaches the narrow basin of the mode frequency",
 }
-VERDICT_GAPS: dict[str, str] = {
-    "stribeck": "unexplained: its score -5.9 misses the -6 margin (baseline 0.108)",
-}
+VERDICT_GAPS: dict[str, str] = {}
 
 
 def _gap(name, gaps):

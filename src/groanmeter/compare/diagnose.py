@@ -42,15 +42,15 @@ fits features on its own):
    control recordings without any hidden effect (synth, dev seeds 1-20;
    ``benchmarks/diagnose_bench.py --controls 1-20``):
    - ``none`` when the fitted baseline error is within the noise floor
-     :data:`NOISE_FLOOR` = 0.07: the largest baseline error of the 20
-     controls (0.062), rounded up to the next 0.01; unless a force-timing
+     :data:`NOISE_FLOOR` = 0.06: the largest baseline error of the 20
+     controls (0.058), rounded up to the next 0.01; unless a force-timing
      candidate explains its own observations (onset/end against the force,
      which the feature error does not see);
    - otherwise the best-scoring candidate that *explains* the discrepancy:
      score below -:data:`SCORE_MARGIN` and at least :data:`MIN_REDUCTION`
      of the baseline error removed: the largest fraction any candidate
-     removed on the controls (0.2496), rounded up to the next 0.05. On the
-     controls no candidate scored below -2.5, so the score margin alone
+     removed on the controls (0.13), rounded up to the next 0.05. On the
+     controls no candidate scored below +2, so the score margin alone
      also separates them;
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").
@@ -93,13 +93,13 @@ BASELINE_FREE = ("mu_k", "kb", "forcing_level")
 CYCLE_DOF = 12
 #: Fitted baseline error below which the model is adequate (noise-only variation): the
 #: largest baseline error of the 20 control recordings (synth dev seeds 1-20, no hidden
-#: effect; 0.034-0.062), rounded up to the next 0.01.
-NOISE_FLOOR = 0.07
+#: effect; 0.031-0.058), rounded up to the next 0.01.
+NOISE_FLOOR = 0.06
 #: A candidate must improve the criterion by at least this much (BIC units: "strong").
 SCORE_MARGIN = 6.0
 #: ... and remove at least this fraction of the baseline error: the largest fraction any
-#: candidate removed on the 20 controls (0.2496), rounded up to the next 0.05.
-MIN_REDUCTION = 0.25
+#: candidate removed on the 20 controls (0.13), rounded up to the next 0.05.
+MIN_REDUCTION = 0.15
 #: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
 RECALIBRATION_RANGE = 1.3
 #: A candidate's parameters are searched up to this factor times their default.
@@ -290,7 +290,7 @@ def _fit_candidate(job: _Job) -> dict:
     :data:`RECALIBRATION_RANGE` of the origin and refined, twice: from the
     stage-1 optimum and from the calibrated baseline with the effect at its
     vanishing limit (the candidate nests the baseline); the best of the three
-    fits counts. Stage 1 starts from the start parameters, not the baseline's
+    fits and of that vanishing-limit point itself (:func:`_nest`) counts. Stage 1 starts from the start parameters, not the baseline's
     optimum: a calibration that has absorbed part of a missing effect (kb
     lowered to mimic an extra caliper mode's frequency shift) leads the
     effect's search astray, while the paper's parameters plus the effect find
@@ -345,55 +345,63 @@ def _fit_candidate(job: _Job) -> dict:
     except GroanmeterError as exc:
         return {"effect": job.effect, "failed": str(exc)}
     fit = min(fits, key=lambda f: f.error_after)
-    params, effect, level, error, discrepancy = (
-        fit.params,
-        fit.effects[0],
-        fit.forcing_level,
-        fit.error_after,
-        fit.discrepancy,
-    )
-    nested = _nested_error(job, cls)
-    if nested is not None and nested[0] < error:
-        # the calibrated baseline with the effect at its vanishing limit fits better
-        params, effect, level = job.baseline_params, neutral_effect(cls), job.baseline_level
-        error, discrepancy = nested
-    return {
+    out = {
         "effect": job.effect,
-        "error": error,
+        "error": fit.error_after,
         "n_free": len(job.free) + len(own),
-        "values": {
-            **{n: getattr(params, n) for n in job.free if n != "forcing_level"},
-            **({"forcing_level": level} if level is not None else {}),
-        },
-        "effect_params": dict(effect.values),
-        "discrepancy": discrepancy,
+        "values": _calibration(job.free, fit.params, fit.forcing_level),
+        "effect_params": dict(fit.effects[0].values),
+        "discrepancy": fit.discrepancy,
         "n_evaluations": sum(f.n_evaluations for f in fits) + 1,
         "wall_time_s": sum(f.wall_time_s for f in fits),
     }
+    return _nest(out, job.measured, cls, job.free, job.baseline_params, job.baseline_level)
 
 
-def _nested_error(job: _Job, cls: type[Effect]) -> tuple[float, Discrepancy] | None:
-    """Error of the calibrated baseline with the effect at its vanishing limit (None: no orbit).
+def _calibration(free: Sequence[str], params: ModelParams, level: float | None) -> dict:
+    """The calibrated values (model parameters and forcing level) of a fit, by name."""
+    return {
+        **{n: getattr(params, n) for n in free if n != "forcing_level"},
+        **({"forcing_level": level} if level is not None else {}),
+    }
 
-    The candidate nests the baseline: this point of its parameter space is
-    always among the candidates' fits, so no candidate ends above the baseline
-    by more than its vanishing limit's own (tiny) change of the features.
+
+def _nest(
+    out: dict,
+    measured: Features,
+    cls: type[Effect],
+    free: Sequence[str],
+    params: ModelParams,
+    level: float | None,
+) -> dict:
+    """A candidate's outcome, or the baseline ``params``/``level`` with the effect at its
+    vanishing limit when that fits better.
+
+    The candidate nests the baseline: this point of its parameter space always
+    counts among its fits, so no candidate ends above the baseline by more
+    than its vanishing limit's own (tiny) change of the features.
     """
     from groanmeter.compare.discrepancy import compare_features
     from groanmeter.compare.fit import simulate_features
 
-    level = {} if job.baseline_level is None else {"forcing_level": job.baseline_level}
+    neutral = neutral_effect(cls)
+    forcing = {} if level is None else {"forcing_level": level}
     try:
         simulated = simulate_features(
-            job.baseline_params,
-            [neutral_effect(cls)],
-            target_hz=job.measured.overall.frequency_hz,
-            **level,
+            params, [neutral], target_hz=measured.overall.frequency_hz, **forcing
         )
     except GroanmeterError:
-        return None
-    discrepancy = compare_features(job.measured, simulated)
-    return discrepancy.error, discrepancy
+        return out
+    discrepancy = compare_features(measured, simulated)
+    if discrepancy.error >= out["error"]:
+        return out
+    return {
+        **out,
+        "error": discrepancy.error,
+        "values": _calibration(free, params, level),
+        "effect_params": dict(neutral.values),
+        "discrepancy": discrepancy,
+    }
 
 
 def recalibration_bounds(
@@ -660,6 +668,20 @@ def diagnose(
         baseline = polished
         n_eff = effective_observations(baseline.discrepancy)
         bic_base = information_criterion(baseline.error_after, baseline.n_free, n_eff)
+        # the refitted baseline with each effect at its vanishing limit counts too
+        outcomes = [
+            out
+            if "failed" in out or out["error"] <= baseline.error_after
+            else _nest(
+                out,
+                measured,
+                get_effect(out["effect"]),
+                BASELINE_FREE,
+                baseline.params,
+                baseline.forcing_level,
+            )
+            for out in outcomes
+        ]
     for out in outcomes:
         cand = by_name[out["effect"]]
         cand.baseline_error = baseline.error_after
