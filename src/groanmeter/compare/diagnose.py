@@ -292,8 +292,9 @@ def _fit_candidate(job: _Job) -> dict:
     vanishing limit (the candidate nests the baseline); the best of the three
     fits and of that vanishing-limit point itself (:func:`_nest`) counts.
     Stage 1 starts from the start parameters, not the baseline's optimum: a
-    calibration that has absorbed part of a missing effect (kb lowered to mimic an extra caliper mode's frequency shift) leads the
-    effect's search astray, while the paper's parameters plus the effect find
+    calibration that has absorbed part of a missing effect (kb lowered to
+    mimic an extra caliper mode's frequency shift) leads the effect's search
+    astray, while the paper's parameters plus the effect find
     its basin; yet on other recordings the search from the baseline finds the
     better fit, hence both (docs/design/diagnose.md).
     """
