@@ -129,17 +129,31 @@ def test_a_force_channel_wins_over_a_pressure_channel(sim):
     assert brake.channel == "normal_force" and brake.quantity == "force"
 
 
-@pytest.mark.parametrize(
-    "quantity, unit",
-    [("force", "lb"), ("force", ""), ("force", "mN"), ("pressure", "inHg"), ("pressure", "mPa")],
-)
-def test_an_unknown_unit_is_an_error_naming_channel_and_unit(sim, quantity, unit):
-    rec = _relabel(sim, "normal_force", Channel("brake", quantity, unit), 1.0)
+@pytest.mark.parametrize("unit", ["inHg", "mPa"])
+def test_a_pressure_unit_unknown_with_a_gain_is_an_error_naming_channel_and_unit(sim, unit):
+    rec = _relabel(sim, "normal_force", Channel("brake", "pressure", unit), 1.0)
     with pytest.raises(RecordingError) as info:
         extract_features(rec, window=(0.8, 1.6), pressure_gain_n_per_bar=GAIN_N_PER_BAR)
     message = str(info.value)
     assert "'brake'" in message and f"unit {unit!r}" in message
     assert "\n" not in message
+
+
+@pytest.mark.parametrize("unit", ["lb", "", "mN", "furlong"])
+def test_a_force_channel_in_an_unknown_unit_is_not_usable(sim, unit):
+    """Not an error: most uses need no force; the reason names the channel and the unit."""
+    rec = _relabel(sim, "normal_force", Channel("brake", "force", unit), 1.0)
+    features = extract_features(rec, window=(0.8, 1.6), pressure_gain_n_per_bar=GAIN_N_PER_BAR)
+    assert not features.has_force and not features.brake.usable
+    assert features.brake.quantity == "force" and features.brake.to_dict()["usable"] is False
+    reason = features.brake.unusable_reason
+    assert "'brake'" in reason and f"unit {unit!r}" in reason and "N, daN, kN, lbf" in reason
+    assert "\n" not in reason and features.brake.missing_gain == reason
+    assert brake_force_n(rec) is None
+    with pytest.raises(GroanmeterError, match="not a force unit"):
+        features.brake.read_force_n(rec)
+    reference = extract_features(sim, window=(0.8, 1.6))
+    assert features.events[0].scalars() == reference.events[0].scalars()
 
 
 @pytest.mark.parametrize("gain", [0.0, -400.0, float("nan"), float("inf")])
@@ -178,6 +192,16 @@ def test_diagnose_of_a_pressure_recording_without_a_gain(drive):
     assert MISSING_GAIN in lag.note
     assert not result.has_force
     assert result.to_dict()["brake_input"]["usable"] is False
+
+
+def test_diagnose_of_a_force_channel_in_an_unknown_unit(drive):
+    """Not an error: the force-path candidate is not identifiable, and the note says why."""
+    rec = _relabel(drive, "normal_force", Channel("normal_force", "force", "furlong"), 1.0)
+    result = diagnose(rec, candidates=["hydraulic_lag"], max_evaluations=6)
+    (lag,) = result.candidates
+    assert not lag.identifiable and lag.tested == "no"
+    assert "force channel 'normal_force' has unit 'furlong'" in lag.note
+    assert not result.has_force and result.to_dict()["brake_input"]["usable"] is False
 
 
 def test_the_force_timing_test_reads_the_pressure_as_force_in_n(drive):

@@ -85,11 +85,15 @@ def command(
     A 15 s recording with 4 events takes under a minute on 2 cores.
     """
     from groanmeter.compare.diagnose import MAX_EVALUATIONS, diagnose
+    from groanmeter.compare.features import brake_input
     from groanmeter.io import open_recording
 
     if output is not None and not output.lower().endswith((".html", ".htm")):
         raise click.BadParameter(f"{output!r} must end in .html", param_hint="-o")
     with open_recording(measured) as recording:
+        brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
+        if brake is not None and not brake.usable:
+            log.warning("diagnose: %s", brake.unusable_reason)
         result = diagnose(
             recording,
             channel=channel,

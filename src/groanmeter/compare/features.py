@@ -40,7 +40,12 @@ daN, kN or lbf, converted to N; else a ``pressure`` channel (bar, mbar, hPa,
 Pa, kPa, MPa, psi) times a pressure-to-force gain in N/bar given by the user
 (the Fn of the model's torque rb mu Fn, which counts both pad faces: 2 x
 the piston area on one side; it is not in the recording). A
-pressure channel without a gain is not taken as a force.
+pressure channel without a gain, or a force channel in an unknown or empty
+unit, is not taken as a force: the :class:`BrakeInput` is returned with
+``usable`` False and :attr:`BrakeInput.unusable_reason` naming the channel,
+its unit and what to do. Only a caller that needs the force (``fit
+--forcing measured``, ``compare --forcing measured``) turns that into an
+error.
 """
 
 from __future__ import annotations
@@ -442,8 +447,9 @@ class BrakeInput:
     unit : str
         The channel's unit (``N``, ``kN``, ``bar``, ``kPa``...).
     n_per_unit : float or None
-        Normal force in N per unit of the channel; None for a pressure
-        channel without a pressure-to-force gain, which gives no force.
+        Normal force in N per unit of the channel; None when the channel gives
+        no force: a pressure channel without a pressure-to-force gain, or a
+        force channel in a unit that is not a force unit (:attr:`unusable_reason`).
     pressure_gain_n_per_bar : float or None
         The pressure-to-force gain of a pressure channel, N/bar.
     """
@@ -467,15 +473,33 @@ class BrakeInput:
         return f"{what} channel {self.channel!r} ({self.unit or 'no unit'}{per_bar})"
 
     @property
-    def missing_gain(self) -> str:
-        """Why a pressure channel gave no force, with what to pass; "" when usable."""
+    def unusable_reason(self) -> str:
+        """Why the channel gave no force, naming channel and unit, with what to do; ""
+        when usable.
+
+        A pressure channel without a gain: pass ``--pressure-gain``. A force
+        channel in an unknown or empty unit: it is not a force in N until its
+        unit is one of :data:`FORCE_UNITS_N`.
+        """
         if self.usable:
             return ""
+        if self.quantity == "force":
+            return (
+                f"the recording's force channel {self.channel!r} has unit {self.unit!r}, "
+                f"not a force unit ({_known(FORCE_UNITS_N)}), so it is not used as the "
+                "normal force; give the channel one of these units to drive the model with it"
+            )
         return (
             f"the recording has a brake-pressure channel {self.channel!r} "
             f"({self.unit or 'no unit'}) but no pressure-to-force gain: pass --pressure-gain "
             "N_PER_BAR to drive the model with it"
         )
+
+    @property
+    def missing_gain(self) -> str:
+        """The older name of :attr:`unusable_reason` (first written for a pressure channel
+        without a gain; it also covers a force channel in an unknown unit)."""
+        return self.unusable_reason
 
     def read_force_n(
         self, recording: Recording, start: int = 0, stop: int | None = None
@@ -485,10 +509,10 @@ class BrakeInput:
         Raises
         ------
         GroanmeterError
-            A pressure channel without a gain (:attr:`missing_gain`).
+            The channel gives no force (:attr:`unusable_reason`).
         """
         if self.n_per_unit is None:
-            raise GroanmeterError(self.missing_gain)
+            raise GroanmeterError(self.unusable_reason)
         x = recording.read(self.channel, start, stop)
         return x if self.n_per_unit == 1.0 else x * self.n_per_unit
 
@@ -511,9 +535,11 @@ def brake_input(
     The first ``force`` channel, its unit converted to N (N, daN, kN, lbf);
     without one, the first ``pressure`` channel, its unit converted to bar
     (bar, mbar, hPa, Pa, kPa, MPa, psi) and multiplied by
-    ``pressure_gain_n_per_bar``. Without a gain the pressure channel is
-    returned with ``usable`` False (and :attr:`BrakeInput.missing_gain` says
-    so). A gain is ignored when there is a force channel.
+    ``pressure_gain_n_per_bar``. A force channel in another (or no) unit, and
+    a pressure channel without a gain, are returned with ``usable`` False
+    (:attr:`BrakeInput.unusable_reason` says why): most uses do not need the
+    force, so this is not an error. A gain is ignored when there is a force
+    channel, usable or not.
 
     Parameters
     ----------
@@ -534,21 +560,16 @@ def brake_input(
     GroanmeterError
         A gain that is not a finite number > 0.
     RecordingError
-        A force channel, or a pressure channel with a gain, in a unit not
-        listed above (the message names the channel and the unit).
+        A pressure channel with a gain in a unit not listed above (the user
+        asked for it to be the force; the message names the channel and the
+        unit).
     """
     gain = check_pressure_gain(pressure_gain_n_per_bar)
     name = force_channel(recording, FORCE_QUANTITIES)
     if name is not None:
         info = recording.channel(name)
-        n_per_unit = FORCE_UNITS_N.get(_unit_key(info.unit))
-        if n_per_unit is None:
-            raise RecordingError(
-                recording.path,
-                f"force channel {info.name!r}: unit {info.unit!r} is not a force unit "
-                f"({_known(FORCE_UNITS_N)})",
-            )
-        return BrakeInput(info.name, "force", info.unit, n_per_unit)
+        # None (not usable) for an unknown or empty unit: BrakeInput.unusable_reason
+        return BrakeInput(info.name, "force", info.unit, FORCE_UNITS_N.get(_unit_key(info.unit)))
     name = force_channel(recording, PRESSURE_QUANTITIES)
     if name is None:
         return None
@@ -569,7 +590,8 @@ def brake_force_n(
     recording: Recording, *, pressure_gain_n_per_bar: float | None = None
 ) -> tuple[str, np.ndarray] | None:
     """``(channel, normal force in N over the whole record)`` of :func:`brake_input`, or
-    None when the recording has no usable brake input (none, or a pressure without a gain)."""
+    None when the recording has no usable brake input (none, a pressure without a gain, or
+    a force channel in an unknown unit)."""
     brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
     if brake is None or not brake.usable:
         return None
@@ -612,7 +634,8 @@ def extract_features(
     Raises
     ------
     RecordingError
-        Unknown channel; a force or pressure channel in an unknown unit.
+        Unknown channel; a pressure channel with a gain in an unknown unit
+        (a force channel in an unknown unit gives ``brake.usable`` False).
     GroanmeterError
         No event with at least 3 steady stick-slip cycles; a gain not > 0.
     """
