@@ -105,18 +105,23 @@ def test_simulated_and_params_together_is_a_usage_error(recordings, tmp_path):
 
 
 def test_compare_against_a_parameter_file_model(recordings, tmp_path):
-    """A parameter file with [forcing] is simulated as it is (no forcing-level fit)."""
+    """With --forcing steady a parameter file with [forcing] is simulated as it is (no
+    forcing-level fit), although the recording has a normal_force channel."""
     measured, _ = recordings
     p = ModelParams(dt=200.0, mu_k=0.40)
     params = tmp_path / "fitted.toml"
     params.write_text(fitted_toml(p, [], CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2)))
     out = tmp_path / "model.html"
     result = CliRunner().invoke(
-        cli, ["compare", str(measured), "--params", str(params), "-o", str(out), "--json"]
+        cli,
+        ["compare", str(measured), "--params", str(params), "--forcing", "steady"]
+        + ["-o", str(out), "--json"],
     )
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
+    assert payload["forcing"] == "steady" and payload["error_basis"] == "pooled"
     assert any("Forcing from the parameter file" in n for n in payload["notes"])
+    assert any("not used (--forcing steady)" in n for n in payload["notes"])
     # the true model is closer than a recording with mu_k = 0.44 (what remains: the
     # measured record's steady run still settles, the file's model is simulated settled)
     wrong = CliRunner().invoke(
@@ -131,7 +136,8 @@ def test_compare_against_a_parameter_file_model(recordings, tmp_path):
 def test_compare_fits_the_forcing_level_first(recordings, tmp_path):
     measured, _ = recordings
     out = tmp_path / "model.html"
-    result = CliRunner().invoke(cli, ["compare", str(measured), "-o", str(out), "--json"])
+    args = ["compare", str(measured), "--forcing", "steady", "-o", str(out), "--json"]
+    result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
     assert any("Forcing level fitted first" in n for n in payload["notes"])

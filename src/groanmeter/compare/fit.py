@@ -293,6 +293,18 @@ def simulate_event_features(
     fs_hz: float = FIT_FS_HZ,
 ) -> SegmentFeatures:
     """Features of the model driven by one measured event's normal force (Tabulated)."""
+    return simulate_event(params, effects, event, fs_hz=fs_hz)[1]
+
+
+def simulate_event(
+    params: ModelParams,
+    effects: Sequence[Effect],
+    event: SegmentFeatures,
+    *,
+    fs_hz: float = FIT_FS_HZ,
+) -> tuple[Recording, SegmentFeatures]:
+    """:func:`simulate_event_features` with the simulated recording (time 0 is
+    ``event.force_time_s[0]``), for ``compare``'s per-event figures."""
     if event.force_n is None or event.force_time_s is None:
         raise GroanmeterError(f"{event.label}: no measured normal force")
     t0 = float(event.force_time_s[0])
@@ -302,8 +314,8 @@ def simulate_event_features(
     )
     duration = float(event.force_time_s[-1] - t0)
     system = ModelSystem(params, forcing, effects, duration_s=duration)
-    result = simulate(system, fs_hz=fs_hz)
-    return extract_features(result.to_recording(), window=(0.0, duration)).overall
+    recording = simulate(system, fs_hz=fs_hz).to_recording()
+    return recording, extract_features(recording, window=(0.0, duration)).overall
 
 
 def simulate_model(

@@ -9,6 +9,11 @@
   per-event and overall discrepancies, where the model fails, anything the
   caller adds under ``extra``).
 
+The model is either one steady model against every event
+(:func:`comparison_figures`) or, under the measured force, one simulation per
+event (:func:`event_model_figures`, ``compare.measured_force``); the report
+then states the forcing and how its overall error combines the events.
+
 All content is built in memory first and each file is written atomically
 (``groanmeter.io.atomic.atomic_path``), so a failure while computing leaves
 no report at all.
@@ -92,7 +97,13 @@ def _fmt(value) -> str:
     return html.escape(str(value))
 
 
-def _features_table(measured: Features, simulated: Features, discrepancy: Discrepancy) -> str:
+def _features_table(
+    measured: Features,
+    simulated: Features,
+    discrepancy: Discrepancy,
+    *,
+    error_label: str = "overall error E",
+) -> str:
     m, s = measured.overall.scalars(), simulated.overall.scalars()
     rows = [
         "<tr><th class=l>feature</th><th>unit</th><th>measured</th><th>model</th>"
@@ -115,7 +126,7 @@ def _features_table(measured: Features, simulated: Features, discrepancy: Discre
                 f"<td>{_fmt(100 * c.share)} %</td></tr>"
             )
     rows.append(
-        f"<tr><td class=l><b>overall error E</b></td><td>-</td><td></td><td></td>"
+        f"<tr><td class=l><b>{html.escape(error_label)}</b></td><td>-</td><td></td><td></td>"
         f"<td class=bad>{discrepancy.error:.4g}</td><td></td><td>100 %</td></tr>"
     )
     return "<table>" + "".join(rows) + "</table>"
@@ -135,21 +146,57 @@ def _orders_table(measured: Features, simulated: Features) -> str:
     )
 
 
-def _events_table(per_event: Mapping[str, Discrepancy], measured: Features) -> str:
+def _mean_force_n(seg: SegmentFeatures) -> float | None:
+    """Mean measured normal force over the steady part, N; None without a force."""
+    if seg.force_n is None or seg.force_time_s is None:
+        return None
+    inside = (seg.force_time_s >= seg.start_s) & (seg.force_time_s < seg.end_s)
+    return float(seg.force_n[inside].mean()) if inside.any() else None
+
+
+def _events_table(
+    per_event: Mapping[str, Discrepancy],
+    measured: Features,
+    *,
+    models: Mapping[str, SegmentFeatures] | None = None,
+    failures: Mapping[str, str] | None = None,
+    failed_error: float | None = None,
+) -> str:
+    """One row per event; with ``models`` (one simulation per event) also the model's
+    frequency, and a row for each event the model gave no steady stick-slip."""
+    models, failures = dict(models or {}), dict(failures or {})
+    with_force = any(seg.force_n is not None for seg in measured.events)
+    head = "<th>f (Hz)</th>" + ("<th>model f (Hz)</th>" if models or failures else "")
+    head += "<th>Fn mean (N)</th>" if with_force else ""
     rows = [
-        "<tr><th class=l>event</th><th>steady part (s)</th><th>cycles</th><th>f (Hz)</th>"
-        "<th>E</th><th>cycle residual</th><th>worst</th><th>failing phase</th></tr>"
+        "<tr><th class=l>event</th><th>steady part (s)</th><th>cycles</th>"
+        f"{head}<th>E</th><th>cycle residual</th><th>worst</th><th>failing phase</th></tr>"
     ]
     for seg in measured.events:
         d = per_event.get(seg.label)
-        if d is None:
+        failure = failures.get(seg.label)
+        if d is None and failure is None:
             continue
+        cells = f"<td>{seg.frequency_hz:.2f}</td>"
+        if models or failures:
+            model = models.get(seg.label)
+            cells += f"<td>{_fmt(None if model is None else model.frequency_hz)}</td>"
+        if with_force:
+            cells += f"<td>{_fmt(_mean_force_n(seg))}</td>"
+        if d is None:
+            tail = (
+                f"<td class=bad>{_fmt(failed_error)}</td><td>-</td>"
+                f"<td class=l colspan=2>no steady stick-slip in the model: "
+                f"{html.escape(failure)}</td>"
+            )
+        else:
+            tail = (
+                f"<td>{d.error:.4g}</td><td>{100 * d.cycle_residual:.1f} %</td>"
+                f"<td class=l>{', '.join(d.worst[:2])}</td><td class=l>{d.failing_part}</td>"
+            )
         rows.append(
             f"<tr><td class=l>{html.escape(seg.label)}</td>"
-            f"<td>{seg.start_s:.3f}-{seg.end_s:.3f}</td><td>{seg.n_cycles}</td>"
-            f"<td>{seg.frequency_hz:.2f}</td><td>{d.error:.4g}</td>"
-            f"<td>{100 * d.cycle_residual:.1f} %</td><td class=l>{', '.join(d.worst[:2])}</td>"
-            f"<td class=l>{d.failing_part}</td></tr>"
+            f"<td>{seg.start_s:.3f}-{seg.end_s:.3f}</td><td>{seg.n_cycles}</td>{cells}{tail}</tr>"
         )
     return "<table>" + "".join(rows) + "</table>"
 
@@ -163,8 +210,23 @@ def build_html(
     *,
     per_event: Mapping[str, Discrepancy] | None = None,
     notes: list[str] | None = None,
+    forcing: str | None = None,
+    error: float | None = None,
+    error_basis: str | None = None,
+    models: Mapping[str, SegmentFeatures] | None = None,
+    failures: Mapping[str, str] | None = None,
+    failed_error: float | None = None,
 ) -> str:
-    """The report's HTML text (figures inline as base64 PNG)."""
+    """The report's HTML text (figures inline as base64 PNG).
+
+    ``forcing`` (e.g. ``"measured"``) is stated under the title. ``error``
+    with ``error_basis`` (its definition in words) is the headline error when
+    it is not the discrepancy's own (the events combined under the measured
+    force); the features table then says it compares the pooled events.
+    ``models``, ``failures`` and ``failed_error``: per-event simulations, see
+    :func:`write_report`.
+    """
+    headline = discrepancy.error if error is None else error
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>",
@@ -173,17 +235,36 @@ def build_html(
         f"<code>{html.escape(measured.channel)}</code>; model: "
         f"<code>{html.escape(simulated.source)}</code></p>",
     ]
+    if forcing is not None:
+        parts.append(f"<p><b>Forcing: {html.escape(forcing)}</b></p>")
     for note in notes or []:
         parts.append(f"<p>{html.escape(note)}</p>")
-    parts.append(f"<h2>Overall error E = {discrepancy.error:.4g}</h2>")
-    parts.append("<h3>Where it fails</h3><ul>")
+    parts.append(f"<h2>Overall error E = {headline:.4g}</h2>")
+    if error_basis:
+        parts.append(f"<p>{html.escape(error_basis)}</p>")
+    pooled = error is not None
+    parts.append("<h3>Where it fails" + (" (pooled events)" if pooled else "") + "</h3><ul>")
     parts += [f"<li>{html.escape(line)}</li>" for line in discrepancy.where_it_fails()]
-    parts.append("</ul><h3>Features</h3>")
-    parts.append(_features_table(measured, simulated, discrepancy))
+    parts.append("</ul><h3>Features" + (" (pooled events)" if pooled else "") + "</h3>")
+    label = "E of the pooled features" if pooled else "overall error E"
+    parts.append(_features_table(measured, simulated, discrepancy, error_label=label))
     parts.append(_orders_table(measured, simulated))
-    if per_event:
-        parts.append("<h3>Per event (each measured event vs the model)</h3>")
-        parts.append(_events_table(per_event, measured))
+    if per_event or failures:
+        each = (
+            "each measured event vs the model under its own measured force"
+            if models is not None or failures
+            else "each measured event vs the model"
+        )
+        parts.append(f"<h3>Per event ({each})</h3>")
+        parts.append(
+            _events_table(
+                per_event or {},
+                measured,
+                models=models,
+                failures=failures,
+                failed_error=failed_error,
+            )
+        )
     for name, png in figures.items():
         data = base64.b64encode(png).decode("ascii")
         parts.append(f"<h3>{html.escape(name.replace('_', ' '))}</h3>")
@@ -230,6 +311,12 @@ def write_report(
     title: str = "groanmeter compare: model vs measurement",
     notes: list[str] | None = None,
     extra: Mapping | None = None,
+    forcing: str | None = None,
+    error: float | None = None,
+    error_basis: str | None = None,
+    models: Mapping[str, SegmentFeatures] | None = None,
+    failures: Mapping[str, str] | None = None,
+    failed_error: float | None = None,
 ) -> dict[str, Path]:
     """Write the HTML report, its PNGs and ``report.json`` beside it.
 
@@ -248,6 +335,17 @@ def write_report(
         Sentences shown under the title (e.g. how the model was driven).
     extra : dict
         More numbers for ``report.json``.
+    forcing : str, optional
+        How the model was driven (``steady``, ``measured``...), stated in the report.
+    error, error_basis : float and str, optional
+        The headline error and its definition, when it is not
+        ``discrepancy.error`` (events combined under the measured force;
+        ``discrepancy`` is then the pooled events').
+    models : dict event label -> SegmentFeatures, optional
+        The model of each event when every event has its own simulation.
+    failures : dict event label -> str, optional
+        Events whose simulation gave no steady stick-slip, and why; shown with
+        ``failed_error``.
 
     Returns
     -------
@@ -257,7 +355,19 @@ def write_report(
     path = Path(path)
     figures = dict(figures or {})
     text = build_html(
-        title, measured, simulated, discrepancy, figures, per_event=per_event, notes=notes
+        title,
+        measured,
+        simulated,
+        discrepancy,
+        figures,
+        per_event=per_event,
+        notes=notes,
+        forcing=forcing,
+        error=error,
+        error_basis=error_basis,
+        models=models,
+        failures=failures,
+        failed_error=failed_error,
     )
     payload = report_json(
         measured,
@@ -299,47 +409,125 @@ def comparison_figures(
     overlaid normalized cycles, spectra and the event's waterfall; plus the
     model's waterfall.
     """
-    from groanmeter.analysis.waterfall import waterfall
-    from groanmeter.plots import compare as plots
-
     model = simulated.overall
-    sim_x = _steady_span(simulated_recording, simulated.channel, model, span_s)
     figures: dict[str, bytes] = {}
     for seg in measured.events:
         d = per_event.get(seg.label)
         if d is None:
             continue
-        key = seg.label.replace(" ", "_")
-        meas_x = _steady_span(measured_recording, measured.channel, seg, span_s)
-        figures[f"{key}_time"] = plots.time_histories_png(
-            (meas_x, measured_recording.sample_rate_hz),
-            (sim_x, simulated_recording.sample_rate_hz),
-            unit=measured.unit,
+        _event_figures(
+            figures,
+            measured_recording,
+            measured,
+            seg,
+            d,
+            (simulated_recording, simulated.channel, model),
+            span_s=span_s,
             title=f"{seg.label} vs model: aligned at the first slip of the steady part",
         )
-        figures[f"{key}_cycle"] = plots.cycle_png(seg, model, d)
-        figures[f"{key}_spectra"] = plots.spectra_png(seg, model)
-        x = _read_span(measured_recording, measured.channel, seg.start_s, seg.end_s)
-        if x.size >= WATERFALL_MIN_S * measured_recording.sample_rate_hz:
-            wf = waterfall(
-                x,
-                measured_recording.sample_rate_hz,
-                start_s=seg.start_s,
-                unit=measured.unit,
-                channel=f"measured {seg.label}",
-            )
-            figures[f"{key}_waterfall"] = plots.waterfall_png(wf)
-    x = _read_span(simulated_recording, simulated.channel, model.start_s, model.end_s)
-    if x.size >= WATERFALL_MIN_S * simulated_recording.sample_rate_hz:
-        wf = waterfall(
-            x,
-            simulated_recording.sample_rate_hz,
-            start_s=model.start_s,
-            unit=simulated.unit,
-            channel="model",
-        )
-        figures["model_waterfall"] = plots.waterfall_png(wf)
+    wf = _waterfall_png(simulated_recording, simulated.channel, model, "model", unit=simulated.unit)
+    if wf is not None:
+        figures["model_waterfall"] = wf
     return figures
+
+
+def event_model_figures(
+    measured_recording: Recording,
+    measured: Features,
+    per_event: Mapping[str, Discrepancy],
+    models: Mapping[str, tuple[Recording, SegmentFeatures, float]],
+    *,
+    span_s: float = TIME_SPAN_S,
+) -> dict[str, bytes]:
+    """The report's figures when each measured event has its own simulation.
+
+    ``models``: event label -> (simulated recording, its features, the time of
+    the simulation's start in the measured recording, s), e.g. the model under
+    the event's measured force (``compare.measured_force``). Per event the
+    figures of :func:`comparison_figures`, each against the event's own model,
+    and that model's waterfall (``<event>_model_waterfall``, on the measured
+    recording's time axis).
+    """
+    figures: dict[str, bytes] = {}
+    for seg in measured.events:
+        d, model = per_event.get(seg.label), models.get(seg.label)
+        if d is None or model is None:
+            continue
+        recording, features, offset_s = model
+        _event_figures(
+            figures,
+            measured_recording,
+            measured,
+            seg,
+            d,
+            (recording, "caliper", features),
+            span_s=span_s,
+            title=f"{seg.label} vs the model under its measured force: aligned at the first "
+            "slip of the steady part",
+        )
+        wf = _waterfall_png(
+            recording, "caliper", features, f"model of {seg.label}", offset_s=offset_s
+        )
+        if wf is not None:
+            figures[f"{seg.label.replace(' ', '_')}_model_waterfall"] = wf
+    return figures
+
+
+def _event_figures(
+    figures: dict[str, bytes],
+    measured_recording: Recording,
+    measured: Features,
+    seg: SegmentFeatures,
+    discrepancy: Discrepancy,
+    model: tuple[Recording, str, SegmentFeatures],
+    *,
+    span_s: float,
+    title: str,
+) -> None:
+    """Time histories, cycles, spectra and the measured waterfall of one event, into
+    ``figures`` under ``<event>_<figure>``; ``model`` is (recording, channel, features)."""
+    from groanmeter.plots import compare as plots
+
+    sim_recording, sim_channel, sim_seg = model
+    key = seg.label.replace(" ", "_")
+    meas_x = _steady_span(measured_recording, measured.channel, seg, span_s)
+    sim_x = _steady_span(sim_recording, sim_channel, sim_seg, span_s)
+    figures[f"{key}_time"] = plots.time_histories_png(
+        (meas_x, measured_recording.sample_rate_hz),
+        (sim_x, sim_recording.sample_rate_hz),
+        unit=measured.unit,
+        title=title,
+    )
+    figures[f"{key}_cycle"] = plots.cycle_png(seg, sim_seg, discrepancy)
+    figures[f"{key}_spectra"] = plots.spectra_png(seg, sim_seg)
+    wf = _waterfall_png(
+        measured_recording, measured.channel, seg, f"measured {seg.label}", unit=measured.unit
+    )
+    if wf is not None:
+        figures[f"{key}_waterfall"] = wf
+
+
+def _waterfall_png(
+    recording: Recording,
+    channel: str,
+    seg: SegmentFeatures,
+    name: str,
+    *,
+    unit: str = "g",
+    offset_s: float = 0.0,
+) -> bytes | None:
+    """The waterfall of the segment's steady part (times shifted by ``offset_s``); None
+    when it is shorter than :data:`WATERFALL_MIN_S`."""
+    from groanmeter.analysis.waterfall import waterfall
+    from groanmeter.plots import compare as plots
+
+    x = _read_span(recording, channel, seg.start_s, seg.end_s)
+    if x.size < WATERFALL_MIN_S * recording.sample_rate_hz:
+        return None
+    wf = waterfall(
+        x, recording.sample_rate_hz, start_s=seg.start_s + offset_s, unit=unit, channel=name
+    )
+    return plots.waterfall_png(wf)
 
 
 def _read_span(recording: Recording, channel: str, start_s: float, end_s: float):
