@@ -184,3 +184,42 @@ def test_fit_with_the_measured_force(measured_h5):
     assert result.error_after < 0.05
     assert result.params.mu_k == pytest.approx(0.40, rel=0.03)
     assert np.isfinite(result.discrepancy.error)
+
+
+def test_a_failed_event_simulation_scores_a_residual_of_the_right_length(monkeypatch):
+    """Measured-force fit: a parameter set without stick-slip in one event scores the
+    failure residual, sized like the events' concatenated residuals (they differ per
+    event), so least squares keeps going instead of failing on mismatched shapes."""
+    import groanmeter.compare.fit as fit_module
+    from groanmeter.compare.discrepancy import compare_features
+    from groanmeter.compare.features import extract_features
+    from groanmeter.errors import GroanmeterError
+    from groanmeter.io import ArrayRecording
+    from groanmeter.synth import synthesize
+
+    data, channels, truth = synthesize(
+        seed=6, force_channel=True, n_events=2, duration_s=8.0, fs_hz=16000.0
+    )
+    features = extract_features(ArrayRecording(data, truth["sample_rate_hz"], channels))
+    assert features.has_force
+    sizes = [compare_features(ev, ev).n_observations for ev in features.events]
+    assert len(set(sizes)) > 1  # one event lacks some orders: residuals of other lengths
+    real = fit_module.simulate_event_features
+    calls = []
+
+    def every_third_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) % 3 == 0:
+            raise GroanmeterError("no steady stick-slip (test)")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fit_module, "simulate_event_features", every_third_fails)
+    result = fit_model(
+        features,
+        params=ModelParams(**truth["base_params"]),
+        free=["mu_k"],
+        max_evaluations=8,
+        refine_widths=(),
+    )
+    assert result.n_evaluations == 8 and len(calls) >= 8
+    assert np.isfinite(result.error_after) and result.error_after < fit_module.FAILED_ERROR

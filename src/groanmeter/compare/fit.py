@@ -556,8 +556,12 @@ def fit_model(
     n_free = len(space)
     refine_widths = tuple(refine_widths) if n_free else ()
     total_evaluations = max_evaluations + len(refine_widths) * refine_evaluations
-    n_residual = compare_features(measured, measured).n_observations
     n_events = len(measured.events)
+    # length of the residual vector (set by the measured features): pooled, or the events'
+    if with_force:
+        n_residual = sum(compare_features(ev, ev).n_observations for ev in measured.events)
+    else:
+        n_residual = compare_features(measured, measured).n_observations
 
     def evaluate(values: dict[str, float]) -> tuple[np.ndarray, Discrepancy | None, Features]:
         try:
@@ -589,8 +593,7 @@ def fit_model(
             return d.residual_vector, d, simulated
         except GroanmeterError as exc:
             log.debug("fit: %s -> no steady stick-slip (%s)", values, exc)
-            size = n_residual * (n_events if with_force else 1)
-            return np.full(size, FAILED_ERROR / np.sqrt(size)), None, None
+            return np.full(n_residual, FAILED_ERROR / np.sqrt(n_residual)), None, None
 
     history: list[float] = []
     best: dict = {"error": np.inf}
