@@ -103,6 +103,32 @@ def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
         assert lo == (max(spec.lo, spec.default / SEARCH_FACTOR**2) if spec.lo > 0 else spec.lo)
 
 
+def test_guided_starts_cross_the_effect_points_with_the_level_line():
+    from groanmeter.compare.diagnose import _guided_starts
+    from groanmeter.compare.fit import FORCING_LEVEL_BOUNDS, LEVEL_LINE_POINTS
+    from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
+
+    p = ModelParams(dt=200.0)
+    cls = available_effects()["caliper_mode"]
+    points = _guided_starts(cls, p, 185.0, with_level=True)
+    assert len(points) == len(START_INERTIA_RATIOS) * LEVEL_LINE_POINTS
+    assert set(points[0]) == {
+        "caliper_mode.Jc",
+        "caliper_mode.kc",
+        "caliper_mode.cc",
+        "forcing_level",
+    }
+    levels = sorted({pt["forcing_level"] for pt in points})
+    assert len(levels) == LEVEL_LINE_POINTS
+    assert FORCING_LEVEL_BOUNDS[0] < levels[0] < levels[-1] < FORCING_LEVEL_BOUNDS[1]
+    for pt in points[::LEVEL_LINE_POINTS]:
+        mode = cls(Jc=pt["caliper_mode.Jc"], kc=pt["caliper_mode.kc"], cc=pt["caliper_mode.cc"])
+        assert mode.slip_frequencies_hz(p)[1] == pytest.approx(185.0)
+    assert len(_guided_starts(cls, p, 185.0, with_level=False)) == len(START_INERTIA_RATIOS)
+    assert _guided_starts(available_effects()["stribeck"], p, 185.0, with_level=True) == []
+    assert _guided_starts(cls, p, float("nan"), with_level=True) == []
+
+
 @pytest.mark.parametrize(
     "name", sorted(n for n, c in available_effects().items() if c.identifiable_from_acceleration)
 )
@@ -216,10 +242,12 @@ def _test_index(name):
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
 #: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Measured once per
 #: change, after the thresholds had been fixed on dev seeds, and not tuned. Session 4
-#: (breakaway-share feature): stribeck passes both; caliper_mode is named but short of half.
+#: (breakaway-share feature, guided caliper starts): stribeck passes both; caliper_mode
+#: is named but short of half, and no model can do better on that recording.
 RANKING_GAPS: dict[str, str] = {
     "caliper_mode": "ranks first and is the verdict, but removes 45 % (0.202 -> 0.110), not "
-    "half: no candidate fit reaches the narrow basin of the mode frequency",
+    "half: the synth's own true model leaves 0.112 there (short events on the slow 34 Hz "
+    "orbit, cycle residual 0.15), so the fit is as good as the truth",
 }
 VERDICT_GAPS: dict[str, str] = {}
 

@@ -411,3 +411,18 @@ def test_torque_ripple_adds_a_line_at_f_that_barely_reaches_the_caliper():
     assert rotor[0] > 10.0 and rotor[0] > 5.0 * base_rotor[0]
     assert caliper[1] < 0.01  # it barely shows where a measurement has its sensor
     assert TorqueRipple.identifiable_from_acceleration is False
+
+
+def test_caliper_mode_search_starts_put_the_upper_slipping_mode_at_the_residual_peak():
+    from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS, CaliperMode
+
+    p = ModelParams()
+    starts = CaliperMode.search_starts(p, 180.0)
+    assert len(starts) == len(START_INERTIA_RATIOS)
+    for point in starts:
+        lower, upper = CaliperMode(**point).slip_frequencies_hz(p)
+        assert upper == pytest.approx(180.0, rel=1e-9)
+        assert lower < np.sqrt(p.kb / p.Jb) / (2 * np.pi)  # the pair's modes repel
+    brake_mode_hz = np.sqrt(p.kb / p.Jb) / (2 * np.pi)
+    assert CaliperMode.search_starts(p, 0.9 * brake_mode_hz) == []  # no upper mode there
+    assert CaliperMode.search_starts(p, float("nan")) == []

@@ -223,3 +223,22 @@ def test_a_failed_event_simulation_scores_a_residual_of_the_right_length(monkeyp
     )
     assert result.n_evaluations == 8 and len(calls) >= 8
     assert np.isfinite(result.error_after) and result.error_after < fit_module.FAILED_ERROR
+
+
+def test_start_points_are_scanned_first(measured):
+    """A given start point is the second simulation (after the start), clipped to its box."""
+    errors = []
+    fit_model(
+        measured,
+        params=ModelParams(dt=200.0, mu_k=0.44),
+        free=["mu_k"],
+        forcing_level=TRUE_LEVEL_N,
+        starts=[{"mu_k": 0.40}],
+        max_evaluations=3,
+        refine_widths=(),
+        use_measured_force=False,
+        progress=lambda n, total, best: errors.append(best),
+    )
+    assert errors[1] < 0.02 < errors[0]  # the truth, found at once
+    with pytest.raises(ModelError, match="not free"):
+        fit_model(measured, free=["mu_k"], starts=[{"kb": 1.0}], max_evaluations=2)

@@ -12,7 +12,8 @@ fits features on its own):
 2. **Candidates.** Every effect in the registry (built-ins, entry points,
    ``--effect-file`` plug-ins) is fitted with the baseline's free parameters
    plus all of its own parameters (two stages from the start model and the
-   effect's vanishing limit, :func:`neutral_effect`; see
+   effect's vanishing limit, :func:`neutral_effect`, plus the effect's own
+   start points from the baseline residual when it has any; see
    :func:`_fit_candidate`), in parallel (``ProcessPoolExecutor``). Effects
    that acceleration channels cannot reveal
    (``Effect.identifiable_from_acceleration = False``) are not fitted on
@@ -78,7 +79,12 @@ import numpy as np
 
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
 from groanmeter.compare.features import BrakeInput, Features
-from groanmeter.compare.fit import FitResult, fit_model
+from groanmeter.compare.fit import (
+    FORCING_LEVEL_BOUNDS,
+    LEVEL_LINE_POINTS,
+    FitResult,
+    fit_model,
+)
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
 from groanmeter.errors import GroanmeterError
@@ -110,6 +116,9 @@ BASELINE_SCAN = 64
 #: Simulations (and Sobol scan points) of the two stages of a candidate fit.
 STAGE1_EVALUATIONS, STAGE1_SCAN = 160, 96
 STAGE2_EVALUATIONS, STAGE2_SCAN = 60, 4
+#: Simulations of the guided stage 1 beyond its start points (an effect's own
+#: ``search_starts`` at each level of the level line): the level line and least squares.
+GUIDED_EVALUATIONS = 40
 #: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz) of the measured
 #: force, rate (Hz) of the tabulated force, window before/after each event (s),
 #: least-squares step (fraction of each parameter's box) and evaluations.
@@ -277,6 +286,7 @@ class _Job:
     seed: int
     baseline_params: ModelParams
     baseline_level: float | None
+    slip_residual_hz: float
 
 
 def _fit_candidate(job: _Job) -> dict:
@@ -286,11 +296,14 @@ def _fit_candidate(job: _Job) -> dict:
     effect's parameters and the forcing level in their search boxes
     (:func:`search_bounds`) with the model at the *start* (uncalibrated)
     parameters, a wide scan, because coexisting orbits make the landscape
-    discontinuous; (2) every parameter, the calibrated ones within a factor
-    :data:`RECALIBRATION_RANGE` of the origin and refined, twice: from the
+    discontinuous; an effect with :meth:`Effect.search_starts` (caliper_mode)
+    gets a second, guided stage 1 from its own start points at every level
+    of the level line (:func:`_guided_starts`), in addition to the scan, so a
+    hint can only add a basin; (2) every parameter, the calibrated ones within
+    a factor :data:`RECALIBRATION_RANGE` of the origin and refined, from each
     stage-1 optimum and from the calibrated baseline with the effect at its
-    vanishing limit (the candidate nests the baseline); the best of the three
-    fits and of that vanishing-limit point itself (:func:`_nest`) counts.
+    vanishing limit (the candidate nests the baseline); the best of all fits
+    and of that vanishing-limit point itself (:func:`_nest`) counts.
     Stage 1 starts from the start parameters, not the baseline's optimum: a
     calibration that has absorbed part of a missing effect (kb lowered to
     mimic an extra caliper mode's frequency shift) leads the effect's search
@@ -305,27 +318,35 @@ def _fit_candidate(job: _Job) -> dict:
     box = search_bounds(cls)
     level = {} if job.forcing_level is None else {"forcing_level": job.forcing_level}
     held = [n for n in job.free if n == "forcing_level"]
-    try:
-        first = fit_model(
+
+    def stage1(starts: list[dict[str, float]]) -> FitResult:
+        """Effect parameters and level at the start model: the Sobol scan, or only
+        ``starts`` (with the level line)."""
+        return fit_model(
             job.measured,
             params=job.params,
             effects=[neutral_effect(cls)],
             free=own + held,
             bounds=box,
-            max_evaluations=STAGE1_EVALUATIONS,
-            n_scan=STAGE1_SCAN,
+            max_evaluations=len(starts) + GUIDED_EVALUATIONS if starts else STAGE1_EVALUATIONS,
+            n_scan=0 if starts else STAGE1_SCAN,
             seed=job.seed,
             use_measured_force=False,
             refine_widths=(),  # stage 2 refines
+            starts=starts,
             **level,
         )
-        # stage 2 (refined) from the stage-1 optimum and from the calibrated baseline with the
-        # effect at its vanishing limit (the candidate nests the baseline)
-        origins = [
-            (first.params, first.effects, first.forcing_level),
-            (job.baseline_params, [neutral_effect(cls)], job.baseline_level),
-        ]
-        fits = [first]
+
+    try:
+        firsts = [stage1([])]
+        guided = _guided_starts(cls, job.params, job.slip_residual_hz, bool(held))
+        if guided:
+            firsts.append(stage1(guided))
+        # stage 2 (refined) from each stage-1 optimum and from the calibrated baseline with
+        # the effect at its vanishing limit (the candidate nests the baseline)
+        origins = [(f.params, f.effects, f.forcing_level) for f in firsts]
+        origins.append((job.baseline_params, [neutral_effect(cls)], job.baseline_level))
+        fits = list(firsts)
         for origin_params, origin_effects, origin_level in origins:
             bounds = {**box, **recalibration_bounds(job.free, origin_params, origin_level)}
             level = {} if origin_level is None else {"forcing_level": origin_level}
@@ -357,6 +378,26 @@ def _fit_candidate(job: _Job) -> dict:
         "wall_time_s": sum(f.wall_time_s for f in fits),
     }
     return _nest(out, job.measured, cls, job.free, job.baseline_params, job.baseline_level)
+
+
+def _guided_starts(
+    cls: type[Effect], params: ModelParams, slip_residual_hz: float, with_level: bool
+) -> list[dict[str, float]]:
+    """The effect's own start points (:meth:`Effect.search_starts`), named for the fit.
+
+    Stage 1 runs at the uncalibrated start model, where the orbit a parameter
+    set reaches depends on the forcing level most, so each point is tried at
+    every level of the fit's level line (when the level is free).
+    """
+    points = cls.search_starts(params, slip_residual_hz)
+    lo, hi = FORCING_LEVEL_BOUNDS
+    line = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
+    levels = [{"forcing_level": float(v)} for v in line] if with_level else [{}]
+    return [
+        {**{f"{cls.name}.{k}": v for k, v in point.items()}, **level}
+        for point in points
+        for level in levels
+    ]
 
 
 def _calibration(free: Sequence[str], params: ModelParams, level: float | None) -> dict:
@@ -614,6 +655,8 @@ def diagnose(
     say(f"baseline: error {baseline.error_before:.3f} -> {baseline.error_after:.3f}")
     bic_base = information_criterion(baseline.error_after, baseline.n_free, n_eff)
 
+    slip_part = baseline.discrepancy.cycle_parts.get("slip") or {}
+    slip_residual_hz = float(slip_part.get("peak_hz", math.nan))
     registry = available_effects()
     if candidates is not None:
         registry = {get_effect(n).name.lower(): get_effect(n) for n in candidates}
@@ -636,6 +679,7 @@ def diagnose(
                     seed,
                     baseline.params,
                     baseline.forcing_level,
+                    slip_residual_hz,
                 )
             )
         elif has_force and acts_on_force_path(cls):

@@ -490,6 +490,7 @@ def fit_model(
     use_measured_force: bool | None = None,
     refine_widths: Sequence[float] = REFINE_WIDTHS,
     refine_evaluations: int = REFINE_EVALUATIONS,
+    starts: Sequence[dict[str, float]] = (),
     progress: Callable[[int, int, float], None] | None = None,
 ) -> FitResult:
     """Calibrate model and effect parameters to measured features (module docstring).
@@ -527,6 +528,10 @@ def fit_model(
         after the global search; ``()``: none.
     refine_evaluations : int
         Cap on the simulations of each refinement stage (on top of ``max_evaluations``).
+    starts : sequence of dict name -> value
+        Points scanned before the Sobol points (free parameters by name; omitted ones
+        at their start value, values clipped to the bounds), e.g. an effect's
+        :meth:`~groanmeter.effects.base.Effect.search_starts`.
     progress : callable(n_done, n_max, best_error), optional
         Called after every simulation (``n_max``: the cap of all stages).
 
@@ -628,6 +633,20 @@ def fit_model(
             line = np.repeat(u0[None, :], LEVEL_LINE_POINTS, axis=0)
             line[:, i_level] = (np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS
             points = list(line) + points
+        guided = []
+        for values in starts:
+            unknown = set(values) - set(names)
+            if unknown:
+                raise ModelError(f"start point names {', '.join(sorted(unknown))}: not free")
+            guided.append(
+                np.array(
+                    [
+                        fp.to_unit(min(max(values.get(fp.name, fp.start), fp.lo), fp.hi))
+                        for fp in space
+                    ]
+                )
+            )
+        points = guided + points
         try:
             for u in points:
                 scan_errors.append((float(np.sqrt(np.sum(residual_u(u) ** 2))), u))

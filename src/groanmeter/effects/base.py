@@ -152,3 +152,16 @@ class Effect:
         ``theta``, ``omega`` are the full coordinate vectors (4 + extra DOFs).
         """
         return None
+
+    # -- search hint for diagnose (optional) ---------------------------------
+    @classmethod
+    def search_starts(cls, params, slip_residual_hz: float) -> list[dict[str, float]]:
+        """Parameter sets worth trying first when fitting this effect, or ``[]``.
+
+        ``diagnose`` passes the model being fitted (ModelParams) and the dominant
+        frequency (Hz) of the calibrated baseline's cycle residual while slipping
+        (NaN when unknown); an effect that puts a signature there can turn it into
+        start points of its parameters (by name, without the effect prefix;
+        omitted ones take the fit's start). The fit still scans its whole box.
+        """
+        return []
