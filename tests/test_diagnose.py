@@ -104,13 +104,12 @@ def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
 
 
 def test_guided_starts_cross_the_effect_points_with_the_level_line():
-    from groanmeter.compare.diagnose import _guided_starts
-    from groanmeter.compare.fit import FORCING_LEVEL_BOUNDS, LEVEL_LINE_POINTS
+    from groanmeter.compare.fit import FORCING_LEVEL_BOUNDS, LEVEL_LINE_POINTS, guided_starts
     from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
 
     p = ModelParams(dt=200.0)
     cls = available_effects()["caliper_mode"]
-    points = _guided_starts(cls, p, 185.0, with_level=True)
+    points = guided_starts([cls], p, 185.0, with_level=True)
     assert len(points) == len(START_INERTIA_RATIOS) * LEVEL_LINE_POINTS
     assert set(points[0]) == {
         "caliper_mode.Jc",
@@ -124,9 +123,9 @@ def test_guided_starts_cross_the_effect_points_with_the_level_line():
     for pt in points[::LEVEL_LINE_POINTS]:
         mode = cls(Jc=pt["caliper_mode.Jc"], kc=pt["caliper_mode.kc"], cc=pt["caliper_mode.cc"])
         assert mode.slip_frequencies_hz(p)[1] == pytest.approx(185.0)
-    assert len(_guided_starts(cls, p, 185.0, with_level=False)) == len(START_INERTIA_RATIOS)
-    assert _guided_starts(available_effects()["stribeck"], p, 185.0, with_level=True) == []
-    assert _guided_starts(cls, p, float("nan"), with_level=True) == []
+    assert len(guided_starts([cls], p, 185.0, with_level=False)) == len(START_INERTIA_RATIOS)
+    assert guided_starts([available_effects()["stribeck"]], p, 185.0, with_level=True) == []
+    assert guided_starts([cls], p, float("nan"), with_level=True) == []
 
 
 @pytest.mark.parametrize(

@@ -242,3 +242,32 @@ def test_start_points_are_scanned_first(measured):
     assert errors[1] < 0.02 < errors[0]  # the truth, found at once
     with pytest.raises(ModelError, match="not free"):
         fit_model(measured, free=["mu_k"], starts=[{"kb": 1.0}], max_evaluations=2)
+
+
+def test_guided_pass_finds_a_caliper_mode_the_scan_misses():
+    """fit(guided=True) also fits from the effect's own start points (the upper slipping
+    mode at the plain model's residual peak): on this simulated caliper mode the scan
+    alone stops at 0.27 with the upper mode 13 Hz off, the guided pass gets closer."""
+    from groanmeter.effects.caliper_mode import CaliperMode
+
+    p = ModelParams(dt=200.0)
+    truth = CaliperMode(Jc=0.03, kc=35000.0, cc=1.5)
+    measured = simulate_features(p, [truth], forcing_level=210.0, fs_hz=48000.0)
+    free = ["forcing_level", "caliper_mode.Jc", "caliper_mode.kc", "caliper_mode.cc"]
+    fits = {
+        guided: fit_model(
+            measured,
+            params=p,
+            effects=[CaliperMode()],
+            free=free,
+            max_evaluations=60,
+            use_measured_force=False,
+            guided=guided,
+        )
+        for guided in (False, True)
+    }
+    assert fits[True].n_evaluations > fits[False].n_evaluations  # the pass ran
+    assert fits[True].error_after < fits[False].error_after - 0.05
+    upper_hz = truth.slip_frequencies_hz(p)[1]
+    off = {g: abs(f.effects[0].slip_frequencies_hz(p)[1] - upper_hz) for g, f in fits.items()}
+    assert off[True] < off[False]

@@ -153,6 +153,7 @@ def command(
                 free=free,
                 max_evaluations=budget,
                 use_measured_force=use_force,
+                guided=True,
                 progress=progress,
                 **kwargs,
             )
@@ -164,6 +165,7 @@ def command(
             free=free,
             max_evaluations=budget,
             use_measured_force=use_force,
+            guided=True,
             **kwargs,
         )
     comment = (

@@ -12,7 +12,7 @@ fits features on its own):
 2. **Candidates.** Every effect in the registry (built-ins, entry points,
    ``--effect-file`` plug-ins) is fitted with the baseline's free parameters
    plus all of its own parameters (two stages from the start model and the
-   effect's vanishing limit, :func:`neutral_effect`, plus the effect's own
+   effect's vanishing limit, :func:`~groanmeter.compare.fit.neutral_effect`, plus the effect's own
    start points from the baseline residual when it has any; see
    :func:`_fit_candidate`), in parallel (``ProcessPoolExecutor``). Effects
    that acceleration channels cannot reveal
@@ -80,10 +80,11 @@ import numpy as np
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
 from groanmeter.compare.features import BrakeInput, Features
 from groanmeter.compare.fit import (
-    FORCING_LEVEL_BOUNDS,
-    LEVEL_LINE_POINTS,
+    GUIDED_EVALUATIONS,
     FitResult,
     fit_model,
+    guided_starts,
+    neutral_effect,
 )
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
@@ -116,9 +117,6 @@ BASELINE_SCAN = 64
 #: Simulations (and Sobol scan points) of the two stages of a candidate fit.
 STAGE1_EVALUATIONS, STAGE1_SCAN = 160, 96
 STAGE2_EVALUATIONS, STAGE2_SCAN = 60, 4
-#: Simulations of the guided stage 1 beyond its start points (an effect's own
-#: ``search_starts`` at each level of the level line): the level line and least squares.
-GUIDED_EVALUATIONS = 40
 #: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz) of the measured
 #: force, rate (Hz) of the tabulated force, window before/after each event (s),
 #: least-squares step (fraction of each parameter's box) and evaluations.
@@ -298,7 +296,7 @@ def _fit_candidate(job: _Job) -> dict:
     parameters, a wide scan, because coexisting orbits make the landscape
     discontinuous; an effect with :meth:`Effect.search_starts` (caliper_mode)
     gets a second, guided stage 1 from its own start points at every level
-    of the level line (:func:`_guided_starts`), in addition to the scan, so a
+    of the level line (:func:`~groanmeter.compare.fit.guided_starts`), in addition to the scan, so a
     hint can only add a basin; (2) every parameter, the calibrated ones within
     a factor :data:`RECALIBRATION_RANGE` of the origin and refined, from each
     stage-1 optimum and from the calibrated baseline with the effect at its
@@ -339,7 +337,7 @@ def _fit_candidate(job: _Job) -> dict:
 
     try:
         firsts = [stage1([])]
-        guided = _guided_starts(cls, job.params, job.slip_residual_hz, bool(held))
+        guided = guided_starts([cls], job.params, job.slip_residual_hz, bool(held))
         if guided:
             firsts.append(stage1(guided))
         # stage 2 (refined) from each stage-1 optimum and from the calibrated baseline with
@@ -378,26 +376,6 @@ def _fit_candidate(job: _Job) -> dict:
         "wall_time_s": sum(f.wall_time_s for f in fits),
     }
     return _nest(out, job.measured, cls, job.free, job.baseline_params, job.baseline_level)
-
-
-def _guided_starts(
-    cls: type[Effect], params: ModelParams, slip_residual_hz: float, with_level: bool
-) -> list[dict[str, float]]:
-    """The effect's own start points (:meth:`Effect.search_starts`), named for the fit.
-
-    Stage 1 runs at the uncalibrated start model, where the orbit a parameter
-    set reaches depends on the forcing level most, so each point is tried at
-    every level of the fit's level line (when the level is free).
-    """
-    points = cls.search_starts(params, slip_residual_hz)
-    lo, hi = FORCING_LEVEL_BOUNDS
-    line = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
-    levels = [{"forcing_level": float(v)} for v in line] if with_level else [{}]
-    return [
-        {**{f"{cls.name}.{k}": v for k, v in point.items()}, **level}
-        for point in points
-        for level in levels
-    ]
 
 
 def _calibration(free: Sequence[str], params: ModelParams, level: float | None) -> dict:
@@ -549,18 +527,6 @@ def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
     return out
 
 
-def neutral_effect(cls: type[Effect]) -> Effect:
-    """The effect with every parameter at its lower bound: the candidate fit's start.
-
-    For every built-in the lower bounds are the effect's vanishing limit (no
-    viscous term, no clearance, an instantaneous Stribeck drop, a vanishing
-    caliper mass, no ripple, a negligible lag), so a candidate fit from the
-    calibrated baseline starts at the baseline's error and cannot end above it
-    (tests/test_diagnose.py checks the features barely move).
-    """
-    return cls(**{key: spec.lo for key, spec in cls.parameters.items()})
-
-
 # -- identifiability -----------------------------------------------------------------
 def acts_on_force_path(cls: type[Effect]) -> bool:
     """True when the effect changes the normal force (the ``normal_force`` plug-in point)."""
@@ -655,8 +621,7 @@ def diagnose(
     say(f"baseline: error {baseline.error_before:.3f} -> {baseline.error_after:.3f}")
     bic_base = information_criterion(baseline.error_after, baseline.n_free, n_eff)
 
-    slip_part = baseline.discrepancy.cycle_parts.get("slip") or {}
-    slip_residual_hz = float(slip_part.get("peak_hz", math.nan))
+    slip_residual_hz = baseline.discrepancy.slip_residual_hz
     registry = available_effects()
     if candidates is not None:
         registry = {get_effect(n).name.lower(): get_effect(n) for n in candidates}

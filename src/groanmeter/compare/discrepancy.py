@@ -179,6 +179,12 @@ class Discrepancy:
             return "unknown"
         return max(("slip", "stick"), key=lambda k: parts[k]["density"])
 
+    @property
+    def slip_residual_hz(self) -> float:
+        """Dominant frequency (Hz) of the cycle residual while slipping (NaN if unknown)."""
+        slip = self.cycle_parts.get("slip") or {}
+        return float(slip.get("peak_hz", float("nan")))
+
     def where_it_fails(self) -> list[str]:
         """Plain-language findings: worst features, cycle part, spectral bands."""
         lines = []

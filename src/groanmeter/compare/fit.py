@@ -114,6 +114,9 @@ FAILED_ERROR = 3.0
 DEFAULT_MAX_EVALUATIONS = 60
 #: Points of the line scan over the forcing level (other parameters at their start).
 LEVEL_LINE_POINTS = 8
+#: Simulations of a guided pass beyond its start points (an effect's own
+#: ``search_starts`` at each level of the level line): the level line and least squares.
+GUIDED_EVALUATIONS = 40
 #: Forward-difference step of least_squares, fraction of each parameter's box.
 DIFF_STEP = 0.02
 #: Half-widths of the refinement boxes around the optimum, fraction of each parameter's
@@ -491,6 +494,7 @@ def fit_model(
     refine_widths: Sequence[float] = REFINE_WIDTHS,
     refine_evaluations: int = REFINE_EVALUATIONS,
     starts: Sequence[dict[str, float]] = (),
+    guided: bool = False,
     progress: Callable[[int, int, float], None] | None = None,
 ) -> FitResult:
     """Calibrate model and effect parameters to measured features (module docstring).
@@ -532,8 +536,14 @@ def fit_model(
         Points scanned before the Sobol points (free parameters by name; omitted ones
         at their start value, values clipped to the bounds), e.g. an effect's
         :meth:`~groanmeter.effects.base.Effect.search_starts`.
+    guided : bool
+        After the global search, also fit from the effects' own start points
+        (:func:`guided_starts`, from the residual of the model with every effect at
+        its vanishing limit) as a separate pass, and keep the better before the
+        refinement; a hint can only add a basin (docs/design/diagnose.md).
     progress : callable(n_done, n_max, best_error), optional
-        Called after every simulation (``n_max``: the cap of all stages).
+        Called after every simulation (``n_max``: the cap of the global search and
+        the refinement; a guided pass runs on top).
 
     Returns
     -------
@@ -633,12 +643,12 @@ def fit_model(
             line = np.repeat(u0[None, :], LEVEL_LINE_POINTS, axis=0)
             line[:, i_level] = (np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS
             points = list(line) + points
-        guided = []
+        given = []
         for values in starts:
             unknown = set(values) - set(names)
             if unknown:
                 raise ModelError(f"start point names {', '.join(sorted(unknown))}: not free")
-            guided.append(
+            given.append(
                 np.array(
                     [
                         fp.to_unit(min(max(values.get(fp.name, fp.start), fp.lo), fp.hi))
@@ -646,7 +656,7 @@ def fit_model(
                     ]
                 )
             )
-        points = guided + points
+        points = given + points
         try:
             for u in points:
                 scan_errors.append((float(np.sqrt(np.sum(residual_u(u) ** 2))), u))
@@ -671,6 +681,28 @@ def fit_model(
     if "values" not in best:
         raise GroanmeterError(
             f"{measured.source}: no parameter set in the fit's range gives steady stick-slip"
+        )
+    if guided and not with_force and n_free:
+        _guided_pass(
+            measured,
+            best,
+            history,
+            space,
+            params=params,
+            effects=effects,
+            free=names,
+            bounds=bounds,
+            forcing_level=forcing_level,
+            fall_s=fall_s,
+            fs_hz=fs_hz,
+            settle_s=settle_s,
+            steady_s=steady_s,
+            seed=seed,
+            progress=None
+            if progress is None
+            else lambda n, _total, err: progress(  # history grows only after the pass
+                len(history) + n, total_evaluations, min(err, history[-1])
+            ),
         )
     p, e, level = apply_values(params, effects, best["values"])
     if with_force:
@@ -736,6 +768,104 @@ def fit_model(
         result.n_evaluations = len(history)
     result.wall_time_s = time.perf_counter() - started
     return result
+
+
+def neutral_effect(cls: type[Effect]) -> Effect:
+    """The effect with every parameter at its lower bound: its vanishing limit.
+
+    For every built-in the lower bounds are the effect's vanishing limit (no
+    viscous term, no clearance, an instantaneous Stribeck drop, a vanishing
+    caliper mass, no ripple, a negligible lag), so a candidate fit from a
+    calibrated baseline starts at the baseline's error (tests/test_diagnose.py
+    checks the features barely move).
+    """
+    return cls(**{key: spec.lo for key, spec in cls.parameters.items()})
+
+
+def guided_starts(
+    effect_types: Sequence[type[Effect]],
+    params: ModelParams,
+    slip_residual_hz: float,
+    with_level: bool,
+) -> list[dict[str, float]]:
+    """The effects' own start points (:meth:`Effect.search_starts`), named for the fit.
+
+    Each point is tried at every level of the level line when the level is
+    free: at an uncalibrated model the orbit a parameter set reaches depends
+    on the forcing level most.
+    """
+    lo, hi = FORCING_LEVEL_BOUNDS
+    line = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
+    levels = [{"forcing_level": float(v)} for v in line] if with_level else [{}]
+    return [
+        {**{f"{cls.name}.{k}": v for k, v in point.items()}, **level}
+        for cls in effect_types
+        for point in cls.search_starts(params, slip_residual_hz)
+        for level in levels
+    ]
+
+
+#: The base class's search_starts (no hint): effects that keep it cost the guided pass nothing.
+_NO_STARTS = Effect.search_starts.__func__
+
+
+def _guided_pass(
+    measured, best, history, space, *, params, effects, free, progress, **kwargs
+) -> None:
+    """fit_model's guided pass: fit from the effects' start points, keep it if better."""
+    hinted = [type(e) for e in effects if type(e).search_starts.__func__ is not _NO_STARTS]
+    if not hinted:
+        return
+    names = [fp.name for fp in space]
+    with_level = "forcing_level" in names
+    # the residual of the model without the effects, at the level of the level line whose
+    # orbit is nearest the measured frequency (on another orbit the residual is the orbit's)
+    lo, hi = FORCING_LEVEL_BOUNDS
+    levels = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
+    plain = []
+    for level in levels if with_level else [kwargs["forcing_level"]]:
+        try:
+            simulated = simulate_features(
+                params,
+                [neutral_effect(type(e)) for e in effects],
+                forcing_level=float(level),
+                target_hz=measured.overall.frequency_hz,
+            )
+        except GroanmeterError:
+            continue
+        plain.append(compare_features(measured, simulated))
+    if not plain:
+        return
+    nearest = min(plain, key=lambda d: abs(d.components["frequency_hz"].error))
+    peak_hz = nearest.slip_residual_hz
+    points = [
+        pt for pt in guided_starts(hinted, params, peak_hz, with_level) if set(pt) <= set(names)
+    ]
+    if not points:
+        return
+    pass_ = fit_model(
+        measured,
+        params=params,
+        effects=effects,
+        free=free,
+        max_evaluations=len(points) + GUIDED_EVALUATIONS,
+        n_scan=0,
+        use_measured_force=False,
+        refine_widths=(),
+        starts=points,
+        progress=progress,
+        **kwargs,
+    )
+    so_far = history[-1]
+    history += [min(h, so_far) for h in pass_.history]
+    if pass_.error_after < best["error"]:
+        best.update(
+            error=pass_.error_after,
+            u=np.array([fp.to_unit(pass_.values[fp.name]) for fp in space]),
+            values=dict(pass_.values),
+            disc=pass_.discrepancy,
+            sim=pass_.simulated,
+        )
 
 
 # -- parameter files -----------------------------------------------------------------
