@@ -254,6 +254,7 @@ def test_guided_pass_finds_a_caliper_mode_the_scan_misses():
     truth = CaliperMode(Jc=0.03, kc=35000.0, cc=1.5)
     measured = simulate_features(p, [truth], forcing_level=210.0, fs_hz=48000.0)
     free = ["forcing_level", "caliper_mode.Jc", "caliper_mode.kc", "caliper_mode.cc"]
+    calls = []
     fits = {
         guided: fit_model(
             measured,
@@ -263,10 +264,14 @@ def test_guided_pass_finds_a_caliper_mode_the_scan_misses():
             max_evaluations=60,
             use_measured_force=False,
             guided=guided,
+            progress=(lambda *c: calls.append(c)) if guided else None,
         )
         for guided in (False, True)
     }
     assert fits[True].n_evaluations > fits[False].n_evaluations  # the pass ran
+    # progress counts the pass too: one call per simulation, never beyond the raised cap
+    assert [c[0] for c in calls] == list(range(1, fits[True].n_evaluations + 1))
+    assert all(done <= cap for done, cap, _ in calls) and calls[-1][1] > calls[0][1]
     assert fits[True].error_after < fits[False].error_after - 0.05
     upper_hz = truth.slip_frequencies_hz(p)[1]
     off = {g: abs(f.effects[0].slip_frequencies_hz(p)[1] - upper_hz) for g, f in fits.items()}

@@ -143,6 +143,7 @@ def command(
         with click.progressbar(length=total, label="fit", file=sys.stderr) as bar:
 
             def progress(done, total, best):
+                bar.length = max(bar.length, total)  # a guided pass raises the cap
                 bar.label = f"fit (error {best:.4f})"
                 bar.update(1)
 

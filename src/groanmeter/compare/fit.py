@@ -543,7 +543,7 @@ def fit_model(
         refinement; a hint can only add a basin (docs/design/diagnose.md).
     progress : callable(n_done, n_max, best_error), optional
         Called after every simulation (``n_max``: the cap of the global search and
-        the refinement; a guided pass runs on top).
+        the refinement, raised by a guided pass when it starts).
 
     Returns
     -------
@@ -570,7 +570,8 @@ def fit_model(
     )
     n_free = len(space)
     refine_widths = tuple(refine_widths) if n_free else ()
-    total_evaluations = max_evaluations + len(refine_widths) * refine_evaluations
+    # the cap reported to ``progress``: global search and refinement, plus a guided pass
+    cap = {"n": max_evaluations + len(refine_widths) * refine_evaluations}
     n_events = len(measured.events)
     # length of the residual vector (set by the measured features): pooled, or the events'
     if with_force:
@@ -625,7 +626,7 @@ def fit_model(
             )
         history.append(min(error, history[-1]) if history else error)
         if progress is not None:
-            progress(len(history), total_evaluations, history[-1])
+            progress(len(history), cap["n"], history[-1])
         log.info("fit evaluation %d: error %.4f (best %.4f)", len(history), error, history[-1])
         return r
 
@@ -698,11 +699,7 @@ def fit_model(
             settle_s=settle_s,
             steady_s=steady_s,
             seed=seed,
-            progress=None
-            if progress is None
-            else lambda n, _total, err: progress(  # history grows only after the pass
-                len(history) + n, total_evaluations, min(err, history[-1])
-            ),
+            progress=None if progress is None else _pass_progress(progress, history, cap),
         )
     p, e, level = apply_values(params, effects, best["values"])
     if with_force:
@@ -736,7 +733,7 @@ def fit_model(
 
         def offset_progress(n, _total, best_error, done=done, so_far=so_far):
             if progress is not None:
-                progress(done + n, total_evaluations, min(best_error, so_far))
+                progress(done + n, cap["n"], min(best_error, so_far))
 
         zoom = {
             fp.name: (fp.from_unit(u - width), fp.from_unit(u + width))
@@ -803,6 +800,17 @@ def guided_starts(
         for point in cls.search_starts(params, slip_residual_hz)
         for level in levels
     ]
+
+
+def _pass_progress(progress: Callable, history: list[float], cap: dict) -> Callable:
+    """The guided pass's progress on the outer fit's count; its own cap joins ``cap``."""
+    base, done = cap["n"], len(history)  # the outer history grows only after the pass
+
+    def report(n: int, pass_cap: int, error: float) -> None:
+        cap["n"] = base + pass_cap
+        progress(done + n, cap["n"], min(error, history[-1]))
+
+    return report
 
 
 #: The base class's search_starts (no hint): effects that keep it cost the guided pass nothing.
