@@ -142,6 +142,13 @@ def test_vanishing_limits_leave_the_baseline_features(name):
         d = compare_features(base, with_limit)
         assert d.components["cycle"].error < 0.02, (level, d.components["cycle"].error)
         assert abs(d.components["frequency_hz"].error) < 0.005
+    # a calibrated model near the slip line (pad_viscous dev seed 2's baseline, 33 Hz orbit):
+    # the limit keeps the orbit (stribeck's old floor vs = 1e-5 moved it to 89 Hz, E 1.5)
+    p = ModelParams(dt=200.0, mu_k=0.4413, kb=65254.0)
+    base = simulate_features(p, forcing_level=293.2, target_hz=33.0)
+    with_limit = simulate_features(p, [neutral], forcing_level=293.2, target_hz=33.0)
+    d = compare_features(base, with_limit)
+    assert abs(d.components["frequency_hz"].error) < 0.005 and d.error < 0.05
 
 
 # -- identifiability and the CLI (fast: baseline fit only, few evaluations) -----------

@@ -15,7 +15,9 @@ rb^2 (mu_s - mu_k) Fn / (Jb g), about 1.5 g), only a kink: the breakaway
 share of the transition jumps (``compare.cycle.Cycle.breakaway_share``)
 falls from about 0.6 to 0.02-0.07 for vs = 0.02-0.2 rad/s. The paper's law
 is the limit vs -> 0 (the drop is instantaneous); a large vs keeps mu near
-mu_s through the whole slip.
+mu_s through the whole slip. The lower bound vs = 1e-6 rad/s is that limit
+for diagnose's nested baseline: 1e-5 still moved a calibrated model near
+the slip line from the 33 Hz to the 89 Hz orbit (E 1.5 against it).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ class Stribeck(Effect):
 
     name = "stribeck"
     parameters = {
-        "vs": EffectParam(0.05, 1e-5, 10.0, "rad/s", "Stribeck slip speed"),
+        "vs": EffectParam(0.05, 1e-6, 10.0, "rad/s", "Stribeck slip speed"),
         "delta": EffectParam(1.0, 0.25, 4.0, "-", "shape exponent of the decay"),
     }
     signature = (
