@@ -339,6 +339,21 @@ def lock_is_free(store: CampaignStore) -> bool:
     return True
 
 
+def lock_frees_within(store: CampaignStore, timeout_s: float) -> bool:
+    """Whether the store's flock becomes free within ``timeout_s``.
+
+    A worker forked while the lock was held closes its copy in its after-fork
+    hook, which runs when the child is first scheduled; on a loaded machine
+    that can come after the parent has left the lock (a CI run saw it).
+    """
+    deadline = time.monotonic() + timeout_s
+    while not lock_is_free(store):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def test_store_lock_is_exclusive_and_not_kept_by_forked_workers(tmp_path):
     store = CampaignStore(tmp_path / "out" / "c.h5")
     with ProcessExecutor(2) as executor:
@@ -352,7 +367,7 @@ def test_store_lock_is_exclusive_and_not_kept_by_forked_workers(tmp_path):
             assert "\n" not in message
             # forks worker processes that outlive the lock, as a killed run's orphans do
             assert sorted(executor.map_unordered(abs, [-1, -2, -3])) == [1, 2, 3]
-        assert lock_is_free(store)
+        assert lock_frees_within(store, timeout_s=10.0)  # the workers are still alive
     assert not store.path.exists() and not store.parts_dir.exists()
 
 
