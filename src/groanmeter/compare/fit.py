@@ -779,6 +779,14 @@ def neutral_effect(cls: type[Effect]) -> Effect:
     return cls(**{key: spec.lo for key, spec in cls.parameters.items()})
 
 
+def level_line_n() -> list[float]:
+    """The forcing levels (N) of fit_model's level line: LEVEL_LINE_POINTS cell centres,
+    log-spaced over FORCING_LEVEL_BOUNDS (the level's unit coordinates)."""
+    lo, hi = FORCING_LEVEL_BOUNDS
+    u = (np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS
+    return [float(v) for v in lo * (hi / lo) ** u]
+
+
 def guided_starts(
     effect_types: Sequence[type[Effect]],
     params: ModelParams,
@@ -791,9 +799,7 @@ def guided_starts(
     free: at an uncalibrated model the orbit a parameter set reaches depends
     on the forcing level most.
     """
-    lo, hi = FORCING_LEVEL_BOUNDS
-    line = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
-    levels = [{"forcing_level": float(v)} for v in line] if with_level else [{}]
+    levels = [{"forcing_level": v} for v in level_line_n()] if with_level else [{}]
     return [
         {**{f"{cls.name}.{k}": v for k, v in point.items()}, **level}
         for cls in effect_types
@@ -828,15 +834,16 @@ def _guided_pass(
     with_level = "forcing_level" in names
     # the residual of the model without the effects, at the level of the level line whose
     # orbit is nearest the measured frequency (on another orbit the residual is the orbit's)
-    lo, hi = FORCING_LEVEL_BOUNDS
-    levels = lo * (hi / lo) ** ((np.arange(LEVEL_LINE_POINTS) + 0.5) / LEVEL_LINE_POINTS)
     plain = []
-    for level in levels if with_level else [kwargs["forcing_level"]]:
+    for level in level_line_n() if with_level else [kwargs["forcing_level"]]:
         try:
             simulated = simulate_features(
                 params,
                 [neutral_effect(type(e)) for e in effects],
-                forcing_level=float(level),
+                forcing_level=level,
+                fs_hz=kwargs["fs_hz"],
+                settle_s=kwargs["settle_s"],
+                steady_s=kwargs["steady_s"],
                 target_hz=measured.overall.frequency_hz,
             )
         except GroanmeterError:
