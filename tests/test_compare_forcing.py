@@ -6,7 +6,7 @@ samples as a brake-pressure channel in kPa (400 N/bar), as a force channel in
 an unknown unit, or no brake channel at all (the synth draws the force noise
 after every other channel, so the caliper is the same in all of them). The
 model is the synth's own true base parameters (``truth["base_params"]``),
-without or with a steady [forcing] table, or with mu_k 10 % low or high.
+without or with a steady [forcing] table, or with mu_k 10 % low or 15 % high.
 """
 
 import json
@@ -17,14 +17,14 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
-from groanmeter.compare.features import extract_features
+from groanmeter.compare.features import extract_features, lowpassed_force_n
 from groanmeter.compare.fit import FAILED_ERROR, fit_model, fitted_toml
 from groanmeter.compare.measured_force import combined_error, compare_measured_force
 from groanmeter.io import ArrayRecording, Channel
 from groanmeter.io.hdf5 import write_hdf5_recording
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams
-from groanmeter.synth import synthesize
+from groanmeter.synth import random_effect, synthesize
 
 GAIN_N_PER_BAR = 400.0
 
@@ -128,9 +128,9 @@ def test_the_overall_error_is_fits_measured_force_residual(drive, force_run):
 
 
 def test_an_event_the_model_does_not_reproduce_counts_the_failed_error(drive):
-    """mu_k 10 % high: under event 2's force the model gives no steady stick-slip."""
+    """mu_k 15 % high: under event 2's force the model gives no steady stick-slip."""
     p = drive["params"]
-    result = compare_measured_force(drive["features"], p.replace(mu_k=1.1 * p.mu_k))
+    result = compare_measured_force(drive["features"], p.replace(mu_k=1.15 * p.mu_k))
     first, second = result.events
     assert first.discrepancy is not None and second.discrepancy is None
     assert "no steady stick-slip" in second.failure and second.error == FAILED_ERROR
@@ -228,3 +228,28 @@ def test_forcing_with_a_simulated_recording_is_a_usage_error(drive, tmp_path):
     result = CliRunner().invoke(cli, [*args, "-o", str(out)])
     assert result.exit_code == 2 and "--forcing" in result.output
     assert not out.exists()
+
+
+# -- the force that drives the model ---------------------------------------------------
+def test_the_low_pass_keeps_the_pedal_and_removes_the_sensor_noise():
+    fs = 48000.0
+    t = np.arange(int(2 * fs)) / fs
+    k = 2 * np.arctanh(0.99)
+    pedal = 1000.0 - 150.0 * 0.5 * (1 + np.tanh(k * (t - 1.0) / 0.05))  # a 50 ms fall
+    noise = 2.0 * np.random.default_rng(0).standard_normal(t.size)
+    out = lowpassed_force_n(pedal + noise, fs)
+    # the fastest synth fall (50 ms) keeps its shape within 1.3 % of its depth (1.2 N)
+    assert np.max(np.abs(lowpassed_force_n(pedal, fs) - pedal)) < 2.0
+    assert np.std(out - pedal) < 0.15 * np.std(noise)  # 50 Hz of 24 kHz: ~0.05
+
+
+def test_sensor_noise_on_the_force_does_not_move_the_true_model_to_another_orbit():
+    """Dev recording stribeck 1 (48 kHz, 2 N RMS force noise, force gain divided out):
+    fed unfiltered, events 2 and 4 landed on other orbits (E 0.28, 0.83)."""
+    effect = random_effect("stribeck", np.random.default_rng(1001))
+    data, channels, truth = synthesize(effects=[effect], seed=1, force_channel=True)
+    data[:, -1] /= truth["sensors"]["gains"]["normal_force"]
+    features = extract_features(ArrayRecording(data, truth["sample_rate_hz"], channels))
+    result = compare_measured_force(features, ModelParams(**truth["base_params"]), [effect])
+    assert len(result.events) == 4
+    assert max(e.error for e in result.events) < 0.06, [e.error for e in result.events]

@@ -78,9 +78,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
-from groanmeter.compare.features import BrakeInput, Features
+from groanmeter.compare.features import BrakeInput, Features, lowpassed_force_n
 from groanmeter.compare.fit import (
     GUIDED_EVALUATIONS,
+    MODEL_FORCE_RATE_HZ,
     FitResult,
     fit_model,
     guided_starts,
@@ -117,12 +118,11 @@ BASELINE_SCAN = 64
 #: Simulations (and Sobol scan points) of the two stages of a candidate fit.
 STAGE1_EVALUATIONS, STAGE1_SCAN = 160, 96
 STAGE2_EVALUATIONS, STAGE2_SCAN = 60, 4
-#: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz) of the measured
-#: force, rate (Hz) of the tabulated force, window before/after each event (s),
+#: Force-timing test: sample rate (Hz) of its simulations, low-pass (Hz, 2nd order) of
+#: the measured force (tabulated at MODEL_FORCE_RATE_HZ), window before/after each event (s),
 #: least-squares step (fraction of each parameter's box) and evaluations.
 TIMING_FS_HZ = 8000.0
 TIMING_FORCE_LOWPASS_HZ = 20.0
-TIMING_FORCE_RATE_HZ = 2000.0
 TIMING_PRE_S = 1.0
 TIMING_POST_S = 0.6
 TIMING_DIFF_STEP = 0.05
@@ -832,8 +832,6 @@ class _TimedEvent:
 def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
     """Detected events with the low-passed measured force (N) around each, and the spike
     cutoff."""
-    from scipy.signal import butter, sosfiltfilt
-
     from groanmeter.analysis.events import detect_events
 
     detection = detect_events(recording, [channel])
@@ -842,10 +840,8 @@ def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
         raise GroanmeterError(f"{recording.label}: no event on {channel!r} to time")
     cutoff = detection.channels[0].cutoff
     fs = recording.sample_rate_hz
-    force = brake.read_force_n(recording)
-    sos = butter(2, TIMING_FORCE_LOWPASS_HZ / (fs / 2), output="sos")
-    force = sosfiltfilt(sos, force)
-    step = max(1, int(round(fs / TIMING_FORCE_RATE_HZ)))
+    force = lowpassed_force_n(brake.read_force_n(recording), fs, TIMING_FORCE_LOWPASS_HZ, order=2)
+    step = max(1, int(round(fs / MODEL_FORCE_RATE_HZ)))
     out = []
     for i, e in enumerate(events):
         lo = 0.0 if i == 0 else 0.5 * (events[i - 1].end_s + e.start_s)

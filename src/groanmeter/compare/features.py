@@ -93,6 +93,9 @@ PRESSURE_UNITS_BAR = {
 }
 #: The force history kept per event starts this long before the event, s.
 FORCE_PRE_ROLL_S = 0.5
+#: The measured force drives the model low-passed at this cutoff, Hz (4th-order
+#: zero-phase Butterworth, :func:`lowpassed_force_n`).
+MODEL_FORCE_LOWPASS_HZ = 50.0
 
 
 @dataclass
@@ -525,6 +528,26 @@ class BrakeInput:
             "pressure_gain_n_per_bar": self.pressure_gain_n_per_bar,
             "usable": self.usable,
         }
+
+
+def lowpassed_force_n(
+    force_n: np.ndarray, fs_hz: float, cutoff_hz: float = MODEL_FORCE_LOWPASS_HZ, order: int = 4
+) -> np.ndarray:
+    """The measured force low-passed (zero-phase Butterworth of ``order``) for the model.
+
+    The driver's pedal moves the force within tens of milliseconds at the
+    fastest (a re-application over 50 ms has little above 40 Hz), while the
+    sensor adds broadband noise. Fed to the model unfiltered, that noise
+    decides which of the coexisting stick-slip orbits a release reaches: on
+    synth recordings driven by their own true force (2 N RMS sensor noise),
+    one event in six landed on another orbit (event errors 0.8-1.2 against
+    0.02-0.05); low-passed at 50 Hz none did, and the other events' errors
+    fell by about 20 % (docs/design/compare.md).
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    return sosfiltfilt(sos, np.asarray(force_n, dtype=float))
 
 
 def brake_input(

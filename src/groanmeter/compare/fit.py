@@ -71,7 +71,13 @@ from scipy import optimize
 from scipy.stats import qmc
 
 from groanmeter.compare.discrepancy import Discrepancy, compare_features
-from groanmeter.compare.features import Features, SegmentFeatures, extract_features, pool
+from groanmeter.compare.features import (
+    Features,
+    SegmentFeatures,
+    extract_features,
+    lowpassed_force_n,
+    pool,
+)
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import get_effect
 from groanmeter.errors import GroanmeterError, ModelError
@@ -96,6 +102,8 @@ STEADY_S = 0.8
 RELEASE_SHAPES = ((10.0, FALL_S), (150.0, 0.3), (10.0, 0.4), (150.0, 0.15))
 #: A simulated orbit within this fraction of the measured frequency is "the same orbit".
 ORBIT_TOLERANCE = 0.25
+#: Rate at which a measured force is tabulated for the model (after its low-pass), Hz.
+MODEL_FORCE_RATE_HZ = 2000.0
 #: Default free parameters.
 DEFAULT_FREE = ("mu_k", "kb", "forcing_level")
 #: Bounds of the forcing level gamma (N below the slip line).
@@ -295,7 +303,9 @@ def simulate_event_features(
     *,
     fs_hz: float = FIT_FS_HZ,
 ) -> SegmentFeatures:
-    """Features of the model driven by one measured event's normal force (Tabulated)."""
+    """Features of the model driven by one measured event's normal force: low-passed
+    (:func:`~groanmeter.compare.features.lowpassed_force_n`) and tabulated at
+    :data:`MODEL_FORCE_RATE_HZ` (``Tabulated``)."""
     return simulate_event(params, effects, event, fs_hz=fs_hz)[1]
 
 
@@ -311,9 +321,11 @@ def simulate_event(
     if event.force_n is None or event.force_time_s is None:
         raise GroanmeterError(f"{event.label}: no measured normal force")
     t0 = float(event.force_time_s[0])
-    step = max(1, int(round(1.0 / ((event.force_time_s[1] - t0) * 2000.0))))
+    fs_force = 1.0 / (event.force_time_s[1] - t0)
+    step = max(1, int(round(fs_force / MODEL_FORCE_RATE_HZ)))
+    force_n = lowpassed_force_n(event.force_n, fs_force)
     forcing = Tabulated(
-        event.force_time_s[::step] - t0, event.force_n[::step], source=f"{event.label} force"
+        event.force_time_s[::step] - t0, force_n[::step], source=f"{event.label} force"
     )
     duration = float(event.force_time_s[-1] - t0)
     system = ModelSystem(params, forcing, effects, duration_s=duration)

@@ -6,7 +6,9 @@ kN or lbf, or a brake-pressure channel times the user's pressure-to-force
 gain), the pedal is in effect measured, and nothing has to be fitted to
 drive the model. Every steady groan event is then simulated under its own
 normal force with :func:`groanmeter.compare.fit.simulate_event`, the
-simulator of ``fit --forcing measured`` (the force tabulated at 2 kHz from
+simulator of ``fit --forcing measured`` (the force low-passed at
+:data:`~groanmeter.compare.features.MODEL_FORCE_LOWPASS_HZ` = 50 Hz and
+tabulated at 2 kHz from
 :data:`~groanmeter.compare.features.FORCE_PRE_ROLL_S` = 0.5 s before the
 event; the model starts sticking at rest, eq. 13), and compared with that
 event alone (:func:`groanmeter.compare.discrepancy.compare_features`).
@@ -39,8 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from groanmeter.compare.discrepancy import Discrepancy, compare_features
-from groanmeter.compare.features import Features, SegmentFeatures, pool
-from groanmeter.compare.fit import FAILED_ERROR, simulate_event
+from groanmeter.compare.features import (
+    FORCE_PRE_ROLL_S,
+    MODEL_FORCE_LOWPASS_HZ,
+    Features,
+    SegmentFeatures,
+    pool,
+)
+from groanmeter.compare.fit import FAILED_ERROR, MODEL_FORCE_RATE_HZ, simulate_event
 from groanmeter.effects.base import Effect
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.recording import Recording
@@ -243,7 +251,8 @@ def compare_measured_force(
     source = "the measured normal force" if brake is None else f"the {brake.describe()}"
     notes = [
         f"Forcing: measured. Each of the {len(results)} steady event(s) is simulated under "
-        f"its own normal force from {source} (tabulated at 2 kHz from 0.5 s before the "
+        f"its own normal force from {source} (low-passed at {MODEL_FORCE_LOWPASS_HZ:g} Hz, "
+        f"tabulated at {MODEL_FORCE_RATE_HZ:g} Hz from {FORCE_PRE_ROLL_S:g} s before the "
         f"event, from rest) at {fs:g} Hz with {names}, and compared with that event alone.",
     ]
     for r in results:
