@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 
 import h5py
 import numpy as np
@@ -312,6 +314,33 @@ def test_no_sidecar_gives_ch_names(tmp_path):
     result = CliRunner().invoke(cli, ["spectrum", str(path), "--json", "--channel", "CH1"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["channels"][0]["channel"] == "ch1"
+
+
+def test_an_empty_sidecar_says_how_it_came_to_be_empty(tmp_path):
+    path = tmp_path / "run.wav"
+    soundfile.write(str(path), signal(), FS, subtype="PCM_16")
+    (tmp_path / "run.json").write_text("")
+    result = CliRunner().invoke(cli, ["detect", str(path)])
+    assert result.exit_code != 0
+    assert "run.json: empty sidecar (0 bytes)" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_json_redirected_onto_the_sidecar_is_named(tmp_path):
+    """``groanmeter detect run.wav --json > run.json``: the shell empties the sidecar
+    before groanmeter starts; the error says so instead of "unreadable"."""
+    path = tmp_path / "run.wav"
+    soundfile.write(str(path), signal(), FS, subtype="PCM_16")
+    side = tmp_path / "run.json"
+    with open(side, "w") as stdout:  # what the shell's `> run.json` does
+        done = subprocess.run(
+            [sys.executable, "-m", "groanmeter", "detect", str(path), "--json"],
+            stdout=stdout,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    assert done.returncode != 0
+    assert "standard output" in done.stderr and "restore the sidecar" in done.stderr
 
 
 def test_hdf5_channel_order_follows_the_channels_attr(tmp_path):

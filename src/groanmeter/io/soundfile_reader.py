@@ -8,8 +8,11 @@ with the file (sample rate, channel count) is an error, never a guess.
 
 from __future__ import annotations
 
+import io
 import json
+import os
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,14 +30,35 @@ def sidecar_path(path: str | Path) -> Path:
     return Path(path).with_suffix(".json")
 
 
+def _is_stdout(path: Path) -> bool:
+    """True when the process's standard output is the file ``path``."""
+    try:
+        return os.path.samestat(os.fstat(sys.stdout.fileno()), path.stat())
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        return False
+
+
+def _empty_sidecar_reason(side: Path) -> str:
+    if _is_stdout(side):
+        return (
+            "empty sidecar: it is this command's standard output, which the shell "
+            "emptied before groanmeter started (e.g. `--json > run.json`); restore the "
+            "sidecar and write the output to another file"
+        )
+    return "empty sidecar (0 bytes): a shell redirection to it, e.g. `> run.json`, empties it"
+
+
 def read_sidecar(path: Path, n_channels: int, sample_rate_hz: float) -> tuple[Channel, ...]:
     """Channels described by the sidecar of ``path``, checked against the file."""
     side = sidecar_path(path)
     if not side.exists():
         return tuple(Channel(name=f"ch{i}") for i in range(n_channels))
     try:
-        meta = json.loads(side.read_text())
+        text = side.read_text()
+        meta = json.loads(text)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        if side.exists() and side.stat().st_size == 0:
+            raise RecordingError(side, _empty_sidecar_reason(side)) from None
         raise RecordingError(side, f"unreadable sidecar: {exc}") from None
     if not isinstance(meta, dict):
         raise RecordingError(side, "sidecar must be a JSON object")
