@@ -210,6 +210,24 @@ def test_sample_recordings_match_their_truth():
 
 
 # -- CLI ----------------------------------------------------------------------
+def test_no_events_under_the_guard_suggests_the_cutoff_for_a_record_that_groans_throughout(
+    tmp_path,
+):
+    """A steady groan over the whole record has no quiet part: the guard hides it, and
+    the table says which --cutoff would find it; that cutoff does."""
+    t = np.arange(2 * FS) / FS
+    x = np.where((t * 75.0) % 1.0 < 0.02, 2.0, 0.0) + 0.01 * np.sin(2 * np.pi * 24 * t)
+    path = tmp_path / "all.h5"
+    write_hdf5_recording(path, x[:, None], FS, [Channel("caliper", "acceleration", "g")])
+    result = CliRunner().invoke(cli, ["detect", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "no events" in result.output and "groans from start to end" in result.output
+    cutoff = result.output.split("--cutoff ")[1].split()[0]
+    again = CliRunner().invoke(cli, ["detect", str(path), "--cutoff", cutoff, "--json"])
+    (event,) = json.loads(again.output)["events"]
+    assert event["kind"] == "groan" and event["impulse_rate_hz"] == pytest.approx(75.0, rel=0.01)
+
+
 @pytest.fixture()
 def wav_run(tmp_path, three_events) -> Path:
     from groanmeter.io.soundfile_reader import write_soundfile

@@ -82,6 +82,17 @@ def format_table(detection: ev.Detection, label: str) -> str:
         )
     if not detection.events:
         lines += ["", "no events"]
+        guarded = [c for c in detection.channels if c.cutoff_source == "noise-floor guard"]
+        if guarded:
+            c = guarded[0]
+            lines.append(
+                "The noise-floor guard set the cutoff: either the record holds no groan "
+                "(e.g. engine idle), or it groans from start to end and has no quiet part "
+                "to measure the background by. For the latter, give the cutoff, e.g. "
+                f"--cutoff {fraction * c.reference_range:.3g} ({fraction:.3g} x the "
+                f"{c.reference_range:.4g} {c.unit} reference range of {c.name!r}), "
+                "or --reference-range."
+            )
         return "\n".join(lines)
     units = {c.name: c.unit for c in detection.channels}
     width = max(12, *(len(e.channel) for e in detection.events))
