@@ -5,13 +5,14 @@ import pytest
 
 from groanmeter.compare.cycle import find_impulses, phase_averaged_cycle, steady_run
 from groanmeter.compare.discrepancy import WEIGHTS, compare_features
-from groanmeter.compare.features import extract_features
+from groanmeter.compare.features import extract_features, groan_onset_index
 from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io.recording import ArrayRecording
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
 from groanmeter.sim import simulate
+from groanmeter.synth import synthesize
 
 FS = 48000.0
 
@@ -199,3 +200,28 @@ def test_stribeck_cycles_are_cut_without_a_slip_onset_jump(gamma):
     features = extract_features(result.to_recording(), window=(0.8, 1.6))
     assert features.overall.frequency_hz == pytest.approx(1 / true_period, rel=2e-3)
     assert features.overall.breakaway_share == pytest.approx(cycle.breakaway_share, abs=0.02)
+
+
+# -- the groan onset -----------------------------------------------------------------
+def test_the_onset_is_the_first_impulse_of_the_growing_groan_not_an_earlier_creak():
+    fs, f = 8000.0, 40.0
+    x = 0.01 * np.random.default_rng(0).standard_normal(int(2 * fs))
+    x[int(0.3 * fs)] = 2.0  # an isolated creak 0.5 s before the groan
+    on = int(0.8 * fs)
+    for k, i in enumerate(range(on, x.size, int(fs / f))):
+        x[i] += min(1.0, 0.1 * (k + 1)) * 2.0  # grows to full amplitude in 10 cycles
+    steady = slice(int(1.5 * fs), x.size)
+    index = groan_onset_index(x, steady, fs / f)
+    # 0.25 of the peak: the third impulse (0.3 x 2 g), not the creak nor the noise
+    assert index == on + 2 * int(fs / f)
+
+
+def test_a_measured_events_onset_is_near_the_synths_first_slip():
+    data, channels, truth = synthesize(seed=3, n_events=2, duration_s=8.0, fs_hz=16000.0)
+    features = extract_features(ArrayRecording(data, 16000.0, channels))
+    first_slips = [e["groan_onset_s"] for e in truth["events"]]
+    for event in features.events:
+        nearest = min(first_slips, key=lambda t: abs(t - event.onset_s))
+        # the rule waits for a quarter of the peak: up to a few cycles after the first slip
+        assert 0.0 <= event.onset_s - nearest < 0.2, (event.onset_s, nearest)
+        assert event.onset_s < event.start_s

@@ -8,18 +8,24 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
+from groanmeter.compare.discrepancy import compare_features
+from groanmeter.compare.features import extract_features
 from groanmeter.compare.fit import (
     FORCING_LEVEL_BOUNDS,
     REFINE_EVALUATIONS,
     REFINE_WIDTHS,
+    compare_simulated,
+    fit_forcing,
     fit_model,
     fitted_toml,
     free_parameters,
     load_fitted,
+    onset_windows,
     simulate_features,
 )
 from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.errors import ModelError
+from groanmeter.io import ArrayRecording
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams, load_params_toml
 from groanmeter.model.system import ModelSystem
@@ -276,3 +282,28 @@ def test_guided_pass_finds_a_caliper_mode_the_scan_misses():
     upper_hz = truth.slip_frequencies_hz(p)[1]
     off = {g: abs(f.effects[0].slip_frequencies_hz(p)[1] - upper_hz) for g, f in fits.items()}
     assert off[True] < off[False]
+
+
+# -- onset-aligned windows -------------------------------------------------------------
+@pytest.mark.parametrize("level", [100.0, 200.0])
+def test_a_short_release_is_matched_at_its_time_after_the_onset(level):
+    """A "measured" event that ends 0.45 s after its first slip (between quiet
+    stretches) is still in its release transient: the same model under the same
+    forcing matches it at the same time after its onset, not settled."""
+    p = ModelParams().replace(dt=200.0)
+    fs = 16000.0
+    result = simulate(ModelSystem(p, fit_forcing(p, level), [], duration_s=1.6), fs_hz=fs)
+    first_slip = float(result.transition_times("slip")[0])
+    rec = result.to_recording()
+    groan = rec.read_channels()[: int((first_slip + 0.45) * fs)]
+    quiet = np.zeros((int(0.5 * fs), groan.shape[1]))
+    data = np.vstack([quiet, groan, quiet])
+    data += 1e-3 * np.random.default_rng(0).standard_normal(data.shape)
+    measured = extract_features(ArrayRecording(data, fs, rec.channels), channel="caliper")
+    (event,) = measured.events
+    assert event.onset_s == pytest.approx(0.5 + first_slip, abs=0.01)
+    windows = onset_windows(measured)
+    simulated = simulate_features(p, forcing_level=level, windows=windows)
+    settled = compare_features(measured, simulated).error
+    chosen, features = compare_simulated(measured, simulated)
+    assert features is not simulated and chosen.error < 0.06 < 0.15 < settled

@@ -86,6 +86,7 @@ from groanmeter.compare.fit import (
     fit_model,
     guided_starts,
     neutral_effect,
+    simulated_discrepancy,
 )
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
@@ -401,18 +402,12 @@ def _nest(
     counts among its fits, so no candidate ends above the baseline by more
     than its vanishing limit's own (tiny) change of the features.
     """
-    from groanmeter.compare.discrepancy import compare_features
-    from groanmeter.compare.fit import simulate_features
-
     neutral = neutral_effect(cls)
     forcing = {} if level is None else {"forcing_level": level}
     try:
-        simulated = simulate_features(
-            params, [neutral], target_hz=measured.overall.frequency_hz, **forcing
-        )
+        discrepancy = simulated_discrepancy(measured, params, [neutral], **forcing)
     except GroanmeterError:
         return out
-    discrepancy = compare_features(measured, simulated)
     if discrepancy.error >= out["error"]:
         return out
     return {
@@ -455,21 +450,15 @@ def polish_baseline(
     kept when it beats the baseline. Returns the baseline to use and the name
     of the calibration it was refitted from (None: unchanged).
     """
-    from groanmeter.compare.discrepancy import compare_features
-    from groanmeter.compare.fit import simulate_features
-
     best_start, best_error, origin = None, math.inf, None
     for name, values in calibrations.items():
         model = {k: v for k, v in values.items() if k != "forcing_level"}
         params = baseline.params.replace(**model)
         level = values.get("forcing_level", baseline.forcing_level)
         try:
-            simulated = simulate_features(
-                params, forcing_level=level, target_hz=measured.overall.frequency_hz
-            )
+            error = simulated_discrepancy(measured, params, forcing_level=level).error
         except GroanmeterError:
             continue
-        error = compare_features(measured, simulated).error
         if error < best_error:
             best_start, best_error, origin = (params, level), error, name
     if best_start is None:

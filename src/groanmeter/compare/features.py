@@ -35,6 +35,13 @@ spectrum in a way no single steady model reproduces: with the earlier 10 %
 the fitted baseline of control recordings (dev seeds 1-20) kept errors up to 0.21, with 3 %
 up to 0.14 (docs/design/diagnose.md).
 
+Each measured event also carries its groan onset (:func:`groan_onset_index`:
+where the growing groan first reaches a quarter of its steady peak, chained
+back from the steady run), so a simulated release can be compared at the
+same time after its own onset (``compare.fit.aligned_features``). It is a
+time, not a feature: it says when the events' steady runs lie in their
+release transients.
+
 The brake input in newtons (:func:`brake_input`): a ``force`` channel in N,
 daN, kN or lbf, converted to N; else a ``pressure`` channel (bar, mbar, hPa,
 Pa, kPa, MPa, psi) times a pressure-to-force gain in N/bar given by the user
@@ -93,6 +100,14 @@ PRESSURE_UNITS_BAR = {
 }
 #: The force history kept per event starts this long before the event, s.
 FORCE_PRE_ROLL_S = 0.5
+#: Groan onset (:func:`groan_onset_index`): the earliest sample of the chain of
+#: samples with |x| above this fraction of the steady run's peak |x| that reaches
+#: back from the steady run without a gap longer than ONSET_GAP_PERIODS periods.
+ONSET_FRACTION = 0.25
+ONSET_GAP_PERIODS = 2.0
+#: The onset of a measured event is searched this long before its detected start, s
+#: (detection starts late: its cutoff waits for the growing groan).
+ONSET_SEARCH_S = 1.0
 #: The measured force drives the model low-passed at this cutoff, Hz (4th-order
 #: zero-phase Butterworth, :func:`lowpassed_force_n`).
 MODEL_FORCE_LOWPASS_HZ = 50.0
@@ -137,6 +152,9 @@ class SegmentFeatures:
         The full cycle analysis (per event; None when pooled).
     spectrum : Spectrum or None
         The narrowband spectrum of the steady part (per event; None when pooled).
+    onset_s : float
+        Estimated groan onset, s (:func:`groan_onset_index`; NaN for windows
+        and pooled features).
     force_time_s, force_n : arrays or None
         Measured normal force (N) from ``FORCE_PRE_ROLL_S`` before the event to
         its end, time in s from the start of the recording, when the
@@ -167,6 +185,7 @@ class SegmentFeatures:
     cycle_rms: float
     cycle: Cycle | None = field(default=None, repr=False)
     spectrum: Spectrum | None = field(default=None, repr=False)
+    onset_s: float = math.nan
     force_time_s: np.ndarray | None = field(default=None, repr=False)
     force_n: np.ndarray | None = field(default=None, repr=False)
 
@@ -193,6 +212,7 @@ class SegmentFeatures:
             "start_s": self.start_s,
             "end_s": self.end_s,
             "n_cycles": self.n_cycles,
+            "onset_s": self.onset_s,
             **self.scalars(),
             "order_ratios": self.order_ratios.tolist(),
             "band_centre_hz": self.band_centre_hz.tolist(),
@@ -224,6 +244,10 @@ class Features:
     brake : BrakeInput or None
         The recording's brake input (:func:`brake_input`), also when it is a
         pressure channel without a gain and so gave no force.
+    aligned : Features or None
+        A simulated release only (``compare.fit.simulate_features``): its
+        features over windows at the measured events' times after their
+        onsets, pooled.
     """
 
     source: str
@@ -235,6 +259,7 @@ class Features:
     skipped: list[str] = field(default_factory=list)
     forcing: object | None = field(default=None, repr=False)
     brake: BrakeInput | None = field(default=None, repr=False)
+    aligned: Features | None = field(default=None, repr=False)
 
     @property
     def has_force(self) -> bool:
@@ -272,6 +297,24 @@ def band_shares(spectrum: Spectrum) -> tuple[np.ndarray, np.ndarray]:
     share = bands.mean_square[inside]
     total = float(share.sum())
     return bands.centre_hz[inside], share / total if total > 0 else share
+
+
+def groan_onset_index(x: np.ndarray, steady: slice, period_samples: float) -> int:
+    """Index of the groan onset in ``x`` before the steady run ``x[steady]``.
+
+    The chain of samples with |x| > :data:`ONSET_FRACTION` x max |x[steady]|
+    reaching back from the steady run's start with no gap longer than
+    :data:`ONSET_GAP_PERIODS` periods (``period_samples`` samples): its
+    earliest sample. The same rule on a measured event and on a simulated
+    release puts the steady runs at comparable times after the onset, where
+    the growing groan first stands clear of the background (a quarter of
+    its peak, above engine idle and noise).
+    """
+    first = steady.start
+    peak = float(np.max(np.abs(x[steady])))
+    chain = np.append(np.flatnonzero(np.abs(x[:first]) > ONSET_FRACTION * peak), first)
+    breaks = np.flatnonzero(np.diff(chain) > ONSET_GAP_PERIODS * period_samples)
+    return int(chain[breaks[-1] + 1] if breaks.size else chain[0])
 
 
 def segment_features(
@@ -364,7 +407,7 @@ def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
         if abs(s.frequency_hz - lead.frequency_hz) <= POOL_TOLERANCE * lead.frequency_hz
     ]
     if len(chosen) == 1:
-        return dataclasses.replace(chosen[0], label="overall")
+        return dataclasses.replace(chosen[0], label="overall", onset_s=math.nan)
     w = np.array([s.n_cycles for s in chosen], dtype=float)
     mean = lambda name: _weighted([getattr(s, name) for s in chosen], w)  # noqa: E731
 
@@ -621,6 +664,19 @@ def brake_force_n(
     return brake.channel, brake.read_force_n(recording)
 
 
+def _event_onset_s(
+    recording: Recording, channel: str, seg: SegmentFeatures, earliest_s: float
+) -> float:
+    """Groan onset of a measured event (:func:`groan_onset_index`), searched from
+    :data:`ONSET_SEARCH_S` before its steady run, not before ``earliest_s``."""
+    fs = recording.sample_rate_hz
+    first = recording.seconds_to_index(max(earliest_s, seg.start_s - ONSET_SEARCH_S))
+    start = recording.seconds_to_index(seg.start_s)
+    x = recording.read(channel, first, recording.seconds_to_index(seg.end_s))
+    index = groan_onset_index(x, slice(start - first, x.size), fs / seg.frequency_hz)
+    return (first + index) / fs
+
+
 def extract_features(
     recording: Recording,
     *,
@@ -679,6 +735,7 @@ def extract_features(
     if not spans:
         raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
     segments, skipped = [], []
+    previous_end_s = 0.0
     for label, event_id, start_s, end_s in spans:
         first, last = recording.seconds_to_index(start_s), recording.seconds_to_index(end_s)
         x = recording.read(info.name, first, last)
@@ -689,6 +746,9 @@ def extract_features(
         except GroanmeterError as exc:
             skipped.append(f"{label}: {exc}")
             continue
+        if event_id is not None:
+            seg.onset_s = _event_onset_s(recording, info.name, seg, max(previous_end_s, 0.0))
+        previous_end_s = end_s
         if brake is not None and brake.usable:
             f0 = recording.seconds_to_index(start_s - FORCE_PRE_ROLL_S)
             seg.force_n = brake.read_force_n(recording, f0, last)

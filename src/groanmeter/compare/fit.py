@@ -25,6 +25,20 @@ stick-slip frequency; the fit passes it) tries the release shapes
 :data:`ORBIT_TOLERANCE` (25 %) of the measured frequency: a choice between
 orbits, not a fit of the frequency (the orbits are a factor 2.5 apart).
 
+A measured event need not have settled: a short release is over while the
+driveline modes still ring, and its orbit can be one the same model would
+leave if the force stayed (on a held-out synth recording the true model
+settles on 71 Hz under the true force, while all four measured events groan
+at 34 Hz for their 0.4 s). So each measured event also carries its groan
+onset (``SegmentFeatures.onset_s``, found by
+:func:`~groanmeter.compare.features.groan_onset_index`), and
+:func:`onset_windows` gives each event's steady run as (lead after the
+onset, length). The simulated release is cut by the same onset rule into the
+same windows (:func:`aligned_features`), and :func:`compare_simulated` keeps
+whichever of the settled window and the aligned windows is closer to the
+measurement: whether an event is still in its transient depends on the
+unmeasured pedal, as the orbit does. Both come from the one simulation.
+
 The simulation runs at :data:`FIT_FS_HZ` = 16 kHz rather than 48 kHz: the
 features live below 500 Hz (bands) and in the 200-point phase-averaged cycle
 (0.05-0.14 ms per point for 37-90 Hz orbits, i.e. about one sample at 16 kHz),
@@ -75,8 +89,10 @@ from groanmeter.compare.features import (
     Features,
     SegmentFeatures,
     extract_features,
+    groan_onset_index,
     lowpassed_force_n,
     pool,
+    segment_features,
 )
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import get_effect
@@ -104,6 +120,12 @@ RELEASE_SHAPES = ((10.0, FALL_S), (150.0, 0.3), (10.0, 0.4), (150.0, 0.15))
 ORBIT_TOLERANCE = 0.25
 #: Rate at which a measured force is tabulated for the model (after its low-pass), Hz.
 MODEL_FORCE_RATE_HZ = 2000.0
+#: Compare the model also at the measured events' times after their onsets
+#: (:func:`compare_simulated`).
+ALIGN_ONSETS = True
+#: A measured steady run starting longer than this after its onset is compared with the
+#: simulation this long after its onset (the model has settled by then), s.
+MAX_LEAD_S = 0.8
 #: Default free parameters.
 DEFAULT_FREE = ("mu_k", "kb", "forcing_level")
 #: Bounds of the forcing level gamma (N below the slip line).
@@ -252,8 +274,13 @@ def simulate_features(
     settle_s: float = SETTLE_S,
     steady_s: float = STEADY_S,
     target_hz: float | None = None,
+    windows: Sequence[tuple[float, float]] = (),
 ) -> Features:
     """Features of the model under the fit's steady forcing (module docstring).
+
+    With ``windows`` ((lead, length) s of the measured steady runs after their
+    onsets, :func:`onset_windows`) the features over the same windows after
+    the simulated onset are in ``Features.aligned`` (:func:`aligned_features`).
 
     With ``target_hz`` (the measured stick-slip frequency) and the default
     ``fall_s``, the release shapes :data:`RELEASE_SHAPES` are tried in turn
@@ -278,15 +305,20 @@ def simulate_features(
         forcing = fit_forcing(params, forcing_level, fall, offset_n)
         system = ModelSystem(params, forcing, effects, duration_s=duration)
         result = simulate(system, fs_hz=fs_hz)
+        recording = result.to_recording()
         try:
-            features = extract_features(result.to_recording(), window=(settle, duration))
+            features = extract_features(recording, window=(settle, duration))
         except GroanmeterError as exc:
             failure = failure or exc
             continue
         features.forcing = forcing
+        if windows:
+            features.aligned = aligned_features(recording, result.transition_times("slip"), windows)
         if target_hz is None:
             return features
         off = abs(features.overall.frequency_hz / target_hz - 1.0)
+        if features.aligned is not None:
+            off = min(off, abs(features.aligned.overall.frequency_hz / target_hz - 1.0))
         if off < best_off:
             best, best_off = features, off
         if off <= ORBIT_TOLERANCE:
@@ -294,6 +326,80 @@ def simulate_features(
     if best is None:
         raise failure
     return best
+
+
+def onset_windows(measured: Features) -> list[tuple[float, float]]:
+    """(lead, length) of each measured event's steady run, s: from its groan onset
+    (``SegmentFeatures.onset_s``) to its start, at most :data:`MAX_LEAD_S`, and its
+    length."""
+    return [
+        (min(e.start_s - e.onset_s, MAX_LEAD_S), e.end_s - e.start_s)
+        for e in measured.events
+        if math.isfinite(e.onset_s)
+    ]
+
+
+def aligned_features(
+    recording: Recording, slip_times_s: np.ndarray, windows: Sequence[tuple[float, float]]
+) -> Features | None:
+    """Features of a simulated release over ``windows`` after its groan onset, pooled.
+
+    The onset is found by the rule that found the measured ones
+    (:func:`~groanmeter.compare.features.groan_onset_index`), on a provisional
+    window ``lead`` after the first slip; each window then starts ``lead``
+    after that onset (clipped to the record). None when no window holds 3
+    steady cycles.
+    """
+    if slip_times_s.size < 2:
+        return None
+    fs = recording.sample_rate_hz
+    x = recording.read("caliper")
+    segments = []
+    for lead_s, length_s in windows:
+        i0 = int(round((slip_times_s[0] + lead_s) * fs))
+        i1 = min(x.size, i0 + int(round(length_s * fs)))
+        inside = slip_times_s[(slip_times_s >= i0 / fs) & (slip_times_s < i1 / fs)]
+        if inside.size < 3:
+            continue
+        period = float(np.median(np.diff(inside))) * fs
+        a = groan_onset_index(x[:i1], slice(i0, i1), period) + int(round(lead_s * fs))
+        b = min(x.size, a + int(round(length_s * fs)))
+        try:
+            segments.append(segment_features(x[a:b], fs, offset_s=a / fs, label="aligned"))
+        except GroanmeterError:
+            continue
+    if not segments:
+        return None
+    return Features(recording.label, "caliper", "g", fs, segments, pool(segments), skipped=[])
+
+
+def compare_simulated(measured: Features, simulated: Features) -> tuple[Discrepancy, Features]:
+    """The discrepancy of the settled window or of the onset-aligned windows
+    (``simulated.aligned``), whichever is smaller, and those features.
+
+    Whether a measured event is still in its release transient or has settled
+    depends on the unmeasured pedal, as the orbit does (module docstring).
+    """
+    steady = compare_features(measured, simulated)
+    if simulated.aligned is None:
+        return steady, simulated
+    aligned = compare_features(measured, simulated.aligned)
+    if aligned.error < steady.error and aligned.residual_vector.size == steady.residual_vector.size:
+        chosen = replace(simulated.aligned, forcing=simulated.forcing)
+        return aligned, chosen
+    return steady, simulated
+
+
+def simulated_discrepancy(
+    measured: Features, params: ModelParams, effects: Sequence[Effect] = (), **kwargs
+) -> Discrepancy:
+    """:func:`simulate_features` (target and windows from ``measured``, ``kwargs``
+    passed on) compared with ``measured`` (:func:`compare_simulated`)."""
+    windows = onset_windows(measured) if ALIGN_ONSETS else []
+    simulated = simulate_features(
+        params, effects, target_hz=measured.overall.frequency_hz, windows=windows, **kwargs
+    )
+    return compare_simulated(measured, simulated)[0]
 
 
 def simulate_event_features(
@@ -377,11 +483,23 @@ def simulate_model(
     else:
         duration, window = float(getattr(forcing, "end_s", 1.8)) + 0.2, None
     system = ModelSystem(params, forcing, effects, duration_s=duration)
-    recording = simulate(system, fs_hz=fs).to_recording()
+    result = simulate(system, fs_hz=fs)
+    recording = result.to_recording()
     features = extract_features(recording, window=window)
     names = ", ".join(repr(e) for e in effects) or "no effects"
-    features.source = f"model ({names}; {forcing.kind})"
     notes.append(f"Model simulated at {fs:g} Hz for {duration:g} s with {names}.")
+    windows = onset_windows(measured) if ALIGN_ONSETS and window is not None else []
+    if windows:
+        features.aligned = aligned_features(recording, result.transition_times("slip"), windows)
+        chosen, chosen_features = compare_simulated(measured, features)
+        if chosen_features is not features:
+            features = chosen_features
+            notes.append(
+                "Compared at the measured events' times after their groan onsets (the "
+                f"release transient: E {chosen.error:.3g}), which fits better than the "
+                "settled orbit."
+            )
+    features.source = f"model ({names}; {forcing.kind})"
     return recording, features, notes
 
 
@@ -591,6 +709,8 @@ def fit_model(
     else:
         n_residual = compare_features(measured, measured).n_observations
 
+    windows = onset_windows(measured) if ALIGN_ONSETS and not with_force else []
+
     def evaluate(values: dict[str, float]) -> tuple[np.ndarray, Discrepancy | None, Features]:
         try:
             p, e, level = apply_values(params, effects, values)
@@ -616,8 +736,9 @@ def fit_model(
                 settle_s=settle_s,
                 steady_s=steady_s,
                 target_hz=measured.overall.frequency_hz,
+                windows=windows,
             )
-            d = compare_features(measured, simulated)
+            d, simulated = compare_simulated(measured, simulated)
             return d.residual_vector, d, simulated
         except GroanmeterError as exc:
             log.debug("fit: %s -> no steady stick-slip (%s)", values, exc)
