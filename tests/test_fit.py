@@ -20,7 +20,7 @@ from groanmeter.compare.fit import (
     fitted_toml,
     free_parameters,
     load_fitted,
-    onset_windows,
+    onset_window,
     simulate_features,
 )
 from groanmeter.effects.registry import available_effects, get_effect
@@ -302,8 +302,10 @@ def test_a_short_release_is_matched_at_its_time_after_the_onset(level):
     measured = extract_features(ArrayRecording(data, fs, rec.channels), channel="caliper")
     (event,) = measured.events
     assert event.onset_s == pytest.approx(0.5 + first_slip, abs=0.01)
-    windows = onset_windows(measured)
-    simulated = simulate_features(p, forcing_level=level, windows=windows)
+    lead_s, length_s = onset_window(measured)
+    assert lead_s == pytest.approx(event.start_s - event.onset_s)
+    assert length_s == pytest.approx(event.end_s - event.start_s)
+    simulated = simulate_features(p, forcing_level=level, aligned_window=(lead_s, length_s))
     settled = compare_features(measured, simulated).error
     chosen, features = compare_simulated(measured, simulated)
     assert features is not simulated and chosen.error < 0.06 < 0.15 < settled

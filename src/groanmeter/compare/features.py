@@ -246,8 +246,8 @@ class Features:
         pressure channel without a gain and so gave no force.
     aligned : Features or None
         A simulated release only (``compare.fit.simulate_features``): its
-        features over windows at the measured events' times after their
-        onsets, pooled.
+        features over the window after its groan onset that spans the
+        measured events' steady runs after theirs (``compare.fit.onset_window``).
     """
 
     source: str

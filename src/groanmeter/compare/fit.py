@@ -32,12 +32,15 @@ settles on 71 Hz under the true force, while all four measured events groan
 at 34 Hz for their 0.4 s). So each measured event also carries its groan
 onset (``SegmentFeatures.onset_s``, found by
 :func:`~groanmeter.compare.features.groan_onset_index`), and
-:func:`onset_windows` gives each event's steady run as (lead after the
-onset, length). The simulated release is cut by the same onset rule into the
-same windows (:func:`aligned_features`), and :func:`compare_simulated` keeps
-whichever of the settled window and the aligned windows is closer to the
-measurement: whether an event is still in its transient depends on the
-unmeasured pedal, as the orbit does. Both come from the one simulation.
+:func:`onset_window` spans the events' steady runs in time after their
+onsets: from the earliest start to the latest end. The simulated release is
+cut by the same onset rule at the same window (:func:`aligned_features`),
+and :func:`compare_simulated` keeps whichever of the settled window and the
+aligned one is closer to the measurement: whether an event is still in its
+transient depends on the unmeasured pedal, as the orbit does. Both come
+from the one simulation. (One window spanning the events rather than one
+per event: on nine synth recordings with the true model it fitted as well,
+0.029-0.085 against 0.037-0.082, at a quarter of the feature extraction.)
 
 The simulation runs at :data:`FIT_FS_HZ` = 16 kHz rather than 48 kHz: the
 features live below 500 Hz (bands) and in the 200-point phase-averaged cycle
@@ -120,9 +123,6 @@ RELEASE_SHAPES = ((10.0, FALL_S), (150.0, 0.3), (10.0, 0.4), (150.0, 0.15))
 ORBIT_TOLERANCE = 0.25
 #: Rate at which a measured force is tabulated for the model (after its low-pass), Hz.
 MODEL_FORCE_RATE_HZ = 2000.0
-#: Compare the model also at the measured events' times after their onsets
-#: (:func:`compare_simulated`).
-ALIGN_ONSETS = True
 #: A measured steady run starting longer than this after its onset is compared with the
 #: simulation this long after its onset (the model has settled by then), s.
 MAX_LEAD_S = 0.8
@@ -274,13 +274,13 @@ def simulate_features(
     settle_s: float = SETTLE_S,
     steady_s: float = STEADY_S,
     target_hz: float | None = None,
-    windows: Sequence[tuple[float, float]] = (),
+    aligned_window: tuple[float, float] | None = None,
 ) -> Features:
     """Features of the model under the fit's steady forcing (module docstring).
 
-    With ``windows`` ((lead, length) s of the measured steady runs after their
-    onsets, :func:`onset_windows`) the features over the same windows after
-    the simulated onset are in ``Features.aligned`` (:func:`aligned_features`).
+    With ``aligned_window`` ((lead, length) s after the groan onset,
+    :func:`onset_window`) the features over that window after the simulated
+    onset are in ``Features.aligned`` (:func:`aligned_features`).
 
     With ``target_hz`` (the measured stick-slip frequency) and the default
     ``fall_s``, the release shapes :data:`RELEASE_SHAPES` are tried in turn
@@ -312,8 +312,9 @@ def simulate_features(
             failure = failure or exc
             continue
         features.forcing = forcing
-        if windows:
-            features.aligned = aligned_features(recording, result.transition_times("slip"), windows)
+        if aligned_window is not None:
+            slips = result.transition_times("slip")
+            features.aligned = aligned_features(recording, slips, aligned_window)
         if target_hz is None:
             return features
         off = abs(features.overall.frequency_hz / target_hz - 1.0)
@@ -328,53 +329,52 @@ def simulate_features(
     return best
 
 
-def onset_windows(measured: Features) -> list[tuple[float, float]]:
-    """(lead, length) of each measured event's steady run, s: from its groan onset
-    (``SegmentFeatures.onset_s``) to its start, at most :data:`MAX_LEAD_S`, and its
-    length."""
-    return [
-        (min(e.start_s - e.onset_s, MAX_LEAD_S), e.end_s - e.start_s)
-        for e in measured.events
-        if math.isfinite(e.onset_s)
-    ]
+def onset_window(measured: Features) -> tuple[float, float] | None:
+    """(lead, length), s: the window after the groan onset that spans the measured
+    events' steady runs, from the earliest start (at most :data:`MAX_LEAD_S` after
+    the onset) to the latest end; None without onsets."""
+    events = [e for e in measured.events if math.isfinite(e.onset_s)]
+    if not events:
+        return None
+    lead = min(min(e.start_s - e.onset_s for e in events), MAX_LEAD_S)
+    end = max(min(e.start_s - e.onset_s, MAX_LEAD_S) + e.end_s - e.start_s for e in events)
+    return lead, end - lead
 
 
 def aligned_features(
-    recording: Recording, slip_times_s: np.ndarray, windows: Sequence[tuple[float, float]]
+    recording: Recording, slip_times_s: np.ndarray, window: tuple[float, float]
 ) -> Features | None:
-    """Features of a simulated release over ``windows`` after its groan onset, pooled.
+    """Features of a simulated release over ``window`` (lead, length) after its groan
+    onset.
 
     The onset is found by the rule that found the measured ones
     (:func:`~groanmeter.compare.features.groan_onset_index`), on a provisional
-    window ``lead`` after the first slip; each window then starts ``lead``
-    after that onset (clipped to the record). None when no window holds 3
-    steady cycles.
+    window ``lead`` after the first slip; the window then starts ``lead``
+    after that onset (clipped to the record). None when it holds no 3 steady
+    cycles.
     """
-    if slip_times_s.size < 2:
-        return None
+    lead_s, length_s = window
     fs = recording.sample_rate_hz
     x = recording.read("caliper")
-    segments = []
-    for lead_s, length_s in windows:
-        i0 = int(round((slip_times_s[0] + lead_s) * fs))
-        i1 = min(x.size, i0 + int(round(length_s * fs)))
-        inside = slip_times_s[(slip_times_s >= i0 / fs) & (slip_times_s < i1 / fs)]
-        if inside.size < 3:
-            continue
-        period = float(np.median(np.diff(inside))) * fs
-        a = groan_onset_index(x[:i1], slice(i0, i1), period) + int(round(lead_s * fs))
-        b = min(x.size, a + int(round(length_s * fs)))
-        try:
-            segments.append(segment_features(x[a:b], fs, offset_s=a / fs, label="aligned"))
-        except GroanmeterError:
-            continue
-    if not segments:
+    if slip_times_s.size < 2:
         return None
-    return Features(recording.label, "caliper", "g", fs, segments, pool(segments), skipped=[])
+    i0 = int(round((slip_times_s[0] + lead_s) * fs))
+    i1 = min(x.size, i0 + int(round(length_s * fs)))
+    inside = slip_times_s[(slip_times_s >= i0 / fs) & (slip_times_s < i1 / fs)]
+    if inside.size < 3:
+        return None
+    period = float(np.median(np.diff(inside))) * fs
+    a = groan_onset_index(x[:i1], slice(i0, i1), period) + int(round(lead_s * fs))
+    b = min(x.size, a + int(round(length_s * fs)))
+    try:
+        segment = segment_features(x[a:b], fs, offset_s=a / fs, label="aligned")
+    except GroanmeterError:
+        return None
+    return Features(recording.label, "caliper", "g", fs, [segment], pool([segment]))
 
 
 def compare_simulated(measured: Features, simulated: Features) -> tuple[Discrepancy, Features]:
-    """The discrepancy of the settled window or of the onset-aligned windows
+    """The discrepancy of the settled window or of the onset-aligned one
     (``simulated.aligned``), whichever is smaller, and those features.
 
     Whether a measured event is still in its release transient or has settled
@@ -393,11 +393,14 @@ def compare_simulated(measured: Features, simulated: Features) -> tuple[Discrepa
 def simulated_discrepancy(
     measured: Features, params: ModelParams, effects: Sequence[Effect] = (), **kwargs
 ) -> Discrepancy:
-    """:func:`simulate_features` (target and windows from ``measured``, ``kwargs``
-    passed on) compared with ``measured`` (:func:`compare_simulated`)."""
-    windows = onset_windows(measured) if ALIGN_ONSETS else []
+    """:func:`simulate_features` (target and aligned window from ``measured``,
+    ``kwargs`` passed on) compared with ``measured`` (:func:`compare_simulated`)."""
     simulated = simulate_features(
-        params, effects, target_hz=measured.overall.frequency_hz, windows=windows, **kwargs
+        params,
+        effects,
+        target_hz=measured.overall.frequency_hz,
+        aligned_window=onset_window(measured),
+        **kwargs,
     )
     return compare_simulated(measured, simulated)[0]
 
@@ -488,9 +491,9 @@ def simulate_model(
     features = extract_features(recording, window=window)
     names = ", ".join(repr(e) for e in effects) or "no effects"
     notes.append(f"Model simulated at {fs:g} Hz for {duration:g} s with {names}.")
-    windows = onset_windows(measured) if ALIGN_ONSETS and window is not None else []
-    if windows:
-        features.aligned = aligned_features(recording, result.transition_times("slip"), windows)
+    aligned = onset_window(measured) if window is not None else None
+    if aligned is not None:
+        features.aligned = aligned_features(recording, result.transition_times("slip"), aligned)
         chosen, chosen_features = compare_simulated(measured, features)
         if chosen_features is not features:
             features = chosen_features
@@ -709,7 +712,7 @@ def fit_model(
     else:
         n_residual = compare_features(measured, measured).n_observations
 
-    windows = onset_windows(measured) if ALIGN_ONSETS and not with_force else []
+    aligned_window = None if with_force else onset_window(measured)
 
     def evaluate(values: dict[str, float]) -> tuple[np.ndarray, Discrepancy | None, Features]:
         try:
@@ -736,7 +739,7 @@ def fit_model(
                 settle_s=settle_s,
                 steady_s=steady_s,
                 target_hz=measured.overall.frequency_hz,
-                windows=windows,
+                aligned_window=aligned_window,
             )
             d, simulated = compare_simulated(measured, simulated)
             return d.residual_vector, d, simulated
