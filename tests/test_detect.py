@@ -316,17 +316,3 @@ def test_slowly_ringing_creak_is_not_a_groan():
     assert det.events[0].kind == "creak"
     assert classify([0.0, 0.013, 0.026], [1.0, 0.8, 0.6]) == ("creak", None)
     assert classify([0.0, 0.013, 0.026], [1.0, 1.02, 0.97])[0] == "groan"
-
-
-def test_two_impulses_per_cycle_are_a_groan_at_the_cycle_rate():
-    """A stick-slip cycle with a slip-onset and a re-stick extremum (intervals
-    alternating 10.5 and 22 ms, as a caliper-mode orbit gives): 30.8 Hz, not a creak."""
-    t = np.cumsum(np.tile([0.0105, 0.022], 10))
-    kind, rate = classify(t)
-    assert kind == "groan" and rate == pytest.approx(1 / 0.0325)
-    assert classify(t[:8])[0] == "creak"  # fewer than 4 cycles
-    # a 30.5 ms cycle with an extra impulse on some cycles only (caliper, dev seed 2)
-    mixed = np.cumsum([30.8, 30.7, 10.9, 19.7, 11.0, 19.6, 30.5, 30.4, 11.0, 19.3, 30.2]) / 1e3
-    assert classify(mixed)[1] == pytest.approx(1 / 0.0305, rel=0.02)
-    jitter = np.random.default_rng(1).uniform(0.005, 0.03, 19)
-    assert classify(np.cumsum(jitter))[0] == "creak"  # irregular, not paired

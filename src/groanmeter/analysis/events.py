@@ -36,13 +36,7 @@ Detection, per channel (:func:`detect_events`):
    deviation of the impulse intervals at most :data:`STEADY_TOLERANCE` = 25 %
    of their median) that are not a free decay (each smaller than the last);
    otherwise ``creak``. A groan's ``impulse_rate_hz`` is
-   1 / median interval. The intervals are first merged into cycles
-   (:func:`cycle_periods`): a stick-slip cycle can also give a second
-   impulse of the same polarity (a re-stick extremum or a ringing mode, on
-   some cycles or all), which would split its period into two short
-   intervals; a train whose intervals had to be merged needs at least
-   :data:`PAIRED_MIN_IMPULSES` impulses and cycles within
-   :data:`MERGED_TOLERANCE` = 10 %.
+   1 / median interval.
 
 Everything is computed block by block (``Recording.blocks``) in two passes
 (statistics, then spikes), so a 1 h record is never loaded whole; the result
@@ -95,14 +89,6 @@ STEADY_TOLERANCE = 0.25
 
 #: Minimum number of impulses of a groan.
 GROAN_MIN_IMPULSES = 3
-#: Minimum number of impulses of a groan whose intervals had to be merged into cycles.
-PAIRED_MIN_IMPULSES = 9
-#: Intervals are summed into one cycle until they reach this fraction of the median
-#: of the longer half of the intervals (:func:`cycle_periods`).
-MERGE_FRACTION = 0.75
-#: ... and its merged cycles must be this steady (merging evens out random intervals:
-#: uniform 5-30 ms ones merge into cycles with a spread of about 17 %).
-MERGED_TOLERANCE = 0.10
 
 Kind = Literal["creak", "groan"]
 
@@ -468,9 +454,7 @@ def classify(
     :data:`STEADY_TOLERANCE` of the median interval, and (when the impulse
     ``magnitudes`` are given) they are not a free decay, i.e. not every
     impulse smaller than the one before (a slowly ringing creak); the rate is
-    then 1 / median interval. The intervals are those merged into cycles
-    (:func:`cycle_periods`; a merged train needs :data:`PAIRED_MIN_IMPULSES`
-    impulses and :data:`MERGED_TOLERANCE`). Otherwise ``creak`` with rate None.
+    then 1 / median interval. Otherwise ``creak`` with rate None.
     """
     t = np.asarray(impulse_times_s, dtype=float)
     if t.size < GROAN_MIN_IMPULSES:
@@ -478,36 +462,13 @@ def classify(
     if magnitudes is not None and np.all(np.diff(np.asarray(magnitudes, dtype=float)) < 0):
         return "creak", None
     intervals = np.diff(t)
-    periods = cycle_periods(intervals)
-    merged = periods.size < intervals.size
-    if merged and t.size < PAIRED_MIN_IMPULSES:
-        return "creak", None
-    median = float(np.median(periods))
+    median = float(np.median(intervals))
     if median <= 0:
         return "creak", None
-    spread = float(np.median(np.abs(periods - median)))
-    if spread > (MERGED_TOLERANCE if merged else STEADY_TOLERANCE) * median:
+    spread = float(np.median(np.abs(intervals - median)))
+    if spread > STEADY_TOLERANCE * median:
         return "creak", None
     return "groan", 1.0 / median
-
-
-def cycle_periods(intervals: np.ndarray) -> np.ndarray:
-    """Impulse intervals merged into cycles: consecutive intervals are summed until
-    the sum reaches :data:`MERGE_FRACTION` of the median of the longer half of the
-    intervals (a cycle with an extra impulse of the same polarity, e.g. at re-stick,
-    counts once). A steady train keeps its intervals, and so does a train that
-    would need three impulses in one cycle."""
-    longer = np.sort(intervals)[intervals.size // 2 :]
-    least = MERGE_FRACTION * float(np.median(longer))
-    periods, total, parts = [], 0.0, 0
-    for dt in intervals:
-        total, parts = total + float(dt), parts + 1
-        if total >= least:
-            if parts > 2:  # three impulses in one cycle: not a stick-slip train
-                return np.asarray(intervals, dtype=float)
-            periods.append(total)
-            total, parts = 0.0, 0
-    return np.asarray(periods if periods else [total])
 
 
 # -- the detector -------------------------------------------------------------
