@@ -39,8 +39,8 @@ and :func:`compare_simulated` keeps whichever of the settled window and the
 aligned one is closer to the measurement: whether an event is still in its
 transient depends on the unmeasured pedal, as the orbit does. Both come
 from the one simulation. (One window spanning the events rather than one
-per event: on nine synth recordings with the true model it fitted as well,
-0.029-0.085 against 0.037-0.082, at a quarter of the feature extraction.)
+per event: on seven synth recordings with the true model it fitted as well,
+0.029-0.085 spanning against 0.037-0.082 per event, at a quarter of the feature extraction.)
 
 The simulation runs at :data:`FIT_FS_HZ` = 16 kHz rather than 48 kHz: the
 features live below 500 Hz (bands) and in the 200-point phase-averaged cycle
@@ -353,11 +353,11 @@ def aligned_features(
     after that onset (clipped to the record). None when it holds no 3 steady
     cycles.
     """
+    if slip_times_s.size < 2:
+        return None
     lead_s, length_s = window
     fs = recording.sample_rate_hz
     x = recording.read("caliper")
-    if slip_times_s.size < 2:
-        return None
     i0 = int(round((slip_times_s[0] + lead_s) * fs))
     i1 = min(x.size, i0 + int(round(length_s * fs)))
     inside = slip_times_s[(slip_times_s >= i0 / fs) & (slip_times_s < i1 / fs)]
