@@ -247,14 +247,10 @@ def _test_index(name):
 
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
 #: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Measured once per
-#: change, after the thresholds had been fixed on dev seeds, and not tuned. Session 4
-#: (breakaway-share feature, guided caliper starts): stribeck passes both; caliper_mode
-#: is named but short of half, and no model can do better on that recording.
-RANKING_GAPS: dict[str, str] = {
-    "caliper_mode": "ranks first and is the verdict, but removes 45 % (0.202 -> 0.110), not "
-    "half: the synth's own true model leaves 0.112 there (short events on the slow 34 Hz "
-    "orbit, cycle residual 0.15), so the fit is as good as the truth",
-}
+#: change, after the thresholds had been fixed on dev seeds, and not tuned. Session 5
+#: (the onset-aligned comparison): none left; caliper_mode, short of half before
+#: (0.202 -> 0.110, as far as the settled truth model went), now halves it.
+RANKING_GAPS: dict[str, str] = {}
 VERDICT_GAPS: dict[str, str] = {}
 
 

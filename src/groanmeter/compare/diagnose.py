@@ -102,13 +102,13 @@ BASELINE_FREE = ("mu_k", "kb", "forcing_level")
 CYCLE_DOF = 12
 #: Fitted baseline error below which the model is adequate (noise-only variation): the
 #: largest baseline error of the 20 control recordings (synth dev seeds 1-20, no hidden
-#: effect; 0.031-0.058), rounded up to the next 0.01.
-NOISE_FLOOR = 0.06
+#: effect; 0.021-0.049 with the onset-aligned comparison), rounded up to the next 0.01.
+NOISE_FLOOR = 0.05
 #: A candidate must improve the criterion by at least this much (BIC units: "strong").
 SCORE_MARGIN = 6.0
 #: ... and remove at least this fraction of the baseline error: the largest fraction any
-#: candidate removed on the 20 controls (0.13), rounded up to the next 0.05.
-MIN_REDUCTION = 0.15
+#: candidate removed on the 20 controls (0.09), rounded up to the next 0.05.
+MIN_REDUCTION = 0.10
 #: Stage 2 of a candidate fit moves the calibrated parameters within value / this .. * this.
 RECALIBRATION_RANGE = 1.3
 #: A candidate's parameters are searched up to this factor times their default.
