@@ -384,9 +384,8 @@ def compare_simulated(measured: Features, simulated: Features) -> tuple[Discrepa
     if simulated.aligned is None:
         return steady, simulated
     aligned = compare_features(measured, simulated.aligned)
-    if aligned.error < steady.error and aligned.residual_vector.size == steady.residual_vector.size:
-        chosen = replace(simulated.aligned, forcing=simulated.forcing)
-        return aligned, chosen
+    if aligned.error < steady.error:  # the same residual elements: the measured side's
+        return aligned, replace(simulated.aligned, forcing=simulated.forcing)
     return steady, simulated
 
 
