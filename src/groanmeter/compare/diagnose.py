@@ -43,15 +43,15 @@ fits features on its own):
    control recordings without any hidden effect (synth, dev seeds 1-20;
    ``benchmarks/diagnose_bench.py --controls 1-20``):
    - ``none`` when the fitted baseline error is within the noise floor
-     :data:`NOISE_FLOOR` = 0.06: the largest baseline error of the 20
-     controls (0.058), rounded up to the next 0.01; unless a force-timing
+     :data:`NOISE_FLOOR` = 0.05: the largest baseline error of the 20
+     controls (0.049), rounded up to the next 0.01; unless a force-timing
      candidate explains its own observations (onset/end against the force,
      which the feature error does not see);
    - otherwise the best-scoring candidate that *explains* the discrepancy:
      score below -:data:`SCORE_MARGIN` and at least :data:`MIN_REDUCTION`
      of the baseline error removed: the largest fraction any candidate
-     removed on the controls (0.13), rounded up to the next 0.05. On the
-     controls no candidate scored below +2, so the score margin alone
+     removed on the controls (0.09), rounded up to the next 0.05. On the
+     controls no candidate scored below +2.7, so the score margin alone
      also separates them;
    - ``unexplained`` otherwise, with the baseline residual's signature
      (e.g. "residual peak at 150 Hz while sticking").

@@ -747,7 +747,7 @@ def extract_features(
             skipped.append(f"{label}: {exc}")
             continue
         if event_id is not None:
-            seg.onset_s = _event_onset_s(recording, info.name, seg, max(previous_end_s, 0.0))
+            seg.onset_s = _event_onset_s(recording, info.name, seg, previous_end_s)
         previous_end_s = end_s
         if brake is not None and brake.usable:
             f0 = recording.seconds_to_index(start_s - FORCE_PRE_ROLL_S)
