@@ -149,7 +149,10 @@ def test_different_mu_k_gives_a_clear_error(sim60):
         fs_hz=FS,
     )
     d = compare_features(measured, extract_features(other.to_recording(), window=(0.8, 1.6)))
-    assert d.error > 0.05
+    # the amplitude is not compared (unknown sensor gain): the shape alone tells them apart
+    assert d.error > 0.03
+    modelled = extract_features(other.to_recording(), window=(0.8, 1.6)).overall
+    assert d.gain_ratio == pytest.approx(np.sqrt(measured.overall.q["Q2"] / modelled.q["Q2"]))
     assert np.sum(d.residual_vector**2) == pytest.approx(d.error**2)
     assert set(d.worst) <= set(WEIGHTS)
     breakaway = d.components["breakaway_share"]
@@ -197,9 +200,11 @@ def test_stribeck_cycles_are_cut_without_a_slip_onset_jump(gamma):
     assert np.median(nearest) <= 0.3e-3  # the kink is the breakaway, not just a phase
     assert 0 < cycle.slip_fraction < 1
     assert cycle.breakaway_share < 0.15  # no breakaway jump: only the kink's slope
+    # the features see the signal at 8 kHz, low-passed at 1.5 kHz: the kink is smoothed but
+    # the breakaway share stays far below the paper's law's (about 0.55)
     features = extract_features(result.to_recording(), window=(0.8, 1.6))
     assert features.overall.frequency_hz == pytest.approx(1 / true_period, rel=2e-3)
-    assert features.overall.breakaway_share == pytest.approx(cycle.breakaway_share, abs=0.02)
+    assert features.overall.breakaway_share < 0.25
 
 
 # -- the groan onset -----------------------------------------------------------------

@@ -3,21 +3,24 @@
 from __future__ import annotations
 
 import logging
+import shlex
 
 import click
 
-from groanmeter.cli.options import echo_json, json_option, pressure_gain_option
+from groanmeter.cli.model_options import params_options, spec_from_options
+from groanmeter.cli.options import echo_json, json_option, pressure_gain_option, progress_callback
 
 log = logging.getLogger(__name__)
 
 
 @click.command("diagnose")
 @click.argument("measured", type=click.Path(exists=True, dir_okay=False))
+@params_options
 @click.option(
     "--channel",
     default="caliper",
     show_default=True,
-    help="Acceleration channel (g) whose groan the model is fitted to.",
+    help="Acceleration channel whose groan the model is fitted to.",
 )
 @click.option(
     "--effect-file",
@@ -38,21 +41,20 @@ log = logging.getLogger(__name__)
     type=click.IntRange(min=1),
     default=2,
     show_default=True,
-    help="Worker processes for the candidate fits.",
-)
-@click.option(
-    "--max-evaluations",
-    type=click.IntRange(min=4),
-    default=None,
-    help="Simulations of the baseline fit's global search (default "
-    "groanmeter.compare.diagnose.MAX_EVALUATIONS); its refinement stages add their own.",
+    help="Worker processes for the candidate fits and the bank.",
 )
 @pressure_gain_option
 @click.option(
     "-o",
     "--output",
     type=click.Path(dir_okay=False),
-    help="Write a self-contained HTML report here.",
+    help="Write the model the verdict stands for (the calibrated baseline plus the named "
+    "effect, fitted) as a model file (TOML) for compare --params / simulate --params.",
+)
+@click.option(
+    "--report",
+    type=click.Path(dir_okay=False),
+    help="Write a self-contained HTML report (and REPORT.json beside it).",
 )
 @json_option
 def command(
@@ -61,65 +63,113 @@ def command(
     effect_files,
     candidates,
     jobs,
-    max_evaluations,
     pressure_gain_n_per_bar,
     output,
+    report,
     as_json,
+    **opts,
 ):
-    """Fit the baseline model to MEASURED, then every candidate effect, and say which
-    effect explains the discrepancy (or `none`, or `unexplained` with the residual).
+    """Calibrate the baseline model to MEASURED, fit every candidate effect, and say
+    which effect explains the discrepancy (or `none`, or `unexplained` with where the
+    residual lives).
 
     \b
-    1. Baseline: the paper's model with mu_k, kb and the forcing level calibrated
-       (a mis-set parameter is calibration, not a missing effect).
+    1. Baseline: the paper's model with the parameters vehicles vary calibrated
+       (mu_k, kb, kt, dt and the forcing level; a mis-set parameter is calibration,
+       not a missing effect). Values you know, give with --set NAME=VALUE or
+       --params FILE.toml: they are not calibrated.
     2. Candidates: every registered effect (built-ins, plug-ins, --effect-file),
        fitted with the same parameters plus its own, in --jobs processes; effects
        these channels cannot reveal are reported with the data that would.
-    3. Verdict: `none` when the baseline error is within the noise floor of
+    3. Verdict: `none` when the calibrated baseline is within the noise floor of
        recordings without a missing effect; else the best candidate whose BIC
        score beats the baseline's by a strong margin and that removes a set share
-       of its error; else `unexplained`, with where the residual lives. The
-       thresholds are in the text output and under "settings" in --json; how
-       they were set: docs/guide/synth-diagnose.md.
+       of its error; else `unexplained`. The thresholds are in the text output and
+       under "settings" in --json; how they were set: docs/design/diagnose.md.
 
-    A 15 s recording with 4 events takes under a minute on 2 cores.
+    The first run after install builds the calibration banks (simulations over the
+    ranges vehicles vary, cached for later runs). The output ends with the command
+    that reproduces the fitted model's error in `compare`.
     """
-    from groanmeter.compare.diagnose import MAX_EVALUATIONS, diagnose
-    from groanmeter.compare.features import brake_input
+    from concurrent.futures import ProcessPoolExecutor
+
+    from groanmeter.compare.diagnose import diagnose
+    from groanmeter.compare.report import output_paths, write_diagnosis
+    from groanmeter.compare.simulation import COMPARE_FS_HZ
+    from groanmeter.errors import GroanmeterError
     from groanmeter.io import open_recording
 
-    if output is not None and not output.lower().endswith((".html", ".htm")):
-        raise click.BadParameter(f"{output!r} must end in .html", param_hint="-o")
-    with open_recording(measured) as recording:
-        brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
-        if brake is not None and not brake.usable:
-            log.warning("diagnose: %s", brake.unusable_reason)
-        result = diagnose(
-            recording,
-            channel=channel,
-            effect_files=effect_files,
-            jobs=jobs,
-            candidates=list(candidates) or None,
-            max_evaluations=max_evaluations or MAX_EVALUATIONS,
-            progress=lambda line: log.info("%s", line),
-            pressure_gain_n_per_bar=pressure_gain_n_per_bar,
+    if output is not None and not output.lower().endswith(".toml"):
+        raise click.BadParameter(
+            f"{output!r}: -o writes the fitted model as TOML (for an HTML report: --report)",
+            param_hint="-o",
         )
+    if report is not None and not report.lower().endswith((".html", ".htm")):
+        raise click.BadParameter(f"{report!r} must end in .html", param_hint="--report")
+    opts["effect_files"] = effect_files
+    spec, fixed = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)
+    if spec.effects:
+        raise GroanmeterError(
+            "diagnose fits the baseline without effects: drop [effects] from --params"
+        )
+    progress = progress_callback("diagnose")
+    say = (lambda line: None) if progress is None else progress.say
+    with open_recording(measured) as recording:
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                result = diagnose(
+                    recording,
+                    spec,
+                    fixed=fixed,
+                    channel=channel,
+                    candidates=list(candidates) or None,
+                    map_fn=lambda fn, items: pool.map(fn, items, chunksize=4),
+                    progress=say,
+                    pressure_gain_n_per_bar=pressure_gain_n_per_bar,
+                )
+        else:
+            result = diagnose(
+                recording,
+                spec,
+                fixed=fixed,
+                channel=channel,
+                candidates=list(candidates) or None,
+                progress=say,
+                pressure_gain_n_per_bar=pressure_gain_n_per_bar,
+            )
+    if report is not None:
+        write_diagnosis(report, result)
+        log.info("wrote %s", ", ".join(str(p) for p in output_paths(report).values()))
+    next_command = None
     if output is not None:
-        from groanmeter.compare.diagnose import write_report
+        from groanmeter.io.atomic import atomic_path
 
-        write_report(output, result)
-        log.info("wrote %s", output)
+        what = "the calibrated baseline" if result.named is None else f"+ {result.verdict}"
+        comment = (
+            f"groanmeter diagnose {measured}: verdict {result.verdict}; "
+            f"E {result.fitted_error:.4g} ({what})"
+        )
+        with atomic_path(output) as tmp:
+            tmp.write_text(result.fitted_spec.to_toml(comment=comment))
+        parts = ["groanmeter", "compare", measured, "--params", output, "-o", "after.html"]
+        next_command = " ".join(shlex.quote(p) for p in parts)
     if as_json:
-        echo_json(result.to_dict())
+        echo_json({**result.to_dict(), "output": output, "next_command": next_command})
         return
     b = result.baseline
     click.echo(f"{result.source} ({result.channel})")
+    fixed_text = f"; known: {', '.join(result.fixed)}" if result.fixed else ""
     click.echo(
-        f"baseline: error {b.error_before:.3f} -> {b.error_after:.3f} "
-        f"({', '.join(f'{k}={v:.4g}' for k, v in b.values.items())})"
+        f"baseline: error {b.error_before:.3f} -> {b.error:.3f} "
+        f"({', '.join(f'{k}={v:.4g}' for k, v in b.values.items())}{fixed_text})"
     )
     if result.refit_note:
         click.echo(f"  {result.refit_note}")
+    for a in result.measured.accounting:
+        if not a.compared or a.reason:
+            click.echo(
+                f"  {a.label}: {'not compared' if not a.compared else 'not in E'}: {a.reason}"
+            )
     click.echo(f"{'effect':<16}{'error':>8}{'score':>9}  tested")
     for c in result.candidates:
         error = "-" if c.error is None else f"{c.error:.3g}"
@@ -130,8 +180,12 @@ def command(
         click.echo(f"- {c.effect}: {c.note}")
     click.echo(f"verdict: {result.verdict}")
     click.echo(f"reason: {result.reason}")
-    t = result.settings
+    s = result.settings
     click.echo(
-        f"thresholds: noise floor {t['noise_floor']:g}, score below -{t['score_margin']:g}, "
-        f"at least {100 * t['min_reduction']:.0f} % of the baseline error removed"
+        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g}, "
+        f"at least {100 * s.min_reduction:.0f} % of the baseline error removed"
     )
+    click.echo(f"time: {result.wall_time_s:.1f} s")
+    if next_command is not None:
+        click.echo(f"wrote {output} (E = {result.fitted_error:.4g}); next:")
+        click.echo(f"  {next_command}")

@@ -3,45 +3,18 @@
 from __future__ import annotations
 
 import logging
-import sys
 
 import click
 
-from groanmeter.cli.model_options import (
-    effect_options,
-    effects_from_options,
-    params_from_options,
-    params_options,
-)
+from groanmeter.cli.model_options import effect_options, params_options, spec_from_options
 from groanmeter.cli.options import (
     echo_json,
     json_option,
     pressure_gain_option,
-    progress_enabled,
+    progress_callback,
 )
 
 log = logging.getLogger(__name__)
-
-
-def model_from_options(opts: dict) -> tuple:
-    """Parameters, effects and the file's forcing from the shared CLI model options.
-
-    ``opts`` are the keyword arguments of ``groanmeter.cli.model_options``'s
-    ``params_options`` and ``effect_options``; the defaults are the paper's
-    with dt = 200 (Case II); a ``[forcing]`` table of the ``--params`` file
-    is read by :func:`forcing_from_table`. An effect both in the file and in
-    ``--effect`` keeps the ``--effect`` values.
-    """
-    from groanmeter.compare.fit import forcing_from_table
-
-    params, tables = params_from_options(opts, default_dt=200.0)
-    effects = {}
-    for effect in effects_from_options(opts, tables):
-        effects[effect.name] = effect
-    forcing = None
-    if "forcing" in tables:
-        forcing = forcing_from_table(tables["forcing"], params, str(opts.get("params_file")))
-    return params, list(effects.values()), forcing
 
 
 def _free_callback(ctx, param, value):
@@ -59,18 +32,21 @@ def _free_callback(ctx, param, value):
     "--free",
     callback=_free_callback,
     metavar="A,B,...",
-    help="Parameters to fit: model names (mu_k, kb...), forcing_level, effect "
-    "parameters (stribeck.vs). Default: mu_k,kb,forcing_level + every effect parameter.",
+    help="Parameters to fit: model names (mu_k, kb, dt...), forcing_level, forcing_fall_s, "
+    "effect parameters (stribeck.vs). Default: the calibrated set mu_k,kb,kt,dt,"
+    "forcing_level (minus values given with --set or --params) + every effect parameter.",
 )
 @params_options
 @effect_options
 @click.option("--channel", default="caliper", show_default=True, help="Acceleration channel.")
 @click.option(
     "--max-evaluations",
+    "budget",
     type=click.IntRange(min=1),
-    default=None,
-    help="Cap on the simulations of the global search (default 60); the two refinement "
-    "stages around its optimum add up to 50 each.",
+    default=60,
+    show_default=True,
+    help="Simulations of the global search; the two refinement stages around its "
+    "optimum add up to 50 each.",
 )
 @click.option(
     "--forcing",
@@ -78,9 +54,9 @@ def _free_callback(ctx, param, value):
     type=click.Choice(["auto", "steady", "measured"]),
     default="auto",
     show_default=True,
-    help="steady: Case II-like level fitted as forcing_level; measured: drive the model "
-    "with the recording's force channel (or brake-pressure channel with --pressure-gain) "
-    "event by event; auto: measured when present.",
+    help="steady: one steady release, its level fitted as forcing_level; measured: drive "
+    "every event with the recording's force channel (or brake-pressure channel with "
+    "--pressure-gain); auto: measured when the recording has a usable brake input.",
 )
 @pressure_gain_option
 @click.option(
@@ -88,117 +64,74 @@ def _free_callback(ctx, param, value):
     "--output",
     required=True,
     type=click.Path(dir_okay=False),
-    help="Fitted parameter TOML (reusable by compare --params / simulate --params).",
+    help="Fitted model file (TOML); `compare --params` and `simulate --params` run exactly "
+    "this model, forcing and sample rate included.",
 )
 @json_option
 def command(
-    measured,
-    free,
-    channel,
-    max_evaluations,
-    forcing_mode,
-    pressure_gain_n_per_bar,
-    output,
-    as_json,
-    **opts,
+    measured, free, channel, budget, forcing_mode, pressure_gain_n_per_bar, output, as_json, **opts
 ):
-    """Bounded calibration of MEASURED: error per iteration on stderr, TOML out.
+    """Calibrate MEASURED: bounded search, progress on stderr, the fitted model as TOML.
 
-    The brake input is not measured, so unless a force channel (or a
-    brake-pressure channel with --pressure-gain) drives the model, the level
-    gamma of a steady Case II-like forcing (N below the slip line) is fitted
-    too. Start values: paper defaults with dt = 200 (Case II) < --params file
-    ([model], [effects.NAME], [forcing] gamma) < --set / flags; --effect adds
-    effects (an effect named twice keeps the --effect values).
+    The pedal is not measured, so unless a force channel (or a brake-pressure
+    channel with --pressure-gain) drives the model, the depth gamma of a
+    steady release below the slip line (forcing_level) is fitted too. Start
+    values: paper defaults < --params file < --set; values given there are
+    known and not fitted (unless named in --free). The search starts from the
+    calibration bank's entries nearest the measurement (built once per
+    install).
     """
     from groanmeter.compare.features import extract_features
-    from groanmeter.compare.fit import (
-        DEFAULT_MAX_EVALUATIONS,
-        REFINE_EVALUATIONS,
-        REFINE_WIDTHS,
-        default_free,
-        fit_model,
-        write_fitted,
-    )
+    from groanmeter.compare.fit import calibrate
+    from groanmeter.compare.simulation import COMPARE_FS_HZ
     from groanmeter.io import open_recording
 
-    params, effects, forcing = model_from_options(opts)
+    spec, fixed = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)
     with open_recording(measured) as recording:
         features = extract_features(
             recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
         )
     brake = features.brake
-    if brake is not None and not brake.usable and forcing_mode == "auto":
-        log.warning("fit: %s; fitting a steady forcing level instead", brake.missing_gain)
-    elif brake is not None and features.has_force and forcing_mode != "steady":
-        log.info("fit: driving the model with the %s", brake.describe())
-    level = getattr(forcing, "gamma", None)
-    budget = max_evaluations or DEFAULT_MAX_EVALUATIONS
-    use_force = {"auto": None, "steady": False, "measured": True}[forcing_mode]
-    if use_force is False and free is None:
-        free = default_free(effects, has_force=False)
-    kwargs = {"forcing_level": level} if level is not None else {}
-    if progress_enabled():
-        total = budget + len(REFINE_WIDTHS) * REFINE_EVALUATIONS  # global search + refinement
-        with click.progressbar(length=total, label="fit", file=sys.stderr) as bar:
-
-            def progress(done, total, best):
-                bar.length = max(bar.length, total)  # a guided pass raises the cap
-                bar.label = f"fit (error {best:.4f})"
-                bar.update(1)
-
-            result = fit_model(
-                features,
-                params=params,
-                effects=effects,
-                free=free,
-                max_evaluations=budget,
-                use_measured_force=use_force,
-                guided=True,
-                progress=progress,
-                **kwargs,
-            )
-    else:
-        result = fit_model(
-            features,
-            params=params,
-            effects=effects,
-            free=free,
-            max_evaluations=budget,
-            use_measured_force=use_force,
-            guided=True,
-            **kwargs,
-        )
-    comment = (
-        f"groanmeter fit {measured}: error {result.error_before:.4g} -> {result.error_after:.4g}\n"
-        f"free: {', '.join(result.free)}"
+    usable = brake is not None and brake.usable and features.has_force
+    mode = {"auto": "measured" if usable else "steady"}.get(forcing_mode, forcing_mode)
+    if brake is not None and not brake.usable and forcing_mode != "steady":
+        log.warning("fit: %s; fitting a steady forcing level instead", brake.unusable_reason)
+    if mode == "measured":
+        log.info("fit: driving the model with the %s", brake.describe() if brake else "force")
+    progress = progress_callback("fit")
+    bank_progress = progress_callback("fit: building the calibration bank (once per install)")
+    result = calibrate(
+        features,
+        spec,
+        free=free,
+        fixed=fixed,
+        mode=mode,
+        budget=budget,
+        progress=progress,
+        bank_progress=None if bank_progress is None else lambda d, t: bank_progress(d, t),
     )
-    write_fitted(output, result, comment=comment)
+    comment = (
+        f"groanmeter fit {measured}: error {result.error_before:.4g} -> {result.error:.4g} "
+        f"({result.mode} mode)\nfree: {', '.join(result.free)}"
+    )
+    from groanmeter.io.atomic import atomic_path
+
+    with atomic_path(output) as tmp:
+        tmp.write_text(result.spec.to_toml(comment=comment))
     log.info("fit: wrote %s", output)
     if as_json:
-        echo_json(
-            {
-                "error_before": result.error_before,
-                "error_after": result.error_after,
-                "params": result.params.to_dict(),
-                "effects": {e.name: dict(e.values) for e in result.effects},
-                "forcing": None if result.forcing is None else result.forcing.describe(),
-                "forcing_level": result.forcing_level,
-                "free": result.values,
-                "history": result.history,
-                "n_evaluations": result.n_evaluations,
-                "wall_time_s": result.wall_time_s,
-                "where_it_fails": result.discrepancy.where_it_fails(),
-                "output": output,
-            }
-        )
+        echo_json({**result.to_dict(), "output": output})
         return
     click.echo(
-        f"error {result.error_before:.4g} -> {result.error_after:.4g} "
-        f"({result.n_evaluations} simulations, {result.wall_time_s:.1f} s)"
+        f"error {result.error_before:.4g} -> {result.error:.4g} ({result.n_evaluations} "
+        f"simulations, {result.wall_time_s:.1f} s, {result.mode} mode)"
     )
     for name, value in result.values.items():
         click.echo(f"  {name:<24} {value:.6g}")
+    for e in result.comparison.events:
+        text = f"E = {e.error:.4g}" if e.compared else f"not compared: {e.reason}"
+        click.echo(f"  {e.label:<10} {text}")
     for line in result.discrepancy.where_it_fails():
         click.echo(f"  remaining: {line}")
     click.echo(f"wrote {output}")
+    click.echo(f"next: groanmeter compare {measured} --params {output} -o fitted.html")

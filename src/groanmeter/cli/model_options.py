@@ -1,6 +1,7 @@
 """Click options shared by every command that builds a model: parameters, forcing, effects, solver.
 
-Decorators (stack the ones a command needs)::
+Decorators (stack the ones a command needs), and the one builder of the model they
+describe, :func:`spec_from_options` (a :class:`~groanmeter.model.spec.ModelSpec`)::
 
     @params_options      --params FILE.toml, --set NAME=VALUE, --jd ... --mu-k (one per parameter)
     @forcing_options     --case I|II|constant, --gamma, --beta, --length, --delay, --eps,
@@ -8,11 +9,6 @@ Decorators (stack the ones a command needs)::
     @effect_options      --effect NAME[:K=V,...] (repeatable), --effect-file FILE.py
     @solver_options      --solver fast|paper-rk23|paper-rk45, --fs, --substeps
 
-and the builders that turn the parsed values (``**kwargs`` of the command)
-into library objects: :func:`params_from_options`, :func:`forcing_from_options`,
-:func:`effects_from_options`, :func:`system_from_options`. Parameter
-precedence: paper defaults (with the case's dt: 600 N m s/rad for Case I,
-200 for Case II) < ``--params`` file < ``--set`` < one-parameter flags.
 Non-physical or unknown values raise :class:`~groanmeter.errors.ModelError`
 (one-line error, exit 1); malformed option text raises
 :class:`click.BadParameter` (exit 2).
@@ -21,7 +17,6 @@ Non-physical or unknown values raise :class:`~groanmeter.errors.ModelError`
 from __future__ import annotations
 
 import functools
-import math
 import tomllib
 from pathlib import Path
 
@@ -45,12 +40,6 @@ FORCING_KEYS = (
 )
 EFFECT_KEYS = ("effect_specs", "effect_files")
 SOLVER_KEYS = ("solver", "fs_hz", "substeps")
-
-#: Paper's tire/vehicle damping dt (N m s/rad) per forcing case (MODEL.md section 2).
-CASE_DT = {"I": 600.0, "II": 200.0}
-#: Forcing defaults per case (paper's Case I sample event; Case II reconstructed).
-CASE_I_DEFAULTS = {"gamma": 300.0, "beta": 50.0, "length_s": 2.0, "eps": 0.99}
-CASE_II_DEFAULTS = {"gamma": 200.0, "tau_s": 0.4}
 
 
 def _flag(name: str) -> str:
@@ -93,15 +82,18 @@ def params_options(f):
         multiple=True,
         metavar="NAME=VALUE",
         callback=_parse_sets,
-        help="Set a model parameter by name (e.g. --set mu_k=0.38); repeatable.",
+        help="Set a model value by name (e.g. --set mu_k=0.38, --set dt=600, --set "
+        "stribeck.vs=0.03); repeatable. A value set here (or in --params) is known: fit "
+        "and diagnose do not calibrate it.",
     )(wrapper)
     wrapper = click.option(
         "--params",
         "params_file",
         type=click.Path(dir_okay=False),
         default=None,
-        help="Model parameter file (TOML: a [model] table or top-level keys; optional "
-        "[effects.NAME] tables). Missing values keep the paper's defaults.",
+        help="Model file (TOML: [model] values, optional [effects.NAME], [forcing], "
+        "[simulation] tables; what fit -o and diagnose -o write). Missing values keep the "
+        "paper's defaults; the values given are known (not calibrated).",
     )(wrapper)
     return wrapper
 
@@ -225,103 +217,55 @@ def solver_options(f):
     f = click.option(
         "--substeps",
         type=click.IntRange(min=1),
-        default=1,
-        show_default=True,
+        default=None,
         help="Fast solver: internal steps per output sample (only state-dependent "
-        "effects such as stribeck gain from more).",
+        "effects such as stribeck gain from more). Default 1, or the --params file's.",
     )(f)
     f = click.option(
         "--fs",
         "fs_hz",
         type=click.FloatRange(min=0, min_open=True),
-        default=48000.0,
-        show_default=True,
-        help="Output sample rate, Hz.",
+        default=None,
+        help="Output sample rate, Hz. Default 48000, or the --params file's [simulation].",
     )(f)
     f = click.option(
         "--solver",
         type=click.Choice(["fast", "paper-rk23", "paper-rk45"], case_sensitive=False),
-        default="fast",
-        show_default=True,
-        help="fast: exact event-located solver; paper-rk23/45: the paper's adaptive "
-        "Runge-Kutta algorithm (section 6), slower.",
+        default=None,
+        help="fast (default): exact event-located solver; paper-rk23/45: the paper's "
+        "adaptive Runge-Kutta algorithm (section 6), slower.",
     )(f)
     return f
 
 
-# -- builders ------------------------------------------------------------------
+# -- the one builder -------------------------------------------------------------------
 
 
-def resolve_case(opts: dict) -> str:
-    """The forcing case from --case, or implied by --force / --force-from (default I)."""
+def forcing_from_options(opts: dict):
+    """The ForcingSpec of --case / --gamma / ... / --force / --force-from, or None when
+    none of them is given."""
+    from groanmeter.model.spec import ForcingSpec
+
+    given = {k: opts.get(k) for k in ("gamma", "beta", "length_s", "delay_s", "eps", "tau_s")}
     if opts.get("force_from"):
-        return "tabulated"
+        return ForcingSpec.tabulated(_measured_force(opts["force_from"]))
     case = opts.get("case")
     if case is None:
-        return "constant" if opts.get("force_n") is not None else "I"
-    return {"i": "I", "ii": "II", "constant": "constant"}[case.lower()]
-
-
-def params_from_options(opts: dict, *, default_dt: float | None = None):
-    """(ModelParams, effect tables of the --params file) from parsed options."""
-    from groanmeter.model.parameters import ModelParams, load_params_toml
-
-    tables: dict = {}
-    params = ModelParams() if default_dt is None else ModelParams(dt=default_dt)
-    if opts.get("params_file"):
-        path = Path(opts["params_file"])
-        if not path.is_file():
-            raise ModelError(f"{path}: no such parameter file")
-        loaded, tables = load_params_toml(path)  # validates and names the file on error
-        doc = tomllib.loads(path.read_text())
-        table = doc.get("model", {k: v for k, v in doc.items() if not isinstance(v, dict)})
-        params = params.replace(**{k: getattr(loaded, k) for k in table})
-    params = params.replace(**dict(opts.get("param_sets") or {}))
-    params = params.replace(**dict(opts.get("param_flags") or {}))
-    return params, tables
-
-
-def forcing_from_options(opts: dict, params):
-    """The Forcing for ``params`` (its slip line) from parsed options."""
-    from groanmeter.model.forcing import CaseI, CaseII, Constant
-
-    case = resolve_case(opts)
-    given = {k: opts.get(k) for k in ("gamma", "beta", "length_s", "delay_s", "eps", "tau_s")}
-    if case == "tabulated":
-        return _measured_force(opts["force_from"])
+        if opts.get("force_n") is not None:
+            case = "constant"
+        elif any(v is not None for v in given.values()):
+            case = "I"
+        else:
+            return None
+    case = {"i": "case_I", "ii": "case_II", "constant": "constant"}[case.lower()]
     if case == "constant":
         if opts.get("force_n") is None:
             raise click.BadParameter("--case constant needs --force N", param_hint="--force")
         _unused(given, "constant")
-        return Constant(float(opts["force_n"]))
-    if case == "II":
+        return ForcingSpec.create("constant", force_n=opts["force_n"])
+    if case == "case_II":
         _unused({k: given[k] for k in ("length_s", "delay_s", "eps")}, "II")
-        values = {k: v for k, v in given.items() if k in CASE_II_DEFAULTS and v is not None}
-        if given["beta"] is not None:  # Case II slope: tau = atanh(0.995)/beta
-            if given["tau_s"] is not None:
-                raise click.BadParameter("give --beta or --tau for Case II, not both")
-            if not given["beta"] > 0:
-                raise click.BadParameter(f"--beta {given['beta']:g} must be > 0 1/s")
-            values["tau_s"] = math.atanh(0.995) / given["beta"]
-        return CaseII(params.slip_line_force_n, **{**CASE_II_DEFAULTS, **values})
-    values = {**CASE_I_DEFAULTS}
-    values.update({k: given[k] for k in ("gamma", "beta", "eps") if given[k] is not None})
-    if given["tau_s"] is not None:
-        if given["beta"] is not None:
-            raise click.BadParameter("give --beta or --tau for Case I, not both")
-        if not given["tau_s"] > 0:
-            raise click.BadParameter(f"--tau {given['tau_s']:g} must be > 0 s")
-        values["beta"] = math.atanh(values["eps"]) / given["tau_s"]
-    if given["delay_s"] is not None:
-        if given["length_s"] is not None:
-            raise click.BadParameter("give --length or --delay for Case I, not both")
-        if not 0 < values["eps"] < 1 or not values["beta"] > 0:
-            raise ModelError("Case I needs 0 < eps < 1 and beta > 0")
-        tau = math.atanh(values["eps"]) / values["beta"]
-        values["length_s"] = 2 * tau + given["delay_s"] - math.atanh(0.5) / values["beta"]
-    elif given["length_s"] is not None:
-        values["length_s"] = given["length_s"]
-    return CaseI(params.slip_line_force_n, **values)
+    return ForcingSpec.create(case, **given)
 
 
 def _unused(given: dict, case: str) -> None:
@@ -356,49 +300,45 @@ def _measured_force(spec: str):
     return Tabulated(time_s, data, source=f"{rec_name}:{channel}")
 
 
-def effects_from_options(opts: dict, tables: dict | None = None) -> list:
-    """Effect instances from --effect-file, the --params file's [effects.NAME], --effect."""
-    from groanmeter.effects.registry import get_effect, load_effect_file, parse_effect
+def spec_from_options(opts: dict, *, default_fs_hz: float = 48000.0, forcing: bool = True) -> tuple:
+    """``(ModelSpec, fixed names)`` from the options of the decorators above.
+
+    One loader for every command (:meth:`groanmeter.model.spec.ModelSpec.load`):
+    paper defaults (dt by the forcing case: 600 Case I, 200 otherwise) <
+    ``--params`` file < ``--set`` < one-parameter flags; ``--effect`` adds or
+    replaces effects; forcing and solver options override the file's
+    ``[forcing]`` and ``[simulation]``. ``fixed`` names what the user set
+    (the file's ``[model]`` values, ``--set``, the flags): calibration leaves
+    those alone. ``forcing=False``: the command has no forcing options.
+    """
+    from groanmeter.model.spec import ModelSpec
+
+    values = {**dict(opts.get("param_sets") or {}), **dict(opts.get("param_flags") or {})}
+    file_model: list[str] = []
+    if opts.get("params_file"):
+        path = Path(opts["params_file"])
+        if not path.is_file():
+            raise ModelError(f"{path}: no such parameter file")
+        try:
+            doc = tomllib.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ModelError(f"{path}: unreadable parameter file ({exc})") from None
+        table = doc.get("model", {k: v for k, v in doc.items() if not isinstance(v, dict)})
+        file_model = list(table) if isinstance(table, dict) else []
+    from groanmeter.effects.registry import load_effect_file
 
     for file in opts.get("effect_files") or ():
         load_effect_file(file)
-    effects = []
-    for name, values in ((tables or {}).get("effects") or {}).items():
-        if not isinstance(values, dict):
-            raise ModelError(f"[effects.{name}] must be a table of parameter values")
-        effects.append(get_effect(name)(**values))
-    effects += [parse_effect(spec) for spec in opts.get("effect_specs") or ()]
-    return effects
-
-
-def default_duration_s(forcing) -> float:
-    """Simulated time (s) that shows the whole event of a forcing."""
-    kind = forcing.kind
-    if kind == "case_I":
-        return forcing.length_s + 0.5
-    if kind == "case_II":
-        return 2.0
-    if kind == "tabulated":
-        return float(forcing.time_s[-1])
-    return 1.0
-
-
-def system_from_options(opts: dict, *, default_dt: float | None = None):
-    """A ModelSystem from the options of all four decorators (``opts`` = command kwargs).
-
-    ``default_dt`` overrides the case's paper dt (Case I 600, Case II 200).
-    """
-    from groanmeter.model.system import ModelSystem
-
-    case = resolve_case(opts)
-    params, tables = params_from_options(
-        opts, default_dt=default_dt if default_dt is not None else CASE_DT.get(case)
+    spec = ModelSpec.load(
+        params_file=opts.get("params_file"),
+        values=values,
+        effects=list(opts.get("effect_specs") or ()),
+        effect_files=list(opts.get("effect_files") or ()),
+        forcing=forcing_from_options(opts) if forcing else None,
+        solver=(opts.get("solver") or None) and opts["solver"].lower(),
+        fs_hz=opts.get("fs_hz"),
+        substeps=opts.get("substeps"),
+        duration_s=opts.get("duration_s"),
+        default_fs_hz=default_fs_hz,
     )
-    forcing = forcing_from_options(opts, params)
-    effects = effects_from_options(opts, tables)
-    duration = opts.get("duration_s")
-    if duration is None:
-        duration = default_duration_s(forcing)
-    if not duration > 0:
-        raise click.BadParameter(f"--duration {duration:g} must be > 0 s")
-    return ModelSystem(params, forcing, effects, duration_s=duration)
+    return spec, sorted(set(file_model) | set(values))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import click
 
 from groanmeter.cli.model_options import effect_options, params_options
@@ -25,14 +27,18 @@ def command(as_json, **opts):
     The default dt is 200 N m s/rad, the paper's Table 3 (sticking 2.38,
     4.63, 54.6 Hz; slipping 0, 4.33, 34.7, 95.4 Hz); give --dt 600 for Case I.
     """
-    from groanmeter.cli.model_options import effects_from_options, params_from_options
-    from groanmeter.model.forcing import Constant
+    from groanmeter.cli.model_options import spec_from_options
     from groanmeter.model.matrices import modes
-    from groanmeter.model.system import ModelSystem
+    from groanmeter.model.spec import ForcingSpec
 
-    params, tables = params_from_options(opts, default_dt=TABLE3_DT)
-    effects = effects_from_options(opts, tables)
-    system = ModelSystem(params, Constant(0.0), effects, duration_s=1.0)
+    spec, _ = spec_from_options(opts, forcing=False)
+    if "dt" not in (opts.get("param_sets") or {}) and "dt" not in (opts.get("param_flags") or {}):
+        if not opts.get("params_file"):
+            spec = spec.with_values({"dt": TABLE3_DT})
+    params = spec.params
+    system = dataclasses.replace(
+        spec, forcing=ForcingSpec.create("constant", force_n=0.0), duration_s=1.0
+    ).system()
     phases = {
         "sticking": (system.stick_coordinates, modes(*system.stick_matrices())),
         "slipping": (system.coordinates, modes(system.J, system.C, system.K)),

@@ -158,3 +158,52 @@ def progress_enabled() -> bool:
     ctx = click.get_current_context(silent=True)
     quiet = bool(ctx and ctx.find_root().obj and ctx.find_root().obj.get("quiet"))
     return not quiet and sys.stderr.isatty()
+
+
+class Progress:
+    """Progress of one stage on stderr: a bar on a terminal, plain lines otherwise.
+
+    Called as ``progress(done, total, best_error)`` (the fitters' callback);
+    :meth:`say` prints a stage line. Plain lines come at every tenth of the
+    total, so a log shows a long run moving without flooding it.
+    """
+
+    def __init__(self, stage: str):
+        self.stage = stage
+        self.tty = sys.stderr.isatty()
+        self._last_tenth = -1
+        self._started = None
+
+    def __call__(self, done: int, total: int, best: float | None = None) -> None:
+        import time
+
+        if self._started is None:
+            self._started = time.perf_counter()
+        total = max(total, done, 1)
+        best_text = "" if best is None else f"  best E {best:.4f}"
+        if self.tty:
+            filled = int(30 * done / total)
+            bar = "#" * filled + "-" * (30 - filled)
+            end = "\n" if done >= total else ""
+            click.echo(f"\r{self.stage} [{bar}] {done}/{total}{best_text}", nl=False, err=True)
+            if end:
+                click.echo("", err=True)
+            return
+        tenth = int(10 * done / total)
+        if tenth != self._last_tenth:
+            self._last_tenth = tenth
+            elapsed = time.perf_counter() - self._started
+            click.echo(f"{self.stage}: {done}/{total}{best_text} ({elapsed:.0f} s)", err=True)
+
+    def say(self, line: str) -> None:
+        """One line about the stage (after a bar, on its own line)."""
+        if self.tty:
+            click.echo("", err=True)
+        click.echo(f"{self.stage}: {line}", err=True)
+
+
+def progress_callback(stage: str) -> Progress | None:
+    """A :class:`Progress` for ``stage``, or None under ``--quiet``."""
+    ctx = click.get_current_context(silent=True)
+    quiet = bool(ctx and ctx.find_root().obj and ctx.find_root().obj.get("quiet"))
+    return None if quiet else Progress(stage)

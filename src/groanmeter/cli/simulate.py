@@ -17,7 +17,7 @@ from groanmeter.cli.model_options import (
     forcing_options,
     params_options,
     solver_options,
-    system_from_options,
+    spec_from_options,
 )
 from groanmeter.cli.options import echo_json, json_option
 
@@ -86,31 +86,38 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
 
     Default: the paper's Case I sample event (gamma 300 N, beta 50 1/s,
     L 2 s, dt 600 N m s/rad), 2.5 s at 48 kHz. Case II uses dt = 200 and its
-    reconstructed forcing (gamma 200 N, tau 0.4 s). Prints the steady-orbit
+    reconstructed forcing (gamma 200 N, tau 0.4 s). A --params file written by
+    fit or diagnose runs exactly its model: its forcing and [simulation]
+    settings too (options given here override them). Prints the steady-orbit
     summary (a table, or --json); -o writes the recording for the analysis
     commands, e.g.
 
         groanmeter simulate --case I -o sim.h5 && groanmeter detect sim.h5
     """
+    from groanmeter.model.spec import ForcingSpec
     from groanmeter.sim import simulate
     from groanmeter.sim.orbit import classify_motion, summarize
 
-    if wav and (Path(wav).suffix.lower() != ".wav" or opts["fs_hz"] != round(opts["fs_hz"])):
+    spec, _ = spec_from_options(opts)
+    if spec.forcing is None:  # the paper's Case I sample event (and its dt, 600)
+        spec, _ = spec_from_options({**opts, "case": "I"})
+    if wav and (Path(wav).suffix.lower() != ".wav" or spec.fs_hz != round(spec.fs_hz)):
         raise click.BadParameter(
-            f"{wav}: needs a .wav name and a whole-number --fs (got {opts['fs_hz']:g} Hz)",
+            f"{wav}: needs a .wav name and a whole-number --fs (got {spec.fs_hz:g} Hz)",
             param_hint="--wav",
         )
-    system = system_from_options(opts)
-    kwargs = {"substeps": opts["substeps"]} if opts["solver"].lower() == "fast" else {}
-    if opts["substeps"] != 1 and not kwargs:
+    if spec.substeps != 1 and spec.solver != "fast":
         raise click.BadParameter("--substeps applies to --solver fast only")
+    system = spec.system()
+    kwargs = {"substeps": spec.substeps} if spec.solver == "fast" else {}
     log.info(
-        "simulating %.3g s at %g Hz with the %s solver",
+        "simulating %.3g s at %g Hz with the %s solver (forcing %s)",
         system.duration_s,
-        opts["fs_hz"],
-        opts["solver"],
+        spec.fs_hz,
+        spec.solver,
+        spec.forcing.kind if isinstance(spec.forcing, ForcingSpec) else "-",
     )
-    result = simulate(system, fs_hz=opts["fs_hz"], solver=opts["solver"].lower(), **kwargs)
+    result = simulate(system, fs_hz=spec.fs_hz, solver=spec.solver, **kwargs)
     summary = summarize(result)
     motion = classify_motion(result, window_s=min(window_s, system.duration_s))
     summary.update(
@@ -121,7 +128,7 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         fs_hz=result.fs_hz,
         duration_s=system.duration_s,
         quality=result.quality,
-        model=system.describe(),
+        model=spec.describe(),
     )
     written = []
     if output:

@@ -13,15 +13,10 @@ import sys
 import click
 
 from groanmeter.cli.model_options import (
-    CASE_DT,
-    default_duration_s,
     effect_options,
-    effects_from_options,
-    forcing_from_options,
     forcing_options,
-    params_from_options,
     params_options,
-    resolve_case,
+    spec_from_options,
 )
 from groanmeter.cli.options import echo_json, json_option, progress_enabled
 from groanmeter.errors import GroanmeterError
@@ -45,31 +40,21 @@ def _vary(ctx, param, values):
 
 
 def _spec_from_options(opts: dict, *, fs_hz: float, solver: str):
-    """The SweepSpec of the shared model, forcing and effect options (cli.model_options)."""
-    import dataclasses
-
+    """The SweepSpec of the shared model options (one ModelSpec, cli.model_options)."""
     from groanmeter.sim.sweep import SweepSpec
 
-    case = resolve_case(opts)
-    if case == "tabulated":
+    if opts.get("force_from"):
         raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
-    params, tables = params_from_options(opts, default_dt=CASE_DT.get(case))
-    forcing = forcing_from_options(opts, params)
-    effects = effects_from_options(opts, tables)
-    duration = opts.get("duration_s")
-    if duration is None:
-        duration = default_duration_s(forcing)
-    values = {
-        f.name: getattr(forcing, f.name)
-        for f in dataclasses.fields(forcing)
-        if f.name not in ("slip_line", "kind")
-    }
+    spec, _ = spec_from_options(opts)
+    if spec.forcing is None:  # the default: the paper's Case I (and its dt, 600)
+        spec, _ = spec_from_options({**opts, "case": "I"})
+    case = {"case_I": "I", "case_II": "II", "constant": "constant"}[spec.forcing.kind]
     return SweepSpec(
         case=case,
-        params=params.to_dict(),
-        forcing=values,
-        effects=tuple(repr(e) for e in effects),
-        duration_s=float(duration),
+        params=spec.params.to_dict(),
+        forcing=dict(spec.forcing.values),
+        effects=tuple(repr(e) for e in spec.effects),
+        duration_s=spec.simulated_duration_s,
         fs_hz=fs_hz,
         solver=solver,
     )

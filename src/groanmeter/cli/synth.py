@@ -6,7 +6,7 @@ import logging
 
 import click
 
-from groanmeter.cli.model_options import effect_options, effects_from_options
+from groanmeter.cli.model_options import effect_options, spec_from_options
 from groanmeter.cli.options import echo_json, json_option
 
 log = logging.getLogger(__name__)
@@ -77,7 +77,10 @@ def command(
 
     if not output.lower().endswith((".wav", ".flac")):
         raise click.BadParameter(f"{output!r} must end in .wav or .flac", param_hint="-o")
-    effects = effects_from_options({"effect_specs": effect_specs, "effect_files": effect_files})
+    spec, _ = spec_from_options(
+        {"effect_specs": effect_specs, "effect_files": effect_files}, forcing=False
+    )
+    effects = list(spec.effects)
     log.info(
         "synthesizing %d events, %g s, seed %d, effects %s",
         n_events,

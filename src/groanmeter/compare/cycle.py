@@ -42,8 +42,10 @@ from groanmeter.errors import GroanmeterError
 
 #: Slip-onset and re-stick impulses are at least this far apart, s.
 MIN_IMPULSE_SPACING_S = 0.0008
-#: Lowest stick-slip frequency the impulse search assumes, Hz (paper: 25-95 Hz orbits).
+#: Lowest and highest stick-slip frequency the impulse search assumes, Hz (paper: 25-95 Hz
+#: orbits).
 MIN_STICK_SLIP_HZ = 15.0
+MAX_STICK_SLIP_HZ = 200.0
 #: A candidate impulse is at least this fraction of the typical slip-onset jump.
 CANDIDATE_FRACTION = 0.3
 #: Cycles whose period is within this fraction of the median belong to the orbit.
@@ -54,6 +56,10 @@ SETTLED_TOLERANCE = 0.03
 MIN_CYCLES = 3
 #: Fewer slip-onset than this fraction of re-stick jumps: the breakaway is smooth.
 SMOOTH_ONSET_RATIO = 0.5
+#: Distance in samples of the samples that measure a jump's step from it
+#: (:func:`step_sizes`): a jump of the features' 1.5 kHz band-limited signal at 8 kHz
+#: spreads over about one sample each side.
+STEP_SPAN = 2
 #: Lag of the second difference that finds a smooth breakaway's kink, s.
 KINK_LAG_S = 0.0003
 
@@ -267,6 +273,110 @@ def _kink_onsets(x: np.ndarray, restick_peaks: np.ndarray, fs_hz: float) -> np.n
     return np.asarray(onsets, dtype=int)
 
 
+def step_sizes(x: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """|step| of ``x`` between samples ``p`` and ``p + 1`` for each ``p`` in ``peaks``.
+
+    The difference of straight lines through the two sides, extrapolated to the
+    step: each line through two samples :data:`STEP_SPAN_S` and twice that away.
+    A band-limited record spreads a jump over a few samples, which the lines
+    step over; a kink (a change of slope, no jump: a smooth breakaway) gives 0,
+    where a first difference would give the slope. Each line runs through the
+    samples :data:`STEP_SPAN` and 2 :data:`STEP_SPAN` from the step.
+    """
+    span = STEP_SPAN
+    n = x.size
+    p = np.asarray(peaks, dtype=int)
+    at = lambda k: x[np.clip(k, 0, n - 1)]  # noqa: E731
+    left = at(p - span) + (at(p - span) - at(p - 2 * span)) * (span + 0.5) / span
+    right = at(p + 1 + span) - (at(p + 1 + 2 * span) - at(p + 1 + span)) * (span + 0.5) / span
+    return np.abs(right - left)
+
+
+def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
+    """The repetition period (s) of a weighted pulse train, NaN when there is none.
+
+    The autocorrelation of the pulses (on a 0.1 ms grid, each pulse weighted
+    by ``weights``) over lags 1/:data:`MAX_STICK_SLIP_HZ` .. 1/:data:`MIN_STICK_SLIP_HZ`:
+    the shortest lag within 80 % of the largest peak. A cycle of two jumps of
+    sizes a and b correlates a^2 + b^2 with itself at the period and only ab
+    at the jump spacings, so the period wins; a multiple of the period
+    overlaps fewer pulses and loses.
+    """
+    if times_s.size < 3:
+        return float("nan")
+    step = 1e-4
+    index = np.round((times_s - times_s[0]) / step).astype(int)
+    pulses = np.zeros(index[-1] + 1)
+    np.add.at(pulses, index, weights)
+    n = 2 * pulses.size
+    corr = np.fft.irfft(np.abs(np.fft.rfft(pulses, n=n)) ** 2, n=n)[: pulses.size]
+    lo, hi = int(1.0 / (MAX_STICK_SLIP_HZ * step)), int(1.0 / (MIN_STICK_SLIP_HZ * step))
+    window = ndimage.uniform_filter1d(corr, size=9)  # pulses jitter by a bin: sum neighbours
+    lags = window[lo : min(hi, corr.size)]
+    if lags.size == 0 or not lags.max() > 0:
+        return float("nan")
+    first = int(np.flatnonzero(lags >= 0.8 * lags.max())[0])
+    lag = lo + first
+    around = slice(max(0, lag - 4), lag + 5)
+    return (around.start + int(np.argmax(corr[around]))) * step
+
+
+def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz: float):
+    """True for the jumps that are slip onsets (module docstring).
+
+    The train's period P (:func:`train_period_s`) and the chain of the largest
+    jumps one period apart (from the largest jump, each next one the largest
+    within 20 % of P of where it is due) give one class of transitions; the
+    largest other jump between two chain members gives the other. Which class
+    breaks away is decided by a vote of :func:`_jump_side` over all cycles
+    (the slip-onset jump lands on its own side of the local mean, the
+    re-stick leaves from it): a per-jump vote fails when both jumps have the
+    same sign (the re-stick may land beyond the mean), a class vote does not.
+    Without a period (fewer than 3 jumps, no train) the per-jump vote is kept.
+    """
+    side = _jump_side(x, peaks, fs_hz)
+    times = peaks / fs_hz
+    period = train_period_s(times, heights)
+    if not np.isfinite(period):
+        return side > 0
+    chain = _chain(times, heights, period)
+    others = np.zeros(peaks.size, dtype=bool)
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+        between = np.arange(a + 1, b)
+        if between.size:
+            others[between[np.argmax(heights[between])]] = True
+    in_chain = np.zeros(peaks.size, dtype=bool)
+    in_chain[chain] = True
+    if not others.any():
+        return in_chain if np.median(side[in_chain]) > 0 else np.zeros(peaks.size, dtype=bool)
+    if np.median(side[in_chain]) >= np.median(side[others]):
+        return in_chain
+    return others
+
+
+def _chain(times: np.ndarray, heights: np.ndarray, period: float) -> np.ndarray:
+    """Indices of the largest jumps one ``period`` apart through the train (time order)."""
+    start = int(np.argmax(heights))
+    chain = [start]
+    for direction in (1, -1):
+        current = start
+        while True:
+            due = times[current] + direction * period
+            near = np.flatnonzero(np.abs(times - due) <= 0.2 * period)
+            if near.size == 0:
+                # a gap: resume at the next jump of the chain's size beyond it
+                beyond = np.flatnonzero(
+                    (direction * (times - due) > 0) & (heights >= 0.7 * heights[current])
+                )
+                if beyond.size == 0:
+                    break
+                current = int(beyond[0] if direction > 0 else beyond[-1])
+            else:
+                current = int(near[np.argmax(heights[near])])
+            chain.append(current)
+    return np.array(sorted(set(chain)), dtype=int)
+
+
 def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None = None) -> Impulses:
     """Slip-onset and re-stick times from the jumps of an acceleration record.
 
@@ -312,7 +422,7 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
         near = np.abs(peaks[:, None] + 1 - onset_index[None, :]).min(axis=1) <= spacing // 2
         is_slip = near
     else:
-        is_slip = _jump_side(x, peaks, fs_hz) > 0
+        is_slip = _classify_jumps(x, peaks, heights, fs_hz)
         onset_index = peaks[is_slip] + 1
         n_restick = int(np.count_nonzero(~is_slip))
         if is_slip.sum() < SMOOTH_ONSET_RATIO * n_restick and n_restick > MIN_CYCLES:
@@ -331,12 +441,12 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
         if inside.any():
             j = np.flatnonzero(inside)[np.argmax(restick_heights[inside])]
             restick[i] = (restick_peaks[j] + 0.5) / fs_hz
-            jump_restick[i] = restick_heights[j]
+            jump_restick[i] = step_sizes(x, restick_peaks[j : j + 1])[0]
     return Impulses(
         slip_onset_s=(onset_index - 0.5) / fs_hz,
         restick_s=restick,
         slip_onset_index=onset_index,
-        jump_slip=jump[np.clip(onset_index - 1, 0, jump.size - 1)],
+        jump_slip=step_sizes(x, np.clip(onset_index - 1, 0, jump.size - 1)),
         jump_restick=jump_restick,
     )
 

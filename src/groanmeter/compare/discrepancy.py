@@ -22,24 +22,32 @@ band_share           Hellinger distance of the normalized 10 Hz band         1
 order_ratios         RMS over k = 2..6 of ln(a_k,s / a_k,m) (a_k = order k   0.5
                      amplitude / order 1)
 spectral_frequency   (f_s - f_m) / f_m of the spectral fundamental           0.5
-Q1                   ln(Q1_s / Q1_m) (peak-to-peak, g)                       0.25
-Q2                   0.5 ln(Q2_s / Q2_m) (an RMS ratio)                      0.25
+crest_factor         ln(C_s / C_m), C = Q1 / sqrt(Q2) (peak-to-peak over     0.5
+                     RMS: independent of the unknown sensor gain)
 jitter               (jitter_s - jitter_m) / max(jitter_m, 0.01), the        0.25
                      drift-free cycle-to-cycle spread
 ==================== ======================================================= =====
 
 Q3, Q4 and sqrt(Q4) grow with the length of the steady part, i.e. with the
-driver's pedal, and the period spread std/mean includes the slow drift of a
-settling orbit under a changing force: they are reported but not weighted. The overall error is
+driver's pedal, the period spread std/mean includes the slow drift of a
+settling orbit under a changing force, and Q1, Q2 and the cycle RMS scale
+with the accelerometer's gain, which is not known to better than 10-20 % on
+a vehicle: they are reported but not weighted (the fitted model's
+amplitude ratio is reported as the sensor gain estimate,
+:attr:`Discrepancy.gain_ratio`). The overall error is
 
     E = sqrt( sum_k w_k e_k^2 / sum_k w_k ),
 
 over the components the measurement has (a component the simulation lacks
 while the measurement has it, e.g. no spectral fundamental, counts e_k = 1).
 The cycle residual and the frequency carry 8 of the 12.75 weight units, so
-they dominate. :attr:`Discrepancy.residual_vector` r holds every component's
-elements scaled by sqrt(w_k / sum w) so that sum(r^2) = E^2 (the cycle gives
-its n_points differences, the bands their sqrt-share differences, the orders
+they dominate. The residual vectors of many simulated segments against one
+measured one are computed at once (:func:`residual_matrix` over a
+:class:`FeatureStack`, e.g. a calibration bank); :func:`compare_features`
+is that for one simulated segment, plus where it fails.
+:attr:`Discrepancy.residual_vector` r holds every component's elements
+scaled by sqrt(w_k / sum w) so that sum(r^2) = E^2 (the cycle gives its
+n_points differences, the bands their sqrt-share differences, the orders
 their five log ratios): least-squares fitting of r minimizes E, and
 :attr:`Discrepancy.n_observations` (the number of elements) feeds
 information criteria.
@@ -68,12 +76,12 @@ WEIGHTS: dict[str, float] = {
     "band_share": 1.0,
     "order_ratios": 0.5,
     "spectral_frequency_hz": 0.5,
-    "Q1": 0.25,
-    "Q2": 0.25,
+    "crest_factor": 0.5,
     "jitter": 0.25,
 }
-#: Reported but not weighted: they depend on the unknown pedal.
-UNWEIGHTED = ("Q3", "Q4", "sqrt_Q4", "stick_s", "slip_s", "cycle_rms", "spread")
+#: Reported but not weighted: they depend on the unknown pedal (Q3, Q4, the durations,
+#: the spread) or on the unknown sensor gain (Q1, Q2, the cycle RMS).
+UNWEIGHTED = ("Q1", "Q2", "Q3", "Q4", "sqrt_Q4", "stick_s", "slip_s", "cycle_rms", "spread")
 #: Error of a component the measurement has and the simulation lacks.
 MISSING_ERROR = 1.0
 #: Smallest spread/jitter used as the scale of their difference (-).
@@ -145,6 +153,9 @@ class Discrepancy:
     bands : list of dict
         The bands with the largest spectral difference: centre_hz,
         measured and simulated share, ``model`` "too much"/"too little".
+    gain_ratio : float
+        Measured over modelled RMS of the steady parts: the sensor gain the
+        model implies (the amplitude is not compared, module docstring).
     """
 
     components: dict[str, Component]
@@ -159,6 +170,7 @@ class Discrepancy:
     cycle_difference: np.ndarray
     cycle_parts: dict
     bands: list[dict] = field(default_factory=list)
+    gain_ratio: float = float("nan")
 
     @property
     def worst(self) -> list[str]:
@@ -234,6 +246,7 @@ class Discrepancy:
             "failing_part": self.failing_part,
             "cycle_parts": self.cycle_parts,
             "bands": self.bands,
+            "gain_ratio": self.gain_ratio,
             "where_it_fails": self.where_it_fails(),
         }
 
@@ -246,11 +259,72 @@ def _segment(features: Features | SegmentFeatures) -> SegmentFeatures:
     return features.overall if isinstance(features, Features) else features
 
 
-def align_cycles(measured: np.ndarray, simulated: np.ndarray) -> tuple[np.ndarray, int]:
-    """``simulated`` circularly shifted to best match ``measured`` (max cross-correlation)."""
-    corr = np.fft.irfft(np.fft.rfft(measured) * np.conj(np.fft.rfft(simulated)), n=measured.size)
-    shift = int(np.argmax(corr))
-    return np.roll(simulated, shift), shift
+#: Scalar components of the residual, in order (module docstring).
+SCALAR_COMPONENTS = (
+    "frequency_hz",
+    "spectral_frequency_hz",
+    "slip_fraction",
+    "breakaway_share",
+    "jitter",
+    "crest_factor",
+)
+#: Scalars that are compared as log ratios and must be > 0.
+_POSITIVE = ("crest_factor", "Q1", "Q2", "Q3", "Q4", "sqrt_Q4")
+
+
+@dataclass(frozen=True)
+class FeatureStack:
+    """The compared features of N simulated segments, as arrays with a leading N axis.
+
+    Attributes
+    ----------
+    cycle : (N, P) array
+        RMS-normalized phase-averaged cycles.
+    scalars : dict name -> (N,) array
+        :data:`SCALAR_COMPONENTS`.
+    band_centre_hz : (B,) array
+    band_share : (N, B) array
+    order_ratios : (N, 6) array
+    """
+
+    cycle: np.ndarray
+    scalars: dict[str, np.ndarray]
+    band_centre_hz: np.ndarray
+    band_share: np.ndarray
+    order_ratios: np.ndarray
+
+    @classmethod
+    def of(cls, segments: list[SegmentFeatures]) -> FeatureStack:
+        values = [s.scalars() for s in segments]
+        return cls(
+            cycle=np.array([s.cycle_normalized for s in segments], dtype=float),
+            scalars={k: np.array([v[k] for v in values], dtype=float) for k in SCALAR_COMPONENTS},
+            band_centre_hz=np.asarray(segments[0].band_centre_hz, dtype=float),
+            band_share=np.array([s.band_share for s in segments], dtype=float),
+            order_ratios=np.array([s.order_ratios for s in segments], dtype=float),
+        )
+
+    def __len__(self) -> int:
+        return self.cycle.shape[0]
+
+    def take(self, rows) -> FeatureStack:
+        return FeatureStack(
+            self.cycle[rows],
+            {k: v[rows] for k, v in self.scalars.items()},
+            self.band_centre_hz,
+            self.band_share[rows],
+            self.order_ratios[rows],
+        )
+
+
+def align_cycles(measured: np.ndarray, simulated: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``simulated`` (N, P) circularly shifted to best match ``measured`` (P,)
+    (max cross-correlation), and the shifts (N,)."""
+    simulated = np.atleast_2d(simulated)
+    spectrum = np.fft.rfft(measured)[None, :] * np.conj(np.fft.rfft(simulated, axis=1))
+    shifts = np.argmax(np.fft.irfft(spectrum, n=measured.size, axis=1), axis=1)
+    index = (np.arange(measured.size)[None, :] - shifts[:, None]) % measured.size
+    return np.take_along_axis(simulated, index, axis=1), shifts
 
 
 def _peak_hz(difference: np.ndarray, mask: np.ndarray, period_s: float) -> float:
@@ -265,18 +339,117 @@ def _peak_hz(difference: np.ndarray, mask: np.ndarray, period_s: float) -> float
     return float(freqs[above][np.argmax(spec[above])]) if above.any() else float("nan")
 
 
-def _scalar(name: str, m: float, s: float) -> float:
-    if name in ("frequency_hz", "spectral_frequency_hz", "stick_s", "slip_s", "cycle_rms"):
-        return (s - m) / m
-    if name in ("slip_fraction", "breakaway_share"):
-        return s - m
-    if name in ("Q1", "Q3", "sqrt_Q4"):
-        return float(np.log(s / m))
-    if name in ("Q2", "Q4"):
-        return float(0.5 * np.log(s / m))
-    if name in ("spread", "jitter"):
-        return (s - m) / max(m, SPREAD_FLOOR)
+def _scalar_error(name: str, m: float, s: np.ndarray) -> np.ndarray:
+    """e_k of scalar feature ``name`` for simulated values ``s`` (module docstring)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if name in ("frequency_hz", "spectral_frequency_hz", "stick_s", "slip_s", "cycle_rms"):
+            return (s - m) / m
+        if name in ("slip_fraction", "breakaway_share"):
+            return s - m
+        if name in ("Q1", "Q3", "sqrt_Q4", "crest_factor"):
+            return np.log(s / m)
+        if name in ("Q2", "Q4"):
+            return 0.5 * np.log(s / m)
+        if name in ("spread", "jitter"):
+            return (s - m) / max(m, SPREAD_FLOOR)
     raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """The residual vectors of N simulated segments against one measured segment.
+
+    Attributes
+    ----------
+    matrix : (N, n) array
+        Row i: r_i with sum(r_i^2) = E_i^2.
+    errors : dict name -> (N,) array
+        Each component's e_k per row.
+    layout : dict name -> slice
+        Where each component's elements sit in a row.
+    weights : dict name -> float
+        w_k / sum w of the components present.
+    cycle_aligned : (N, P) array
+        The simulated cycles aligned to the measured one.
+    shifts : (N,) array
+        Their circular shifts, samples.
+    band_simulated : (N, B) array
+        Simulated band shares on the measured band centres.
+    """
+
+    matrix: np.ndarray
+    errors: dict[str, np.ndarray]
+    layout: dict[str, slice]
+    weights: dict[str, float]
+    cycle_aligned: np.ndarray
+    shifts: np.ndarray
+    band_simulated: np.ndarray
+
+    @property
+    def error(self) -> np.ndarray:
+        """E per row."""
+        return np.sqrt(np.sum(self.matrix**2, axis=1))
+
+
+def residual_matrix(measured: SegmentFeatures, stack: FeatureStack) -> Residuals:
+    """Every row of ``stack`` against ``measured`` (module docstring): the one formula of E.
+
+    Components the measurement lacks are left out (for every row alike, so the
+    rows have one length); a component a row lacks counts :data:`MISSING_ERROR`.
+    """
+    m = measured
+    n_rows = len(stack)
+    if stack.cycle.shape[1] != m.cycle_normalized.size:
+        raise GroanmeterError(
+            f"cycles of different length ({m.cycle_normalized.size} vs {stack.cycle.shape[1]})"
+        )
+    elements: dict[str, np.ndarray] = {}
+    errors: dict[str, np.ndarray] = {}
+    aligned, shifts = align_cycles(m.cycle_normalized, stack.cycle)
+    difference = m.cycle_normalized[None, :] - aligned
+    rms_m = np.sqrt(np.mean(m.cycle_normalized**2))
+    errors["cycle"] = np.sqrt(np.mean(difference**2, axis=1)) / rms_m
+    elements["cycle"] = difference / np.sqrt(difference.shape[1])
+    measured_scalars = m.scalars()
+    for name in SCALAR_COMPONENTS:
+        value_m = measured_scalars[name]
+        if not np.isfinite(value_m) or (name in _POSITIVE and value_m <= 0):
+            continue
+        value_s = stack.scalars[name]
+        ok = np.isfinite(value_s) & ((value_s > 0) if name in _POSITIVE else True)
+        e = np.where(ok, _scalar_error(name, value_m, np.where(ok, value_s, 1.0)), MISSING_ERROR)
+        errors[name] = e
+        elements[name] = e[:, None]
+    p = m.band_share
+    q = stack.band_share
+    if q.shape[1] != p.size or (
+        p.size and np.max(np.abs(stack.band_centre_hz - m.band_centre_hz)) > 1.0
+    ):
+        q = np.array([np.interp(m.band_centre_hz, stack.band_centre_hz, row) for row in q])
+        q = q / q.sum(axis=1, keepdims=True)
+    if p.size and np.all(np.isfinite(p)):
+        d = (np.sqrt(p)[None, :] - np.sqrt(np.nan_to_num(q))) / np.sqrt(2.0)
+        elements["band_share"] = d
+        errors["band_share"] = np.sqrt(np.sum(d**2, axis=1))
+    rm, rs = m.order_ratios[1:], stack.order_ratios[:, 1:]
+    have = np.isfinite(rm) & (rm > 0)
+    if have.any():
+        both = have[None, :] & np.isfinite(rs) & (rs > 0)
+        ratio = np.where(both, rs, 1.0) / np.where(have, rm, 1.0)[None, :]
+        logs = np.where(both, np.log(ratio), MISSING_ERROR)[:, have]
+        elements["order_ratios"] = logs / np.sqrt(logs.shape[1])
+        errors["order_ratios"] = np.sqrt(np.mean(logs**2, axis=1))
+    present = [k for k in WEIGHTS if k in elements]
+    total = sum(WEIGHTS[k] for k in present)
+    weights = {k: WEIGHTS[k] / total for k in present}
+    blocks, layout, at = [], {}, 0
+    for k in present:
+        block = np.sqrt(weights[k]) * elements[k]
+        layout[k] = slice(at, at + block.shape[1])
+        at += block.shape[1]
+        blocks.append(block)
+    matrix = np.concatenate(blocks, axis=1) if blocks else np.zeros((n_rows, 0))
+    return Residuals(matrix, errors, layout, weights, aligned, shifts, q)
 
 
 def compare_features(
@@ -287,90 +460,34 @@ def compare_features(
     Parameters
     ----------
     measured, simulated : Features (their ``overall``) or SegmentFeatures (one event)
-
-    Returns
-    -------
-    Discrepancy
     """
     m, s = _segment(measured), _segment(simulated)
-    if m.cycle_normalized.size != s.cycle_normalized.size:
-        raise GroanmeterError(
-            f"cycles of different length ({m.cycle_normalized.size} vs {s.cycle_normalized.size})"
-        )
-    elements: dict[str, np.ndarray] = {}
-    errors: dict[str, tuple[float, float | None, float | None]] = {}
-
-    # the cycle (both normalized to unit RMS)
-    aligned, shift = align_cycles(m.cycle_normalized, s.cycle_normalized)
-    difference = m.cycle_normalized - aligned
-    cycle_residual = float(
-        np.sqrt(np.mean(difference**2)) / np.sqrt(np.mean(m.cycle_normalized**2))
-    )
-    elements["cycle"] = difference / np.sqrt(difference.size)
-    errors["cycle"] = (cycle_residual, None, None)
-
-    # scalar features
+    res = residual_matrix(m, FeatureStack.of([s]))
+    residual = res.matrix[0]
+    error_sq = float(np.sum(residual**2))
     ms, ss = m.scalars(), s.scalars()
-    for name in (
-        "frequency_hz",
-        "spectral_frequency_hz",
-        "slip_fraction",
-        "breakaway_share",
-        "jitter",
-        "Q1",
-        "Q2",
-    ):
-        value_m, value_s = ms[name], ss[name]
-        if not np.isfinite(value_m) or (name.startswith("Q") and value_m <= 0):
-            continue
-        ok = np.isfinite(value_s) and not (name.startswith("Q") and value_s <= 0)
-        e = _scalar(name, value_m, value_s) if ok else MISSING_ERROR
-        elements[name] = np.array([e])
-        errors[name] = (e, value_m, value_s if ok else None)
+    components = {}
+    for name, e in res.errors.items():
+        vm = ms.get(name)
+        vs = ss.get(name)
+        share = res.weights[name] * float(e[0]) ** 2 / error_sq if error_sq > 0 else 0.0
+        scalar = name in SCALAR_COMPONENTS
+        components[name] = Component(
+            name=name,
+            error=float(e[0]),
+            weight=WEIGHTS[name],
+            measured=float(vm) if scalar else None,
+            simulated=float(vs) if scalar and np.isfinite(vs) else None,
+            share=share,
+        )
     for name in UNWEIGHTED:
         value_m, value_s = ms[name], ss[name]
         if np.isfinite(value_m) and np.isfinite(value_s) and value_m > 0 and value_s >= 0:
-            errors[name] = (_scalar(name, value_m, value_s), value_m, value_s)
+            e = float(_scalar_error(name, value_m, np.array([value_s]))[0])
+            components[name] = Component(name, e, 0.0, float(value_m), float(value_s))
 
-    # band shares: Hellinger distance
-    p, q = m.band_share, s.band_share
-    if q.size and (q.size != p.size or np.max(np.abs(s.band_centre_hz - m.band_centre_hz)) > 1.0):
-        q = np.interp(m.band_centre_hz, s.band_centre_hz, q)  # other sample rate: other fb
-        q = q / q.sum()
-    if p.size and np.all(np.isfinite(p)):
-        d = (np.sqrt(p) - np.sqrt(np.nan_to_num(q))) / np.sqrt(2.0)
-        elements["band_share"] = d
-        errors["band_share"] = (float(np.sqrt(np.sum(d**2))), None, None)
-
-    # order ratios k = 2..6
-    rm, rs = m.order_ratios[1:], s.order_ratios[1:]
-    have = np.isfinite(rm) & (rm > 0)
-    if have.any():
-        both = have & np.isfinite(rs) & (rs > 0)
-        logs = np.where(both, np.log(np.where(both, rs, 1.0) / np.where(have, rm, 1.0)), 0.0)
-        logs = np.where(have & ~both, MISSING_ERROR, logs)[have]
-        elements["order_ratios"] = logs / np.sqrt(logs.size)
-        errors["order_ratios"] = (float(np.sqrt(np.mean(logs**2))), None, None)
-
-    total_weight = sum(WEIGHTS[k] for k in elements)
-    weighted = {k: WEIGHTS[k] * errors[k][0] ** 2 for k in elements}
-    error_sq = sum(weighted.values()) / total_weight
-    residual = np.concatenate(
-        [np.sqrt(WEIGHTS[k] / total_weight) * elements[k] for k in WEIGHTS if k in elements]
-    )
-    components = {
-        name: Component(
-            name=name,
-            error=float(e),
-            weight=WEIGHTS.get(name, 0.0) if name in elements else 0.0,
-            measured=None if vm is None else float(vm),
-            simulated=None if vs is None else float(vs),
-            share=weighted.get(name, 0.0) / (error_sq * total_weight) if error_sq > 0 else 0.0,
-        )
-        for name, (e, vm, vs) in errors.items()
-    }
-
-    # where in the cycle
+    aligned = res.cycle_aligned[0]
+    difference = m.cycle_normalized - aligned
     split = bool(np.isfinite(m.slip_fraction))
     slip_end = m.slip_fraction if split else 0.0
     slip_mask = m.cycle_phase < slip_end
@@ -389,10 +506,10 @@ def compare_features(
             "density": share / width if width > 0 else 0.0,
             "peak_hz": _peak_hz(difference, mask, period_s),
         }
-
     bands = []
-    if "band_share" in elements:
-        d = elements["band_share"]
+    if "band_share" in res.layout:
+        d = residual[res.layout["band_share"]]
+        p, q = m.band_share, res.band_simulated[0]
         for i in np.argsort(-np.abs(d))[:N_WORST_BANDS]:
             bands.append(
                 {
@@ -402,12 +519,11 @@ def compare_features(
                     "model": "too much" if q[i] > p[i] else "too little",
                 }
             )
-
     return Discrepancy(
         components=components,
         error=float(np.sqrt(error_sq)),
-        cycle_residual=cycle_residual,
-        alignment=shift / difference.size,
+        cycle_residual=float(res.errors["cycle"][0]),
+        alignment=float(res.shifts[0]) / difference.size,
         residual_vector=residual,
         n_observations=int(residual.size),
         cycle_phase=m.cycle_phase,
@@ -416,4 +532,14 @@ def compare_features(
         cycle_difference=difference,
         cycle_parts=parts,
         bands=bands,
+        gain_ratio=_gain_ratio(m, s),
     )
+
+
+def _gain_ratio(m: SegmentFeatures, s: SegmentFeatures) -> float:
+    """sqrt(Q2_m / Q2_s): measured over modelled RMS, the sensor gain (times any force
+    scale) the model would need; NaN when unknown."""
+    q2m, q2s = m.q.get("Q2", np.nan), s.q.get("Q2", np.nan)
+    if not (np.isfinite(q2m) and np.isfinite(q2s) and q2m > 0 and q2s > 0):
+        return float("nan")
+    return float(np.sqrt(q2m / q2s))

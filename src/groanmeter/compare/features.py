@@ -111,6 +111,18 @@ ONSET_SEARCH_S = 1.0
 #: The measured force drives the model low-passed at this cutoff, Hz (4th-order
 #: zero-phase Butterworth, :func:`lowpassed_force_n`).
 MODEL_FORCE_LOWPASS_HZ = 50.0
+#: Every signal is resampled to this rate before its features are taken, Hz
+#: (:func:`feature_signal`), so measured and simulated records at any rate meet on one
+#: sample grid.
+FEATURE_RATE_HZ = 8000
+#: ... after a zero-phase low-pass at this cutoff, Hz (8th-order Butterworth): the
+#: stick-slip physics lies below it (orbits 20-100 Hz, the brake and caliper modes while
+#: slipping 80-300 Hz), while accelerometer mount resonances (kHz) lie above.
+FEATURE_LOWPASS_HZ = 1500.0
+#: The narrowband spectrum of the features spans at most this much of a steady run, s:
+#: its spacing is then 1 / this for every segment, so band and order arrays of events of
+#: any length pool and compare bin by bin.
+FEATURE_SPECTRUM_S = 2.0
 
 
 @dataclass
@@ -201,9 +213,17 @@ class SegmentFeatures:
             "spread": self.spread,
             "jitter": self.jitter,
             "cycle_rms": self.cycle_rms,
+            "crest_factor": self.crest_factor,
         }
         out.update(self.q)
         return out
+
+    @property
+    def crest_factor(self) -> float:
+        """Q1 / sqrt(Q2): peak-to-peak range over RMS of the steady part (-), which an
+        unknown sensor gain does not change (NaN when Q2 is 0)."""
+        q2 = self.q.get("Q2", math.nan)
+        return self.q["Q1"] / math.sqrt(q2) if q2 > 0 else math.nan
 
     def to_dict(self) -> dict:
         return {
@@ -223,6 +243,38 @@ class SegmentFeatures:
         }
 
 
+@dataclass(frozen=True)
+class EventEntry:
+    """One event of the recording as the features saw it: with features, or why not.
+
+    Attributes
+    ----------
+    event_id : int or None
+        The detection's event id (None: a window or the whole record).
+    label : str
+        ``"event 3"``, ``"window"`` or ``"record"``.
+    kind : str
+        ``"groan"``, ``"creak"``, ``"window"`` or ``"record"``.
+    start_s, end_s : float
+        The event's span in the recording, s.
+    compared : bool
+        True when the event has features (a steady stick-slip run).
+    reason : str
+        Why it has none, or why it is not among the pooled events ("" otherwise).
+    """
+
+    event_id: int | None
+    label: str
+    kind: str
+    start_s: float
+    end_s: float
+    compared: bool
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 @dataclass
 class Features:
     """Features of a recording: one :class:`SegmentFeatures` per steady groan event + pooled.
@@ -235,19 +287,17 @@ class Features:
     unit : str
     sample_rate_hz : float
     events : list of SegmentFeatures
+        The events with features.
     overall : SegmentFeatures
-    skipped : list of str
-        Events that gave no steady stick-slip cycles, and why.
-    forcing : Forcing or None
-        The forcing of a simulated recording, when the caller records it
-        (``compare.fit.simulate_features``).
+        The pooled events (:func:`pool`).
+    accounting : list of EventEntry
+        Every event of the recording on the channel, in time order, with or
+        without features, and why not.
+    pooled_ids : list
+        Event ids of the events pooled into ``overall``.
     brake : BrakeInput or None
         The recording's brake input (:func:`brake_input`), also when it is a
         pressure channel without a gain and so gave no force.
-    aligned : Features or None
-        A simulated release only (``compare.fit.simulate_features``): its
-        features over the window after its groan onset that spans the
-        measured events' steady runs after theirs (``compare.fit.onset_window``).
     """
 
     source: str
@@ -256,22 +306,41 @@ class Features:
     sample_rate_hz: float
     events: list[SegmentFeatures]
     overall: SegmentFeatures
-    skipped: list[str] = field(default_factory=list)
-    forcing: object | None = field(default=None, repr=False)
+    accounting: list[EventEntry] = field(default_factory=list)
+    pooled_ids: list[int | None] = field(default_factory=list)
     brake: BrakeInput | None = field(default=None, repr=False)
-    aligned: Features | None = field(default=None, repr=False)
 
     @property
     def has_force(self) -> bool:
         """True when every event carries a measured normal force."""
-        return all(e.force_n is not None for e in self.events)
+        return bool(self.events) and all(e.force_n is not None for e in self.events)
+
+    @property
+    def pooled_segments(self) -> list[SegmentFeatures]:
+        return [e for e in self.events if e.event_id in self.pooled_ids]
 
     def event(self, event_id: int) -> SegmentFeatures:
         for e in self.events:
             if e.event_id == event_id:
                 return e
+        entry = next((a for a in self.accounting if a.event_id == event_id), None)
+        if entry is not None:
+            raise GroanmeterError(
+                f"{self.source}: event {event_id} has no features ({entry.reason})"
+            )
         ids = ", ".join(str(e.event_id) for e in self.events) or "none"
-        raise GroanmeterError(f"no steady groan event {event_id}; events with features: {ids}")
+        raise GroanmeterError(f"{self.source}: no event {event_id}; events with features: {ids}")
+
+    def only(self, event_id: int) -> Features:
+        """These features restricted to one event (it is then the pooled one)."""
+        chosen = self.event(event_id)
+        return dataclasses.replace(
+            self,
+            events=[chosen],
+            overall=dataclasses.replace(chosen, label="overall", onset_s=math.nan),
+            accounting=[a for a in self.accounting if a.event_id == event_id],
+            pooled_ids=[event_id],
+        )
 
     def to_dict(self) -> dict:
         return {
@@ -281,7 +350,8 @@ class Features:
             "sample_rate_hz": self.sample_rate_hz,
             "overall": self.overall.to_dict(),
             "events": [e.to_dict() for e in self.events],
-            "skipped": list(self.skipped),
+            "accounting": [a.to_dict() for a in self.accounting],
+            "pooled_ids": list(self.pooled_ids),
         }
 
 
@@ -317,6 +387,27 @@ def groan_onset_index(x: np.ndarray, steady: slice, period_samples: float) -> in
     return int(chain[breaks[-1] + 1] if breaks.size else chain[0])
 
 
+def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
+    """``x`` resampled to :data:`FEATURE_RATE_HZ` and low-passed at :data:`FEATURE_LOWPASS_HZ`.
+
+    Polyphase resampling (its FIR anti-alias filter, ``scipy.signal.resample_poly``),
+    then an 8th-order zero-phase Butterworth: what the features see does not depend
+    on the record's sample rate or on sensor content above the stick-slip band.
+    """
+    from fractions import Fraction
+
+    from scipy.signal import butter, resample_poly, sosfiltfilt
+
+    x = np.asarray(x, dtype=float)
+    ratio = Fraction(FEATURE_RATE_HZ / float(fs_hz)).limit_denominator(2000)
+    if ratio != 1:
+        x = resample_poly(x, ratio.numerator, ratio.denominator)
+    if x.size < 30:
+        raise GroanmeterError(f"a segment of {x.size} samples at {FEATURE_RATE_HZ} Hz is too short")
+    sos = butter(8, FEATURE_LOWPASS_HZ, fs=FEATURE_RATE_HZ, output="sos")
+    return sosfiltfilt(sos, x)
+
+
 def segment_features(
     x: np.ndarray,
     fs_hz: float,
@@ -346,11 +437,22 @@ def segment_features(
     GroanmeterError
         Fewer than 3 steady stick-slip cycles.
     """
+    x = feature_signal(x, fs_hz)
+    fs_hz = float(FEATURE_RATE_HZ)
     cycle = phase_averaged_cycle(x, fs_hz, n_points=CYCLE_POINTS)
     first = int(round(cycle.start_s * fs_hz + 0.5))
     last = int(round(cycle.end_s * fs_hz + 0.5))
     steady = x[first:last]
-    spectrum = narrowband(steady, fs_hz, unit=unit, channel=label, start_s=offset_s + first / fs_hz)
+    n_spectrum = int(round(FEATURE_SPECTRUM_S * fs_hz))
+    middle = max(0, (steady.size - n_spectrum) // 2)
+    spectrum = narrowband(
+        steady[middle : middle + n_spectrum],
+        fs_hz,
+        resolution_hz=1.0 / FEATURE_SPECTRUM_S,
+        unit=unit,
+        channel=label,
+        start_s=offset_s + (first + middle) / fs_hz,
+    )
     f_cycle = cycle.frequency_hz
     orders = find_orders(
         spectrum, search_hz=(0.75 * f_cycle, 1.25 * f_cycle), n_orders=N_ORDERS, n_score=N_ORDERS
@@ -396,16 +498,23 @@ def _weighted(values: Sequence[float], weights: np.ndarray) -> float:
     return float(np.sum(v[ok] * weights[ok]) / np.sum(weights[ok])) if ok.any() else float("nan")
 
 
-def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
-    """The ``overall`` features: events on the leading orbit, weighted by cycle count."""
+def pool_members(segments: Sequence[SegmentFeatures]) -> list[SegmentFeatures]:
+    """The segments :func:`pool` pools: those within :data:`POOL_TOLERANCE` of the
+    frequency of the one with the most cycles (the leading orbit)."""
     if not segments:
         raise GroanmeterError("no steady groan events to pool")
     lead = max(segments, key=lambda s: s.n_cycles)
-    chosen = [
+    return [
         s
         for s in segments
         if abs(s.frequency_hz - lead.frequency_hz) <= POOL_TOLERANCE * lead.frequency_hz
     ]
+
+
+def pool(segments: Sequence[SegmentFeatures]) -> SegmentFeatures:
+    """The ``overall`` features: events on the leading orbit, weighted by cycle count."""
+    chosen = pool_members(segments)
+    lead = max(chosen, key=lambda s: s.n_cycles)
     if len(chosen) == 1:
         return dataclasses.replace(chosen[0], label="overall", onset_s=math.nan)
     w = np.array([s.n_cycles for s in chosen], dtype=float)
@@ -671,10 +780,10 @@ def _event_onset_s(
     :data:`ONSET_SEARCH_S` before its steady run, not before ``earliest_s``."""
     fs = recording.sample_rate_hz
     first = recording.seconds_to_index(max(earliest_s, seg.start_s - ONSET_SEARCH_S))
-    start = recording.seconds_to_index(seg.start_s)
-    x = recording.read(channel, first, recording.seconds_to_index(seg.end_s))
-    index = groan_onset_index(x, slice(start - first, x.size), fs / seg.frequency_hz)
-    return (first + index) / fs
+    x = feature_signal(recording.read(channel, first, recording.seconds_to_index(seg.end_s)), fs)
+    start = int(round((seg.start_s - first / fs) * FEATURE_RATE_HZ))
+    index = groan_onset_index(x, slice(start, x.size), FEATURE_RATE_HZ / seg.frequency_hz)
+    return first / fs + index / FEATURE_RATE_HZ
 
 
 def extract_features(
@@ -683,6 +792,7 @@ def extract_features(
     channel: str = "caliper",
     events: Sequence[Event] | None = None,
     window: tuple[float, float] | None = None,
+    whole_record: bool = False,
     pressure_gain_n_per_bar: float | None = None,
 ) -> Features:
     """Features of the steady groan in ``recording`` (see the module docstring).
@@ -694,21 +804,19 @@ def extract_features(
     channel : str
         The acceleration channel to analyse (caliper tangential, g).
     events : sequence of Event, optional
-        Events to analyse; default ``detect_events`` on ``channel``, groans
-        only. When detection finds none (a record that groans throughout,
-        e.g. a simulation, defeats its noise-floor guard), the whole record
-        is one segment labelled ``record``: its steady run still has to hold
-        3 cycles.
+        Events to analyse; default ``detect_events`` on ``channel``: its groans
+        get features, its creaks are accounted for (:class:`EventEntry`).
     window : (start_s, end_s), optional
         Analyse this one window instead of events (e.g. a simulation after
         its transient).
+    whole_record : bool
+        When detection finds no groan, analyse the whole record as one
+        segment labelled ``record`` (a simulation that groans throughout
+        defeats detection's noise-floor guard); its steady run still has to
+        hold 3 cycles. Measured recordings without a groan are an error.
     pressure_gain_n_per_bar : float, optional
         Normal force per bar of a brake-pressure channel, N/bar
         (:func:`brake_input`); without it a pressure channel gives no force.
-
-    Returns
-    -------
-    Features
 
     Raises
     ------
@@ -716,27 +824,35 @@ def extract_features(
         Unknown channel; a pressure channel with a gain in an unknown unit
         (a force channel in an unknown unit gives ``brake.usable`` False).
     GroanmeterError
-        No event with at least 3 steady stick-slip cycles; a gain not > 0.
+        No groan event, or none with at least 3 steady stick-slip cycles; a
+        gain not > 0.
     """
     info = recording.channel(channel)
     brake = brake_input(recording, pressure_gain_n_per_bar=pressure_gain_n_per_bar)
     fs = recording.sample_rate_hz
+    # (label, event id, kind, start s, end s, why it has no features or "")
+    spans: list[tuple[str, int | None, str, float, float, str]] = []
     if window is not None:
-        spans = [("window", None, float(window[0]), float(window[1]))]
+        spans = [("window", None, "window", float(window[0]), float(window[1]), "")]
     else:
-        detect = events is None
-        if detect:
-            detection = detect_events(recording, [info.name])
-            events = [e for e in detection.events_on(info.name) if e.kind == "groan"]
-        spans = [(f"event {e.id}", e.id, e.start_s, e.end_s) for e in events]
-        if not spans and detect:
-            # groan throughout (a simulation): detection's noise-floor guard finds no event
-            spans = [("record", None, 0.0, recording.duration_s)]
-    if not spans:
-        raise GroanmeterError(f"{recording.label}: no groan event on channel {info.name!r}")
-    segments, skipped = [], []
+        if events is None:
+            events = detect_events(recording, [info.name]).events_on(info.name)
+        for e in sorted(events, key=lambda e: e.start_s):
+            why = "" if e.kind == "groan" else "a creak (one or two impulses), not stick-slip"
+            spans.append((f"event {e.id}", e.id, e.kind, e.start_s, e.end_s, why))
+        if whole_record and not any(kind == "groan" for _, _, kind, *_ in spans):
+            spans = [("record", None, "record", 0.0, recording.duration_s, "")]
+    if not any(not why for *_, why in spans):
+        found = f" (only {len(spans)} creak(s))" if spans else ""
+        raise GroanmeterError(
+            f"{recording.label}: no groan on channel {info.name!r}{found}: nothing to compare"
+        )
+    segments, accounting = [], []
     previous_end_s = 0.0
-    for label, event_id, start_s, end_s in spans:
+    for label, event_id, kind, start_s, end_s, why in spans:
+        if why:
+            accounting.append(EventEntry(event_id, label, kind, start_s, end_s, False, why))
+            continue
         first, last = recording.seconds_to_index(start_s), recording.seconds_to_index(end_s)
         x = recording.read(info.name, first, last)
         try:
@@ -744,7 +860,7 @@ def extract_features(
                 x, fs, offset_s=first / fs, label=label, event_id=event_id, unit=info.unit
             )
         except GroanmeterError as exc:
-            skipped.append(f"{label}: {exc}")
+            accounting.append(EventEntry(event_id, label, kind, start_s, end_s, False, str(exc)))
             continue
         if event_id is not None:
             seg.onset_s = _event_onset_s(recording, info.name, seg, previous_end_s)
@@ -754,18 +870,31 @@ def extract_features(
             seg.force_n = brake.read_force_n(recording, f0, last)
             seg.force_time_s = (f0 + np.arange(seg.force_n.size)) / fs
         segments.append(seg)
+        accounting.append(EventEntry(event_id, label, kind, start_s, end_s, True))
     if not segments:
-        why = "; ".join(skipped)
+        why = "; ".join(f"{a.label}: {a.reason}" for a in accounting)
         raise GroanmeterError(
             f"{recording.label}: no steady stick-slip cycles on {info.name!r} ({why})"
         )
+    members = pool_members(segments)
+    pooled_hz = members[0].frequency_hz if len(members) == 1 else pool(members).frequency_hz
+    member_ids = {id(m) for m in members}
+    for i, entry in enumerate(accounting):
+        seg = next((s for s in segments if s.label == entry.label), None)
+        if seg is not None and id(seg) not in member_ids:
+            accounting[i] = dataclasses.replace(
+                entry,
+                reason=f"on another orbit ({seg.frequency_hz:.1f} Hz; the pooled events "
+                f"are at {pooled_hz:.1f} Hz)",
+            )
     return Features(
         source=recording.label,
         channel=info.name,
         unit=info.unit,
         sample_rate_hz=fs,
         events=segments,
-        overall=pool(segments),
-        skipped=skipped,
+        overall=pool(members),
+        accounting=accounting,
+        pooled_ids=[m.event_id for m in members],
         brake=brake,
     )

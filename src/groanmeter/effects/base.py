@@ -111,6 +111,12 @@ class Effect:
         )
         return f"{self.name}:{args}" if args else self.name
 
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and other.values == self.values
+
+    def __hash__(self) -> int:
+        return hash((type(self), tuple(sorted(self.values.items()))))
+
     def describe(self) -> dict:
         return {"effect": self.name, "params": dict(self.values)}
 

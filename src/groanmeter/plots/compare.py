@@ -1,33 +1,25 @@
-"""Figures of the model-vs-measurement report (``groanmeter compare``).
+"""Figures of the model-vs-measurement reports (``compare``, ``diagnose``), as PNG bytes.
 
-Each function returns PNG bytes (matplotlib, Agg backend) so that the report
-can embed them and write them beside the HTML:
-
-- :func:`time_histories_png`: measured and simulated acceleration over the
-  same span, both starting at their first steady slip onset (the phase of
-  two orbits drifts apart after a few cycles, so only the start is aligned);
-- :func:`cycle_png`: the RMS-normalized phase-averaged cycles overlaid
-  (simulated circularly aligned), the slip phase [0, s) of each shaded, and
-  the residual;
-- :func:`spectra_png`: narrowband amplitude spectra (paper Figs. 11-12) and
-  the normalized 10 Hz band shares (paper Figs. 13-14, 50-500 Hz);
-- :func:`waterfall_png`: the waterfall of ``groanmeter.plots.waterfall``.
+Every function draws the arrays it is handed (nothing here computes
+features): phase-averaged cycles overlaid with their residual
+(:func:`cycle_png`), time histories side by side (:func:`time_histories_png`),
+spectra and band shares (:func:`spectra_png`) and a waterfall
+(:func:`waterfall_png`). Lines are thinned to the pixels they cover (the
+minimum and maximum of each pixel column, so peaks survive) and the layout
+is set once, so a report costs less than the comparison it shows.
 """
 
 from __future__ import annotations
 
 import io
-import tempfile
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 
-from groanmeter.analysis.waterfall import Waterfall
-from groanmeter.compare.discrepancy import Discrepancy
-from groanmeter.compare.features import SegmentFeatures
-
 MEASURED_COLOR = "#1f4e9c"
-SIMULATED_COLOR = "#d0661c"
+MODEL_COLORS = ("#d0661c", "#2b8a3e", "#8e44ad", "#7f6000")
+#: Pixel width of the figures (dpi x width in inches).
+DPI, WIDTH_IN = 100, 10.0
 
 
 def _pyplot():
@@ -41,154 +33,130 @@ def _pyplot():
 
 def _png(fig) -> bytes:
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
+    fig.savefig(buffer, format="png", dpi=DPI)
     _pyplot().close(fig)
     return buffer.getvalue()
 
 
-def time_histories_png(
-    measured: tuple[np.ndarray, float],
-    simulated: tuple[np.ndarray, float],
-    *,
-    unit: str = "g",
-    title: str = "",
-) -> bytes:
-    """Two time histories, each ``(x, fs_hz)`` starting at its first steady slip onset."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True, constrained_layout=True)
-    for ax, (x, fs), label, color in zip(
-        axes,
-        (measured, simulated),
-        ("measured", "model"),
-        (MEASURED_COLOR, SIMULATED_COLOR),
-        strict=True,
-    ):
-        t_ms = 1000.0 * np.arange(x.size) / fs
-        ax.plot(t_ms, x, lw=0.7, color=color)
-        ax.set_ylabel(f"{label} ({unit})")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time from the first steady slip onset (ms)")
-    axes[0].set_title(title or "time histories aligned at the first slip", fontsize=10)
-    return _png(fig)
+def thin(x: np.ndarray, y: np.ndarray, columns: int = int(DPI * WIDTH_IN)):
+    """``(x, y)`` reduced to the minimum and maximum of ``y`` per pixel column (peaks
+    kept): what a line of more points than pixels shows anyway."""
+    if y.size <= 2 * columns:
+        return x, y
+    edges = np.linspace(0, y.size, columns + 1).astype(int)
+    lo = np.minimum.reduceat(y, edges[:-1])
+    hi = np.maximum.reduceat(y, edges[:-1])
+    centres = x[np.minimum(edges[:-1], y.size - 1)]
+    return np.repeat(centres, 2), np.column_stack([lo, hi]).ravel()
 
 
 def cycle_png(
-    measured: SegmentFeatures,
-    simulated: SegmentFeatures,
-    discrepancy: Discrepancy,
+    phase: np.ndarray,
+    measured: np.ndarray,
+    models: Sequence[tuple[str, np.ndarray]],
     *,
+    measured_std: np.ndarray | None = None,
+    slip_fraction: float = float("nan"),
     title: str = "",
 ) -> bytes:
-    """Normalized phase-averaged cycles overlaid, slip phases shaded, residual below."""
+    """RMS-normalized cycles: the measured one (with +- its cycle-to-cycle std) and each
+    model's (aligned), slip phase shaded; the first model's residual below."""
     plt = _pyplot()
-    fig, (ax, axr) = plt.subplots(
-        2, 1, figsize=(10, 5.5), sharex=True, height_ratios=(3, 1.3), constrained_layout=True
-    )
-    phase = discrepancy.cycle_phase
-    ax.axvspan(0, measured.slip_fraction, color=MEASURED_COLOR, alpha=0.08, label="slip (measured)")
-    shift = discrepancy.alignment
-    lo, hi = shift % 1.0, (shift + simulated.slip_fraction) % 1.0
-    spans = [(lo, hi)] if lo <= hi else [(lo, 1.0), (0.0, hi)]
-    for i, (a, b) in enumerate(spans):
-        ax.axvspan(
-            a,
-            b,
-            ymin=0,
-            ymax=0.06,
-            color=SIMULATED_COLOR,
-            alpha=0.6,
-            label=None if i else "slip (model)",
-        )
-    band = measured.cycle_std / measured.cycle_rms
-    ax.fill_between(
-        phase,
-        discrepancy.measured_cycle - band,
-        discrepancy.measured_cycle + band,
-        color=MEASURED_COLOR,
-        alpha=0.15,
-        lw=0,
-        label="measured +- cycle std",
-    )
-    ax.plot(phase, discrepancy.measured_cycle, color=MEASURED_COLOR, lw=1.5, label="measured")
-    ax.plot(
-        phase, discrepancy.simulated_cycle, color=SIMULATED_COLOR, lw=1.5, label="model (aligned)"
-    )
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(WIDTH_IN, 5), sharex=True, height_ratios=(3, 1.2))
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.1, hspace=0.08)
+    for a in (ax, axr):
+        if np.isfinite(slip_fraction):
+            a.axvspan(0, slip_fraction, color=MEASURED_COLOR, alpha=0.07)
+        a.grid(alpha=0.3)
+    if measured_std is not None:
+        ax.fill_between(
+            phase, measured - measured_std, measured + measured_std,
+            color=MEASURED_COLOR, alpha=0.15, lw=0, label="measured +- cycle std",
+        )  # fmt: skip
+    ax.plot(phase, measured, color=MEASURED_COLOR, lw=1.6, label="measured")
+    for (label, cycle), color in zip(models, MODEL_COLORS, strict=False):
+        ax.plot(phase, cycle, color=color, lw=1.2, label=label)
     ax.set_ylabel("acceleration / cycle RMS")
     ax.legend(fontsize=8, loc="upper right")
-    ax.grid(alpha=0.3)
-    ax.set_title(
-        title
-        or (
-            f"phase-averaged cycle: measured {measured.frequency_hz:.1f} Hz "
-            f"({measured.n_cycles} cycles), model {simulated.frequency_hz:.1f} Hz; "
-            f"residual {100 * discrepancy.cycle_residual:.1f} %"
-        ),
-        fontsize=10,
-    )
-    axr.axvspan(0, measured.slip_fraction, color=MEASURED_COLOR, alpha=0.08)
-    axr.plot(phase, discrepancy.cycle_difference, color="k", lw=1)
+    ax.set_title(title, fontsize=10)
+    if models:
+        axr.plot(phase, measured - models[0][1], color="k", lw=1)
     axr.axhline(0, color="0.5", lw=0.5)
     axr.set_ylabel("measured - model")
-    axr.set_xlabel("phase (0 = slip onset)")
+    axr.set_xlabel("phase of the stick-slip cycle (0 = slip onset; shaded: slipping)")
     axr.set_xlim(0, 1)
-    axr.grid(alpha=0.3)
+    return _png(fig)
+
+
+def time_histories_png(
+    traces: Sequence[tuple[str, np.ndarray, float]], *, unit: str = "g", title: str = ""
+) -> bytes:
+    """One panel per ``(label, x, fs_hz)``, time from each trace's start in ms."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        len(traces), 1, figsize=(WIDTH_IN, 1.9 * len(traces) + 0.6), sharex=True
+    )
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.14, hspace=0.1)
+    axes = np.atleast_1d(axes)
+    colors = (MEASURED_COLOR, *MODEL_COLORS)
+    for ax, (label, x, fs), color in zip(axes, traces, colors, strict=False):
+        t_ms, y = thin(1000.0 * np.arange(x.size) / fs, np.asarray(x, dtype=float))
+        ax.plot(t_ms, y, lw=0.7, color=color)
+        ax.set_ylabel(f"{label} ({unit})", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time from the first slip onset of the steady part (ms)")
+    axes[0].set_title(title, fontsize=10)
     return _png(fig)
 
 
 def spectra_png(
-    measured: SegmentFeatures, simulated: SegmentFeatures, *, max_hz: float = 600.0, title: str = ""
+    spectra: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    band_centre_hz: np.ndarray,
+    bands: Sequence[tuple[str, np.ndarray]],
+    *,
+    unit: str = "g",
+    max_hz: float = 600.0,
+    title: str = "",
 ) -> bytes:
-    """Narrowband amplitude spectra (log) and the normalized 10 Hz band shares."""
+    """Amplitude spectra ``(label, freqs_hz, amplitude)`` (log) and band shares
+    ``(label, shares)`` over ``band_centre_hz`` (%)."""
     plt = _pyplot()
-    fig, (ax, axb) = plt.subplots(2, 1, figsize=(10, 6), constrained_layout=True)
-    for seg, label, color in (
-        (measured, "measured", MEASURED_COLOR),
-        (simulated, "model", SIMULATED_COLOR),
-    ):
-        if seg.spectrum is not None:
-            keep = seg.spectrum.freqs_hz <= max_hz
-            ax.semilogy(
-                seg.spectrum.freqs_hz[keep],
-                seg.spectrum.amplitude[keep],
-                lw=0.7,
-                color=color,
-                label=f"{label} (f0 {seg.frequency_hz:.1f} Hz)",
-            )
+    fig, (ax, axb) = plt.subplots(2, 1, figsize=(WIDTH_IN, 5.5))
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.09, hspace=0.35)
+    colors = (MEASURED_COLOR, *MODEL_COLORS)
+    for (label, freqs, amplitude), color in zip(spectra, colors, strict=False):
+        keep = freqs <= max_hz
+        f, a = thin(freqs[keep], amplitude[keep])
+        ax.semilogy(f, np.maximum(a, 1e-12), lw=0.7, color=color, label=label)
     ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel(f"amplitude ({measured.spectrum.unit if measured.spectrum else ''}, peak)")
+    ax.set_ylabel(f"amplitude ({unit}, peak)")
     ax.set_xlim(0, max_hz)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    ax.set_title(title or "narrowband spectra of the steady part (Hann, df 0.18 Hz)", fontsize=10)
-    width = (
-        0.4 * float(np.median(np.diff(measured.band_centre_hz)))
-        if measured.band_centre_hz.size > 1
-        else 4.0
-    )
-    axb.bar(
-        measured.band_centre_hz - width / 2,
-        100 * measured.band_share,
-        width,
-        color=MEASURED_COLOR,
-        label="measured",
-    )
-    sim_share = np.interp(measured.band_centre_hz, simulated.band_centre_hz, simulated.band_share)
-    axb.bar(
-        measured.band_centre_hz + width / 2,
-        100 * sim_share,
-        width,
-        color=SIMULATED_COLOR,
-        label="model",
-    )
+    ax.set_title(title, fontsize=10)
+    n = max(1, len(bands))
+    step = float(np.median(np.diff(band_centre_hz))) if band_centre_hz.size > 1 else 10.0
+    width = 0.8 * step / n
+    for k, ((label, shares), color) in enumerate(zip(bands, colors, strict=False)):
+        axb.bar(
+            band_centre_hz + (k - (n - 1) / 2) * width,
+            100 * shares,
+            width,
+            color=color,
+            label=label,
+        )
     axb.set_xlabel("band centre (Hz)")
-    axb.set_ylabel("share of 50-500 Hz mean square (%)")
+    axb.set_ylabel("share of 50-500 Hz (%)")
     axb.legend(fontsize=8)
     axb.grid(alpha=0.3)
     return _png(fig)
 
 
-def waterfall_png(wf: Waterfall, *, max_hz: float = 600.0, title: str = "") -> bytes:
+def waterfall_png(wf, *, max_hz: float = 600.0, title: str = "") -> bytes:
     """The waterfall and spectrogram of ``groanmeter.plots.waterfall`` as PNG bytes."""
+    import tempfile
+    from pathlib import Path
+
     from groanmeter.plots.waterfall import plot_waterfall
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,0 +1,248 @@
+"""A bank of simulated steady releases over the ranges vehicles vary: calibration start points.
+
+Coexisting stick-slip orbits make the calibration landscape discontinuous
+(MODEL.md: "the transient decides"), so a local optimizer needs a start in
+the right basin, and a vehicle can sit anywhere in the calibrated ranges
+(:data:`groanmeter.compare.space.CALIBRATION_RANGES`). A bank is a scrambled
+Sobol sample of those ranges, every point simulated once under the steady
+release (:mod:`groanmeter.compare.simulation`, each point on one of the
+release shapes in turn) and its settled features kept as a
+:class:`~groanmeter.compare.discrepancy.FeatureStack`. Screening a
+measurement against every entry is one vectorized residual computation
+(:func:`~groanmeter.compare.discrepancy.residual_matrix`), and the best
+distinct entries start the local fits (:func:`nearest`). A bank with an
+effect samples that effect's search box jointly with the calibrated
+parameters.
+
+Banks are built once and cached (:func:`load`): in ``$GROANMETER_CACHE``,
+else ``$XDG_CACHE_HOME/groanmeter``, else ``~/.cache/groanmeter``, one
+``.npz`` per key (bank version, names, ranges, size, seed, the effect and
+the groanmeter version), so a change of the code or of the ranges builds a
+new one. Building runs on any executor (``map``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import qmc
+
+from groanmeter.compare.discrepancy import SCALAR_COMPONENTS, FeatureStack, residual_matrix
+from groanmeter.compare.features import SegmentFeatures
+from groanmeter.compare.simulation import COMPARE_FS_HZ, RELEASE_SHAPES, run_release
+from groanmeter.compare.space import LEVEL, ParameterSpace, split_values
+from groanmeter.errors import GroanmeterError, ModelError
+from groanmeter.model.spec import ModelSpec
+
+#: Changes whenever what an entry holds or how it is simulated changes.
+BANK_VERSION = 1
+#: Entries of a bank without an effect / with one.
+BASELINE_SIZE = 2048
+EFFECT_SIZE = 1024
+#: Entries screened in full by :func:`nearest` (the best by the vectorized residual).
+SCREEN_TOP = 64
+
+
+@dataclass(frozen=True)
+class BankSpec:
+    """What a bank samples: the base model, the free names and their space, size, seed."""
+
+    base: ModelSpec
+    space: ParameterSpace
+    size: int
+    seed: int = 0
+
+    @property
+    def effect(self) -> str | None:
+        return self.base.effects[0].name if self.base.effects else None
+
+    def key(self) -> str:
+        from groanmeter import __version__
+
+        text = json.dumps(
+            {
+                "version": BANK_VERSION,
+                "groanmeter": __version__,
+                "params": self.base.params.to_dict(),
+                "effects": [e.describe() for e in self.base.effects],
+                "space": [[p.name, p.lo, p.hi, p.log_scale] for p in self.space.parameters],
+                "size": self.size,
+                "seed": self.seed,
+                "fs_hz": self.base.fs_hz,
+            },
+            sort_keys=True,
+        )
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def points(self) -> list[tuple[int, dict[str, float], tuple[float, float]]]:
+        """(index, free values, release shape) of every entry."""
+        m = max(0, math.ceil(math.log2(self.size)))
+        sobol = qmc.Sobol(self.space.size, scramble=True, seed=self.seed).random_base2(m)
+        shapes = RELEASE_SHAPES
+        return [
+            (i, self.space.values(u), shapes[i % len(shapes)])
+            for i, u in enumerate(sobol[: self.size])
+        ]
+
+
+@dataclass
+class Bank:
+    """The simulated entries of a :class:`BankSpec` (failed simulations left out).
+
+    Attributes
+    ----------
+    names : list of str
+        Free names, the columns of ``values``.
+    values : (N, k) array
+    shapes : (N, 2) array
+        Release shape of each entry: offset above the slip line (N), fall time (s).
+    stack : FeatureStack
+        The entries' settled features.
+    """
+
+    names: list[str]
+    values: np.ndarray
+    shapes: np.ndarray
+    stack: FeatureStack
+
+    def __len__(self) -> int:
+        return self.values.shape[0]
+
+    def save(self, path: Path) -> None:
+        from groanmeter.io.atomic import atomic_path
+
+        arrays = {
+            "names": np.array(self.names),
+            "values": self.values,
+            "shapes": self.shapes,
+            "cycle": self.stack.cycle.astype(np.float32),
+            "band_centre_hz": self.stack.band_centre_hz,
+            "band_share": self.stack.band_share.astype(np.float32),
+            "order_ratios": self.stack.order_ratios.astype(np.float32),
+        }
+        arrays.update({f"scalar_{k}": v for k, v in self.stack.scalars.items()})
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as handle:
+                np.savez_compressed(handle, **arrays)
+
+    @classmethod
+    def read(cls, path: Path) -> Bank:
+        with np.load(path) as data:
+            stack = FeatureStack(
+                cycle=data["cycle"].astype(float),
+                scalars={k: data[f"scalar_{k}"].astype(float) for k in SCALAR_COMPONENTS},
+                band_centre_hz=data["band_centre_hz"].astype(float),
+                band_share=data["band_share"].astype(float),
+                order_ratios=data["order_ratios"].astype(float),
+            )
+            return cls([str(n) for n in data["names"]], data["values"], data["shapes"], stack)
+
+
+def cache_dir() -> Path:
+    """Where banks are cached (module docstring)."""
+    if os.environ.get("GROANMETER_CACHE"):
+        return Path(os.environ["GROANMETER_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "groanmeter"
+
+
+def entry(task: tuple[BankSpec, int, dict[str, float], tuple[float, float]]):
+    """Simulate one bank entry (top level, so worker processes can run it): its settled
+    features, or None without steady stick-slip."""
+    spec, index, values, (offset_n, fall_s) = task
+    model, forcing = split_values(values)
+    try:
+        run = run_release(
+            spec.base.with_values(model),
+            forcing.get(LEVEL, 100.0),
+            fall_s=fall_s,
+            offset_n=offset_n,
+            fs_hz=spec.base.fs_hz,
+        )
+    except (GroanmeterError, ModelError):
+        return index, None
+    return index, run.features.overall
+
+
+def build(
+    spec: BankSpec,
+    *,
+    map_fn: Callable = map,
+    progress: Callable[[int, int], None] | None = None,
+) -> Bank:
+    """Simulate every entry of ``spec`` (``map_fn``: an executor's ordered map)."""
+    points = spec.points()
+    tasks = [(spec, i, values, shape) for i, values, shape in points]
+    segments: dict[int, SegmentFeatures] = {}
+    for done, (index, segment) in enumerate(map_fn(entry, tasks), start=1):
+        if segment is not None:
+            segments[index] = segment
+        if progress is not None:
+            progress(done, len(tasks))
+    if not segments:
+        raise GroanmeterError("no bank entry gives steady stick-slip")
+    kept = sorted(segments)
+    by_index = {i: (values, shape) for i, values, shape in points}
+    names = spec.space.names
+    values = np.array([[by_index[i][0][n] for n in names] for i in kept])
+    shapes = np.array([by_index[i][1] for i in kept], dtype=float)
+    return Bank(names, values, shapes, FeatureStack.of([segments[i] for i in kept]))
+
+
+def load(
+    spec: BankSpec,
+    *,
+    map_fn: Callable = map,
+    progress: Callable[[int, int], None] | None = None,
+) -> Bank:
+    """The cached bank of ``spec``, built (and cached) first when there is none."""
+    path = cache_dir() / f"bank-{spec.effect or 'baseline'}-{spec.key()}.npz"
+    if path.is_file():
+        try:
+            return Bank.read(path)
+        except (OSError, KeyError, ValueError):
+            path.unlink(missing_ok=True)  # a damaged cache file is rebuilt
+    bank = build(spec, map_fn=map_fn, progress=progress)
+    try:
+        bank.save(path)
+    except OSError:
+        pass  # an unwritable cache only costs the next run the build
+    return bank
+
+
+def nearest(
+    bank: Bank, measured: SegmentFeatures, k: int, *, min_distance: float = 0.08, space=None
+) -> list[dict[str, float]]:
+    """The free values of the ``k`` bank entries closest to ``measured`` (by E), at least
+    ``min_distance`` apart in the unit box of ``space`` (default: not checked)."""
+    errors = residual_matrix(measured, bank.stack).error
+    order = np.argsort(errors)
+    chosen: list[int] = []
+    units = None
+    if space is not None:
+        units = np.array(
+            [space.unit(dict(zip(bank.names, row, strict=True))) for row in bank.values]
+        )
+    for i in order:
+        if units is not None and any(
+            np.max(np.abs(units[i] - units[j])) < min_distance for j in chosen
+        ):
+            continue
+        chosen.append(int(i))
+        if len(chosen) == k:
+            break
+    return [dict(zip(bank.names, bank.values[i], strict=True)) for i in chosen]
+
+
+def baseline_spec(base: ModelSpec, names: Sequence[str], *, size: int = BASELINE_SIZE) -> BankSpec:
+    """The bank of the calibrated parameters ``names`` of ``base`` (no effect)."""
+    base = ModelSpec(params=base.params, fs_hz=COMPARE_FS_HZ)
+    return BankSpec(base, ParameterSpace.create(base, names), size)

@@ -1,0 +1,207 @@
+"""The force-timing test: onset and end of every groan against the measured normal force.
+
+Force-path effects (hydraulic lag) do not change the steady orbit, so the
+features cannot see them; a measured force (or brake pressure times a
+pressure-to-force gain) can. Driving the model with the measured force, a
+lag delays *both* the groan onset and its end, while a change of mu_s (the
+breakaway threshold, eq. 7) moves them in opposite directions.
+:func:`force_timing_test` fits mu_s alone (baseline) and mu_s plus the
+effect's parameters (candidate) to the onset and end times of all events and
+compares them with the information criterion (n = 2 n_events independent
+times).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from groanmeter.compare.features import BrakeInput, lowpassed_force_n
+from groanmeter.compare.simulation import MODEL_FORCE_RATE_HZ
+from groanmeter.effects.base import Effect
+from groanmeter.errors import GroanmeterError
+from groanmeter.io.recording import Recording
+from groanmeter.model.parameters import ModelParams
+
+#: Sample rate (Hz) of the test's simulations, low-pass (Hz, 2nd order) of the measured
+#: force (tabulated at MODEL_FORCE_RATE_HZ), window before/after each event (s),
+#: least-squares step (fraction of each parameter's box) and evaluations.
+TIMING_FS_HZ = 8000.0
+TIMING_FORCE_LOWPASS_HZ = 20.0
+TIMING_PRE_S = 1.0
+TIMING_POST_S = 0.6
+TIMING_DIFF_STEP = 0.05
+TIMING_MAX_NFEV = 12
+#: Residual scale of the robust (soft L1) timing loss, s: the end of a groan is
+#: sometimes a late isolated spike of a dying orbit, which must not dominate.
+TIMING_SCALE_S = 0.03
+
+
+@dataclass(frozen=True)
+class TimingResult:
+    """What the force-timing test found: RMS timing residuals (s), score, fitted values."""
+
+    error: float
+    baseline_error: float
+    score: float
+    params: dict
+    note: str
+
+
+@dataclass(frozen=True)
+class _TimedEvent:
+    """One measured event: window (s), measured onset/end (s), force history on the window."""
+
+    t0_s: float
+    t1_s: float
+    onset_s: float
+    end_s: float
+    time_s: np.ndarray
+    force_n: np.ndarray
+
+
+def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
+    """Detected events with the low-passed measured force (N) around each, and the spike
+    cutoff."""
+    from groanmeter.analysis.events import detect_events
+
+    detection = detect_events(recording, [channel])
+    events = detection.events_on(recording.channel(channel).name)
+    if not events:
+        raise GroanmeterError(f"{recording.label}: no event on {channel!r} to time")
+    cutoff = detection.channels[0].cutoff
+    fs = recording.sample_rate_hz
+    force = lowpassed_force_n(brake.read_force_n(recording), fs, TIMING_FORCE_LOWPASS_HZ, order=2)
+    step = max(1, int(round(fs / MODEL_FORCE_RATE_HZ)))
+    out = []
+    for i, e in enumerate(events):
+        lo = 0.0 if i == 0 else 0.5 * (events[i - 1].end_s + e.start_s)
+        hi = (
+            recording.duration_s
+            if i == len(events) - 1
+            else 0.5 * (e.end_s + events[i + 1].start_s)
+        )
+        t0, t1 = max(lo, e.start_s - TIMING_PRE_S), min(hi, e.end_s + TIMING_POST_S)
+        i0, i1 = recording.seconds_to_index(t0), recording.seconds_to_index(t1)
+        idx = np.arange(i0, i1, step)
+        out.append(_TimedEvent(t0, t1, e.start_s, e.end_s, idx / fs - t0, force[idx]))
+    return out, cutoff
+
+
+def _simulated_times(
+    params: ModelParams, effects: Sequence[Effect], events, cutoff_g: float
+) -> np.ndarray:
+    """[onset, end] (s, recording time) of the first/last |caliper| > cutoff per event."""
+    from groanmeter.model.forcing import Tabulated
+    from groanmeter.model.system import CALIPER, ModelSystem
+    from groanmeter.sim import simulate
+
+    times = []
+    for e in events:
+        forcing = Tabulated(e.time_s, e.force_n, source="measured force")
+        system = ModelSystem(params, forcing, effects, duration_s=float(e.time_s[-1]))
+        result = simulate(system, fs_hz=TIMING_FS_HZ)
+        spikes = np.flatnonzero(np.abs(result.accel_g(CALIPER)) > cutoff_g)
+        if spikes.size:
+            times += [e.t0_s + result.time_s[spikes[0]], e.t0_s + result.time_s[spikes[-1]]]
+        else:  # no groan at all: as far off as the window allows
+            times += [e.t1_s, e.t0_s]
+    return np.array(times)
+
+
+def force_timing_test(
+    recording: Recording,
+    channel: str,
+    brake: BrakeInput,
+    params: ModelParams,
+    cls: type[Effect],
+) -> TimingResult:
+    """Onset and end of every event against the measured force (module docstring).
+
+    The model (baseline parameters) is driven by the measured, 20 Hz
+    low-passed force (``brake``, in N: ``compare.features.brake_input``) on a
+    window around each detected event, and the first and last caliper sample
+    beyond the detection cutoff give the simulated onset and end. Baseline:
+    mu_s free (it moves the breakaway threshold, so onset and end move in
+    opposite directions). Candidate: mu_s and the effect's parameters. Both
+    are fitted by bounded least squares on the 2 n_events timing residuals
+    (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`); the score is the
+    BIC difference with n = 2 n_events independent times.
+
+    Returns
+    -------
+    TimingResult
+    """
+    from scipy import optimize
+
+    events, cutoff = _timed_events(recording, channel, brake)
+    measured = np.array([t for e in events for t in (e.onset_s, e.end_s)])
+    mu_lo, mu_hi = max(1.02 * params.mu_k, 0.85 * params.mu_s), 1.15 * params.mu_s
+    specs = list(cls.parameters.items())
+
+    def unpack(u):
+        mu_s = mu_lo + float(np.clip(u[0], 0, 1)) * (mu_hi - mu_lo)
+        values = {}
+        for (key, spec), ui in zip(specs, u[1:], strict=False):
+            lo = max(spec.lo, 1e-6 * max(spec.hi, 1.0))
+            values[key] = float(lo * (spec.hi / lo) ** float(np.clip(ui, 0, 1)))
+        return params.replace(mu_s=mu_s), values
+
+    def residual(u, with_effect):
+        p, values = unpack(u)
+        effects = [cls(**values)] if with_effect else []
+        return _simulated_times(p, effects, events, cutoff) - measured
+
+    def fit(with_effect):
+        n_par = 1 + (len(specs) if with_effect else 0)
+        starts = [np.full(n_par, 0.5)]
+        if with_effect:  # coarse scan of the effect's range, mu_s at the middle
+            starts = [np.r_[0.5, np.full(n_par - 1, q)] for q in (0.2, 0.4, 0.6, 0.8)]
+        scored = [(float(np.sum(residual(u, with_effect) ** 2)), u) for u in starts]
+        u_best = min(scored, key=lambda item: item[0])[1]
+        sol = optimize.least_squares(
+            residual,
+            u_best,
+            args=(with_effect,),
+            bounds=(np.zeros(n_par), np.ones(n_par)),
+            diff_step=TIMING_DIFF_STEP,
+            max_nfev=TIMING_MAX_NFEV,
+            loss="soft_l1",
+            f_scale=TIMING_SCALE_S,
+        )
+        return sol.x, sol.fun
+
+    u_b, r_b = fit(False)
+    u_c, r_c = fit(True)
+    n = measured.size
+    rss_b, rss_c = float(np.sum(r_b**2)), float(np.sum(r_c**2))
+    floor = (1.0 / TIMING_FS_HZ) ** 2 * n  # one sample per time: the resolution
+    score = n * math.log(max(rss_c, floor) / max(rss_b, floor)) + len(specs) * math.log(n)
+    p_c, values = unpack(u_c)
+    p_b, _ = unpack(u_b)
+    onset_delay = float(np.mean(r_b[0::2]))
+    end_delay = float(np.mean(r_b[1::2]))
+    source = (
+        repr(brake.channel)
+        if brake.quantity == "force" and brake.n_per_unit == 1.0
+        else f"from the {brake.describe()}"
+    )
+    note = (
+        f"addresses: {cls.signature}. Timed against the measured force "
+        f"{source} over {len(events)} events: the baseline (mu_s refitted to "
+        f"{p_b.mu_s:.4f}) puts the groan {-1000 * onset_delay:+.0f} ms (onset) and "
+        f"{-1000 * end_delay:+.0f} ms (end) off the measurement; with {cls.name} "
+        + ", ".join(f"{k}={v:.4g}" for k, v in values.items())
+        + f" the RMS timing residual is {1000 * math.sqrt(rss_c / n):.1f} ms "
+        f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms), score {score:+.1f}."
+    )
+    return TimingResult(
+        error=math.sqrt(rss_c / n),
+        baseline_error=math.sqrt(rss_b / n),
+        score=score,
+        params={**values, "model": {"mu_s": p_c.mu_s}},
+        note=note,
+    )
