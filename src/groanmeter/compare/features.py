@@ -786,13 +786,38 @@ def _event_onset_s(
     return first / fs + index / FEATURE_RATE_HZ
 
 
+#: A record without detected events groans throughout (:func:`_groans_throughout`) when
+#: its steady stick-slip run holds this many cycles, spans this share of the record, and
+#: its jumps stand this many times above the noise of the signal's first difference.
+THROUGHOUT_CYCLES, THROUGHOUT_SHARE, THROUGHOUT_JUMP_SNR = 10, 0.5, 8.0
+
+
+def _groans_throughout(recording: Recording, channel: str) -> bool:
+    """True when the whole record is one steady stick-slip train (a simulation, or a
+    measurement started inside a groan): detection's noise-floor guard finds no event
+    there, because there is no quiet reference. Engine idle and noise do not pass."""
+    x = feature_signal(recording.read(channel), recording.sample_rate_hz)
+    try:
+        cycle = phase_averaged_cycle(x, float(FEATURE_RATE_HZ), n_points=CYCLE_POINTS)
+    except GroanmeterError:
+        return False
+    if cycle.n_cycles < THROUGHOUT_CYCLES:
+        return False
+    if cycle.end_s - cycle.start_s < THROUGHOUT_SHARE * x.size / FEATURE_RATE_HZ:
+        return False
+    difference = np.diff(x)
+    noise = 1.4826 * float(np.median(np.abs(difference - np.median(difference))))
+    jumps = np.concatenate([cycle.impulses.jump_slip, cycle.impulses.jump_restick])
+    jumps = jumps[np.isfinite(jumps)]
+    return bool(jumps.size) and float(np.median(jumps)) > THROUGHOUT_JUMP_SNR * max(noise, 1e-300)
+
+
 def extract_features(
     recording: Recording,
     *,
     channel: str = "caliper",
     events: Sequence[Event] | None = None,
     window: tuple[float, float] | None = None,
-    whole_record: bool = False,
     pressure_gain_n_per_bar: float | None = None,
 ) -> Features:
     """Features of the steady groan in ``recording`` (see the module docstring).
@@ -809,11 +834,6 @@ def extract_features(
     window : (start_s, end_s), optional
         Analyse this one window instead of events (e.g. a simulation after
         its transient).
-    whole_record : bool
-        When detection finds no groan, analyse the whole record as one
-        segment labelled ``record`` (a simulation that groans throughout
-        defeats detection's noise-floor guard); its steady run still has to
-        hold 3 cycles. Measured recordings without a groan are an error.
     pressure_gain_n_per_bar : float, optional
         Normal force per bar of a brake-pressure channel, N/bar
         (:func:`brake_input`); without it a pressure channel gives no force.
@@ -840,7 +860,9 @@ def extract_features(
         for e in sorted(events, key=lambda e: e.start_s):
             why = "" if e.kind == "groan" else "a creak (one or two impulses), not stick-slip"
             spans.append((f"event {e.id}", e.id, e.kind, e.start_s, e.end_s, why))
-        if whole_record and not any(kind == "groan" for _, _, kind, *_ in spans):
+        if not any(kind == "groan" for _, _, kind, *_ in spans) and _groans_throughout(
+            recording, info.name
+        ):
             spans = [("record", None, "record", 0.0, recording.duration_s, "")]
     if not any(not why for *_, why in spans):
         found = f" (only {len(spans)} creak(s))" if spans else ""

@@ -175,7 +175,7 @@ def run_spec(
         if aligned_window is not None:
             aligned = aligned_features(recording, result.transition_times("slip"), aligned_window)
     else:
-        features, aligned = extract_features(recording, whole_record=True), None
+        features, aligned = extract_features(recording), None
     return ModelRun(spec, features, aligned, recording if keep_recording else None)
 
 
