@@ -5,6 +5,9 @@ Usage::
     python benchmarks/diagnose_bench.py [--effect caliper_mode] [--seed 1] [--jobs 2]
     python benchmarks/diagnose_bench.py --controls 1-20 [--jobs 2]
 
+``--variation`` picks synth's preset (default ``nominal``, the family the
+thresholds below were derived on; ``vehicle`` draws what real vehicles vary).
+
 The first form writes nothing and prints one JSON line: wall time of the
 synthesis and of the diagnosis (baseline fit + every candidate in
 ``--jobs`` processes), the number of simulations, the verdict, every
@@ -39,11 +42,13 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(lo), int(hi or lo) + 1))
 
 
-def _diagnose(effect: str, seed: int, jobs: int) -> dict:
+def _diagnose(effect: str, seed: int, jobs: int, variation: str) -> dict:
     rng = np.random.default_rng(1000 + seed)
     effects = [] if effect == "none" else [random_effect(effect, rng)]
     started = time.perf_counter()
-    data, channels, truth = synthesize(effects=effects, seed=seed, n_events=4, duration_s=15)
+    data, channels, truth = synthesize(
+        effects=effects, seed=seed, n_events=4, duration_s=15, variation=variation
+    )
     synth_s = time.perf_counter() - started
     rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
     started = time.perf_counter()
@@ -53,6 +58,7 @@ def _diagnose(effect: str, seed: int, jobs: int) -> dict:
     return {
         "hidden": [repr(e) for e in effects],
         "seed": seed,
+        "variation": variation,
         "jobs": jobs,
         "cpu_count": os.cpu_count(),
         "load_average": os.getloadavg(),
@@ -75,14 +81,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--controls", metavar="A-B", help="diagnose control seeds A..B")
+    parser.add_argument("--variation", choices=("nominal", "vehicle"), default="nominal")
     args = parser.parse_args()
 
     if not args.controls:
-        print(json.dumps(_diagnose(args.effect, args.seed, args.jobs)))
+        print(json.dumps(_diagnose(args.effect, args.seed, args.jobs, args.variation)))
         return
     runs = []
     for seed in _seeds(args.controls):
-        run = _diagnose("none", seed, args.jobs)
+        run = _diagnose("none", seed, args.jobs, args.variation)
         runs.append(run)
         print(json.dumps(run), flush=True)
     largest_error = max(r["baseline_error"] for r in runs)

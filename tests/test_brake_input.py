@@ -70,7 +70,7 @@ def sim():
 def drive():
     """A synth test drive (2 releases, 8 s, 16 kHz) with a normal_force channel in N."""
     data, channels, truth = synthesize(
-        seed=3, n_events=2, duration_s=8.0, fs_hz=16000.0, force_channel=True
+        seed=3, n_events=2, duration_s=8.0, fs_hz=16000.0, force_channel=True, variation="nominal"
     )
     return ArrayRecording(data, truth["sample_rate_hz"], channels)
 

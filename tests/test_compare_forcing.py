@@ -39,7 +39,7 @@ def drive(tmp_path_factory):
     """The recording variants (paths), the measured features and the true parameters."""
     root = tmp_path_factory.mktemp("forcing")
     data, channels, truth = synthesize(
-        seed=2, n_events=2, duration_s=8.0, fs_hz=16000.0, force_channel=True
+        seed=2, n_events=2, duration_s=8.0, fs_hz=16000.0, force_channel=True, variation="nominal"
     )
     fs = truth["sample_rate_hz"]
     i = [c.name for c in channels].index("normal_force")
@@ -247,7 +247,9 @@ def test_sensor_noise_on_the_force_does_not_move_the_true_model_to_another_orbit
     """Dev recording stribeck 1 (48 kHz, 2 N RMS force noise, force gain divided out):
     fed unfiltered, events 2 and 4 landed on other orbits (E 0.28, 0.83)."""
     effect = random_effect("stribeck", np.random.default_rng(1001))
-    data, channels, truth = synthesize(effects=[effect], seed=1, force_channel=True)
+    data, channels, truth = synthesize(
+        effects=[effect], seed=1, force_channel=True, variation="nominal"
+    )
     data[:, -1] /= truth["sensors"]["gains"]["normal_force"]
     features = extract_features(ArrayRecording(data, truth["sample_rate_hz"], channels))
     result = compare_measured_force(features, ModelParams(**truth["base_params"]), [effect])

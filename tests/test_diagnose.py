@@ -42,7 +42,9 @@ TEST_SEEDS = [int(s % 100000) + 100 for s in np.random.SeedSequence(20261213).ge
 
 
 def _recording(effects=(), seed=TEST_SEEDS[0], force=False, **kw):
-    data, channels, truth = synthesize(effects=effects, seed=seed, force_channel=force, **kw)
+    data, channels, truth = synthesize(
+        effects=effects, seed=seed, force_channel=force, variation="nominal", **kw
+    )
     return ArrayRecording(data, truth["sample_rate_hz"], channels), truth
 
 
@@ -177,7 +179,9 @@ def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
 
 def test_cli_json_and_self_contained_html(tmp_path):
     path = tmp_path / "rec.wav"
-    write_synth(path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0)
+    write_synth(
+        path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
+    )
     html = tmp_path / "report.html"
     result = CliRunner().invoke(
         cli,
@@ -210,7 +214,9 @@ def test_cli_json_and_self_contained_html(tmp_path):
 
 def test_cli_text_names_the_thresholds(tmp_path):
     path = tmp_path / "rec.wav"
-    write_synth(path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0)
+    write_synth(
+        path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
+    )
     args = ["diagnose", str(path), "--candidate", "backlash", "--max-evaluations", "8"]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output

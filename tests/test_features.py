@@ -217,7 +217,9 @@ def test_the_onset_is_the_first_impulse_of_the_growing_groan_not_an_earlier_crea
 
 
 def test_a_measured_events_onset_is_near_the_synths_first_slip():
-    data, channels, truth = synthesize(seed=3, n_events=2, duration_s=8.0, fs_hz=16000.0)
+    data, channels, truth = synthesize(
+        seed=3, n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
+    )
     features = extract_features(ArrayRecording(data, 16000.0, channels))
     first_slips = [e["groan_onset_s"] for e in truth["events"]]
     for event in features.events:

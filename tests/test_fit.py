@@ -204,7 +204,7 @@ def test_a_failed_event_simulation_scores_a_residual_of_the_right_length(monkeyp
     from groanmeter.synth import synthesize
 
     data, channels, truth = synthesize(
-        seed=6, force_channel=True, n_events=2, duration_s=8.0, fs_hz=16000.0
+        seed=6, force_channel=True, n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
     )
     features = extract_features(ArrayRecording(data, truth["sample_rate_hz"], channels))
     assert features.has_force
