@@ -8,6 +8,7 @@ import click
 
 from groanmeter.cli.model_options import effect_options, effects_from_options
 from groanmeter.cli.options import echo_json, json_option
+from groanmeter.synth import VARIATIONS
 
 log = logging.getLogger(__name__)
 
@@ -32,17 +33,31 @@ log = logging.getLogger(__name__)
     help="Record length, s.",
 )
 @click.option(
+    "--variation",
+    type=click.Choice(VARIATIONS),
+    default="vehicle",
+    show_default=True,
+    help="What is drawn: 'vehicle', everything a vehicle and rig vary (see above); "
+    "'nominal', the narrow family diagnose was first tuned on (paper values with dt 200 "
+    "perturbed a few %, fixed sensor paths, 48 kHz).",
+)
+@click.option(
     "--force-channel",
     is_flag=True,
-    help="Add a normal_force channel (N): the commanded force as a line-pressure sensor sees it.",
+    help="Add a normal_force channel (N): the commanded force as a line sensor sees it.",
+)
+@click.option(
+    "--pressure-channel",
+    is_flag=True,
+    help="Add a brake_pressure channel (bar) instead; its N/bar gain is in the truth.",
 )
 @click.option(
     "--fs",
     "fs_hz",
     type=click.FloatRange(min=0, min_open=True),
-    default=48000.0,
-    show_default=True,
-    help="Sample rate, Hz.",
+    default=None,
+    help="Sample rate, Hz [default: vehicle draws 48 kHz (70 %), 44.1, 24 or 16 kHz; "
+    "nominal 48 kHz].",
 )
 @click.option(
     "--subtype",
@@ -65,24 +80,44 @@ def command(
     seed,
     n_events,
     duration_s,
+    variation,
     force_channel,
+    pressure_channel,
     fs_hz,
     subtype,
     output,
     as_json,
 ):
     """Write a measured-like recording (strut, caliper, wheel_arch, driver_ear) with the
-    model's effects hidden in it; the truth goes to OUTPUT.truth.json, not the sidecar."""
+    model's effects hidden in it; the truth goes to OUTPUT.truth.json, not the sidecar.
+
+    \b
+    --variation vehicle (default) draws, uniformly:
+      model: mu_s 0.5-0.7, mu_k/mu_s 0.6-0.75, kb kd kt +-15 %, cb cd ct +-25 %,
+        dt 150-700 N m s/rad, Td +-10 % (around the paper's values);
+      releases: Case I-like (gamma 150-350 N, beta 20-70 1/s, L 0.6-2 s),
+        Case II-like (a fall to 20-350 N below the slip line in 0.1-0.6 s) or
+        driver-like (a smoothed random walk below the slip line), each redrawn
+        until it groans (>= 15 stick-slip cycles; redraws in the truth);
+      rig: gain 0.8-1.2 per channel; caliper mounted resonance 2-8 kHz, Q 10-30;
+        strut modes (1-2) 80-400 Hz, Q 3-15; microphone band-passes and acoustic
+        resonances; anti-alias low-pass; idle 22-28 Hz with orders 2-4 and a
+        slow wander; white/pink/brown noise; sample rate 48 kHz (70 %), 44.1,
+        24 or 16 kHz; brake sensor gain +-3 %, noise, 10-30 ms lag.
+    """
     from groanmeter.synth import truth_path, write_synth
 
     if not output.lower().endswith((".wav", ".flac")):
         raise click.BadParameter(f"{output!r} must end in .wav or .flac", param_hint="-o")
+    if force_channel and pressure_channel:
+        raise click.UsageError("--force-channel and --pressure-channel exclude each other")
     effects = effects_from_options({"effect_specs": effect_specs, "effect_files": effect_files})
     log.info(
-        "synthesizing %d events, %g s, seed %d, effects %s",
+        "synthesizing %d events, %g s, seed %d, variation %s, effects %s",
         n_events,
         duration_s,
         seed,
+        variation,
         effects or "none",
     )
     truth = write_synth(
@@ -93,12 +128,17 @@ def command(
         n_events=n_events,
         duration_s=duration_s,
         force_channel=force_channel,
+        pressure_channel=pressure_channel,
         fs_hz=fs_hz,
+        variation=variation,
     )
     summary = {
         "output": output,
         "truth": str(truth_path(output)),
         "seed": seed,
+        "variation": variation,
+        "sample_rate_hz": truth["sample_rate_hz"],
+        "redraws": truth["redraws"],
         "effects": truth["effects"],
         "events": [
             {
@@ -107,6 +147,7 @@ def command(
                 "kind": e["forcing"]["release"]["kind"],
                 "groan_onset_s": e["groan_onset_s"],
                 "groan_end_s": e["groan_end_s"],
+                "n_cycles": e["n_cycles"],
             }
             for e in truth["events"]
         ],
@@ -115,7 +156,11 @@ def command(
         echo_json(summary)
         return
     click.echo(
-        f"wrote {output} ({len(truth['events'])} events, seed {seed}); truth in {summary['truth']}"
+        f"wrote {output} ({len(truth['events'])} events, seed {seed}, {variation}, "
+        f"{truth['sample_rate_hz']:g} Hz, {truth['redraws']} releases redrawn); "
+        f"truth in {summary['truth']}"
     )
     for e in summary["events"]:
-        click.echo(f"  {e['start_s']:7.3f}-{e['end_s']:7.3f} s  {e['kind']}")
+        click.echo(
+            f"  {e['start_s']:7.3f}-{e['end_s']:7.3f} s  {e['kind']}, {e['n_cycles']} cycles"
+        )
