@@ -284,11 +284,13 @@ def step_sizes(x: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     samples :data:`STEP_SPAN` and 2 :data:`STEP_SPAN` from the step.
     """
     span = STEP_SPAN
-    n = x.size
     p = np.asarray(peaks, dtype=int)
-    at = lambda k: x[np.clip(k, 0, n - 1)]  # noqa: E731
-    left = at(p - span) + (at(p - span) - at(p - 2 * span)) * (span + 0.5) / span
-    right = at(p + 1 + span) - (at(p + 1 + 2 * span) - at(p + 1 + span)) * (span + 0.5) / span
+    index = np.clip(
+        p[:, None] + np.array([-2 * span, -span, 1 + span, 1 + 2 * span]), 0, x.size - 1
+    )
+    far_left, near_left, near_right, far_right = x[index].T
+    left = near_left + (near_left - far_left) * (span + 0.5) / span
+    right = near_right - (far_right - near_right) * (span + 0.5) / span
     return np.abs(right - left)
 
 
@@ -435,13 +437,15 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
     onset_index = np.asarray(onset_index, dtype=int)
     restick = np.full(onset_index.size, np.nan)
     jump_restick = np.full(onset_index.size, np.nan)
-    bounds = np.append(onset_index, x.size + 1)
-    for i in range(onset_index.size):
-        inside = (restick_peaks + 1 > bounds[i]) & (restick_peaks + 1 < bounds[i + 1])
-        if inside.any():
-            j = np.flatnonzero(inside)[np.argmax(restick_heights[inside])]
-            restick[i] = (restick_peaks[j] + 0.5) / fs_hz
-            jump_restick[i] = step_sizes(x, restick_peaks[j : j + 1])[0]
+    restick_steps = step_sizes(x, restick_peaks)
+    # each cycle's re-stick: the largest re-stick jump between its slip onset and the next
+    cycle_of = np.searchsorted(onset_index, restick_peaks + 1, side="right") - 1
+    inside = (cycle_of >= 0) & (cycle_of < onset_index.size)
+    inside &= restick_peaks + 1 > onset_index[np.clip(cycle_of, 0, None)]
+    for j in np.flatnonzero(inside)[np.argsort(restick_heights[inside], kind="stable")]:
+        i = cycle_of[j]  # ascending heights: the largest of a cycle is written last
+        restick[i] = (restick_peaks[j] + 0.5) / fs_hz
+        jump_restick[i] = restick_steps[j]
     return Impulses(
         slip_onset_s=(onset_index - 0.5) / fs_hz,
         restick_s=restick,

@@ -58,6 +58,7 @@ error.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -396,7 +397,7 @@ def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
     """
     from fractions import Fraction
 
-    from scipy.signal import butter, resample_poly, sosfiltfilt
+    from scipy.signal import resample_poly, sosfiltfilt
 
     x = np.asarray(x, dtype=float)
     ratio = Fraction(FEATURE_RATE_HZ / float(fs_hz)).limit_denominator(2000)
@@ -404,8 +405,15 @@ def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
         x = resample_poly(x, ratio.numerator, ratio.denominator)
     if x.size < 30:
         raise GroanmeterError(f"a segment of {x.size} samples at {FEATURE_RATE_HZ} Hz is too short")
-    sos = butter(8, FEATURE_LOWPASS_HZ, fs=FEATURE_RATE_HZ, output="sos")
-    return sosfiltfilt(sos, x)
+    return sosfiltfilt(_butter_sos(8, FEATURE_LOWPASS_HZ, FEATURE_RATE_HZ), x)
+
+
+@functools.lru_cache(maxsize=32)
+def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
+    """A Butterworth low-pass as second-order sections (designed once per setting)."""
+    from scipy.signal import butter
+
+    return butter(order, cutoff_hz, fs=fs_hz, output="sos")
 
 
 def segment_features(
@@ -696,9 +704,9 @@ def lowpassed_force_n(
     0.02-0.05); low-passed at 50 Hz none did, and the other events' errors
     fell by about 20 % (docs/design/compare.md).
     """
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
-    sos = butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    sos = _butter_sos(order, float(cutoff_hz), float(fs_hz))
     return sosfiltfilt(sos, np.asarray(force_n, dtype=float))
 
 
