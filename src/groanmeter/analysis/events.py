@@ -273,7 +273,13 @@ class Detection:
 
 # -- helpers ------------------------------------------------------------------
 def default_channels(recording: Recording) -> list[str]:
-    """Channels detected by default: quantity acceleration or sound_pressure."""
+    """Channels detected by default: quantity acceleration or sound_pressure.
+
+    A recording whose channels all have quantity ``other`` (e.g. a WAV or FLAC
+    without a sidecar: ``ch0, ch1, ...`` in file units) is analysed on every channel.
+    """
+    if all(c.quantity == "other" for c in recording.channels):
+        return list(recording.channel_names)
     return [c.name for c in recording.channels if c.quantity in DETECT_QUANTITIES]
 
 
@@ -492,7 +498,7 @@ def detect_events(
     ----------
     recording : Recording
     channels : names or indices, optional
-        Default: channels with quantity acceleration or sound_pressure.
+        Default: :func:`default_channels`.
     cutoff : float or {channel: float}, optional
         Spike threshold on ``|x|`` in physical units; overrides the fraction.
     cutoff_fraction : float
@@ -532,8 +538,8 @@ def detect_events(
         names = default_channels(recording)
         if not names:
             raise GroanmeterError(
-                f"{recording.label}: no acceleration or sound_pressure channel; "
-                f"name one with --channel (channels are {', '.join(recording.channel_names)})"
+                f"{recording.label}: no acceleration or sound_pressure channel to detect on; "
+                f"name one (channels are {', '.join(recording.channel_names)})"
             )
     else:
         names = [recording.channels[recording.channel_index(c)].name for c in channels]

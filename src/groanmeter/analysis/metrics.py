@@ -200,8 +200,8 @@ def _names(recording: Recording, channels: Sequence[str | int] | None) -> list[s
     names = default_channels(recording)
     if not names:
         raise GroanmeterError(
-            f"{recording.label}: no acceleration or sound_pressure channel; name one with "
-            f"--channel (channels are {', '.join(recording.channel_names)})"
+            f"{recording.label}: no acceleration or sound_pressure channel to measure; name "
+            f"one (channels are {', '.join(recording.channel_names)})"
         )
     return names
 

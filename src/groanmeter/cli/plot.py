@@ -106,7 +106,7 @@ def command(
                 events = detection.events
             else:
                 log.info("detecting events in %s", rec.label)
-                events = ev.detect_events(rec).events
+                events = ev.detect_events(rec, names).events
         info = plot_time_history(
             output,
             rec,

@@ -1,15 +1,18 @@
 """WAV / FLAC recordings through soundfile, with the JSON sidecar of DATA-FORMAT.md.
 
 ``run.wav`` is described by ``run.json`` (same stem): channel names,
-quantities, units, optional ``scale`` and ``sample_rate``. Without a sidecar
-the channels are ``ch0, ch1, ...`` in raw units. A sidecar that disagrees
-with the file (sample rate, channel count) is an error, never a guess.
+quantities, units, optional ``scale`` and ``sample_rate`` (docs/format.md).
+Without a sidecar (or one without ``channels``) the channels are ``ch0, ch1,
+...``, quantity ``other``, in the file's own units (integer PCM as a fraction
+of full scale), and one warning says so. A sidecar that disagrees with the
+file (sample rate, channel count) is an error, never a guess.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 import struct
 import sys
@@ -20,6 +23,8 @@ import soundfile
 
 from groanmeter.errors import RecordingError, short_message
 from groanmeter.io.recording import QUANTITIES, Channel, Recording
+
+log = logging.getLogger(__name__)
 
 #: Bits per sample of the integer PCM subtypes soundfile reports.
 _PCM_BITS = {"PCM_S8": 8, "PCM_U8": 8, "PCM_16": 16, "PCM_24": 24, "PCM_32": 32}
@@ -48,11 +53,18 @@ def _empty_sidecar_reason(side: Path) -> str:
     return "empty sidecar (0 bytes): a shell redirection to it, e.g. `> run.json`, empties it"
 
 
+def raw_channels(path: Path, n_channels: int, why: str) -> tuple[Channel, ...]:
+    """``ch0, ch1, ...`` (quantity ``other``, file units) for an undescribed file, with a note."""
+    names = "channel ch0" if n_channels == 1 else f"channels ch0..ch{n_channels - 1}"
+    log.warning("%s: %s: %s in raw file units", path, why, names)
+    return tuple(Channel(name=f"ch{i}") for i in range(n_channels))
+
+
 def read_sidecar(path: Path, n_channels: int, sample_rate_hz: float) -> tuple[Channel, ...]:
     """Channels described by the sidecar of ``path``, checked against the file."""
     side = sidecar_path(path)
     if not side.exists():
-        return tuple(Channel(name=f"ch{i}") for i in range(n_channels))
+        return raw_channels(path, n_channels, "no sidecar")
     try:
         text = side.read_text()
         meta = json.loads(text)
@@ -75,7 +87,7 @@ def read_sidecar(path: Path, n_channels: int, sample_rate_hz: float) -> tuple[Ch
             )
     entries = meta.get("channels")
     if entries is None:
-        return tuple(Channel(name=f"ch{i}") for i in range(n_channels))
+        return raw_channels(path, n_channels, f"sidecar {side.name} lists no channels")
     if not isinstance(entries, list) or len(entries) != n_channels:
         count = len(entries) if isinstance(entries, list) else "no list of"
         raise RecordingError(path, f"sidecar describes {count} channels, the file has {n_channels}")
