@@ -269,11 +269,12 @@ def test_diagnose_cli_takes_a_pressure_gain(drive, tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["has_force"] is True
+    # the reader hands out a kPa channel in bar (io.units), so the gain applies as it is
     assert report["brake_input"] == {
         "channel": "line_pressure",
         "quantity": "pressure",
-        "unit": "kPa",
-        "n_per_unit": pytest.approx(4.0),
+        "unit": "bar",
+        "n_per_unit": pytest.approx(400.0),
         "pressure_gain_n_per_bar": 400.0,
         "usable": True,
     }

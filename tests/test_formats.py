@@ -87,14 +87,28 @@ def test_mat_time_vector_and_quantities(tmp_path):
         {
             "t": T_S,
             "caliper": CALIPER,
-            "units": {"caliper": "V"},
+            "units": {"caliper": "m/s^2"},
             "quantities": {"caliper": "acceleration"},
         },
     )
     with open_recording(path) as rec:
         assert rec.sample_rate_hz == pytest.approx(FS_HZ)
         assert rec.channel_names == ["caliper"]
-        assert rec.channels[0].quantity == "acceleration" and rec.channels[0].unit == "V"
+        # read in g, the canonical unit of an acceleration (io.units)
+        assert rec.channels[0].quantity == "acceleration" and rec.channels[0].unit == "g"
+        np.testing.assert_allclose(rec.read("caliper"), CALIPER / 9.80665, rtol=1e-12)
+    # an acceleration in volts is not an acceleration: a one-line error (was read as g)
+    sio.savemat(
+        path,
+        {
+            "t": T_S,
+            "caliper": CALIPER,
+            "units": {"caliper": "V"},
+            "quantities": {"caliper": "acceleration"},
+        },
+    )
+    with pytest.raises(RecordingError, match="channel 'caliper' .* unknown unit 'V'"):
+        open_recording(path)
 
 
 def _matlab_char(group, name, text):

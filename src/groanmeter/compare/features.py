@@ -70,6 +70,7 @@ from groanmeter.analysis.spectra import Spectrum, band_mean_square, find_orders,
 from groanmeter.compare.cycle import SETTLED_TOLERANCE, Cycle, phase_averaged_cycle
 from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io.recording import Recording
+from groanmeter.io.units import FORCE_UNITS_N, PRESSURE_UNITS_BAR  # the one unit table
 
 #: Orders of the stick-slip fundamental whose relative amplitudes are features.
 N_ORDERS = 6
@@ -86,18 +87,6 @@ POOL_TOLERANCE = SETTLED_TOLERANCE
 FORCE_QUANTITIES = ("force",)
 #: Quantities of a channel that measures the brake line pressure (needs a gain to be a force).
 PRESSURE_QUANTITIES = ("pressure",)
-#: Force units (spaces removed, lower case) -> N per unit.
-FORCE_UNITS_N = {"n": 1.0, "dan": 10.0, "kn": 1000.0, "lbf": 4.4482216152605}
-#: Pressure units (spaces removed, lower case; "mpa" is MPa) -> bar per unit.
-PRESSURE_UNITS_BAR = {
-    "bar": 1.0,
-    "mbar": 1e-3,
-    "hpa": 1e-3,
-    "pa": 1e-5,
-    "kpa": 1e-2,
-    "mpa": 10.0,
-    "psi": 6894.757293168e-5,
-}
 #: The force history kept per event starts this long before the event, s.
 FORCE_PRE_ROLL_S = 0.5
 #: Groan onset (:func:`groan_onset_index`): the earliest sample of the chain of

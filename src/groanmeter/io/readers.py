@@ -13,6 +13,7 @@ from pathlib import Path
 
 from groanmeter.errors import RecordingError
 from groanmeter.io.recording import Recording
+from groanmeter.io.units import canonical_channel
 
 ReaderFactory = Callable[[Path], Recording]
 _READERS: dict[str, ReaderFactory] = {}
@@ -29,7 +30,11 @@ def reader_suffixes() -> list[str]:
 
 
 def open_recording(path: str | Path) -> Recording:
-    """Open a recording for lazy reading; raise RecordingError naming the file."""
+    """Open a recording for lazy reading; raise RecordingError naming the file.
+
+    Channels in a known unit come back in their quantity's canonical unit (g,
+    Pa, N, bar...; :func:`groanmeter.io.units.canonical_channel`).
+    """
     path = Path(path)
     if not path.exists():
         raise RecordingError(path, "no such file")
@@ -40,7 +45,13 @@ def open_recording(path: str | Path) -> Recording:
         raise RecordingError(
             path, f"unknown recording format {path.suffix!r}; known: {', '.join(reader_suffixes())}"
         )
-    return factory(path)
+    recording = factory(path)
+    try:
+        recording.channels = tuple(canonical_channel(c, path) for c in recording.channels)
+    except RecordingError:
+        recording.close()
+        raise
+    return recording
 
 
 def _soundfile(path: Path) -> Recording:

@@ -18,16 +18,7 @@ from types import ModuleType
 import numpy as np
 
 from groanmeter.errors import RecordingError, short_message
-
-#: Unit (lower case, spaces removed) -> quantity of DATA-FORMAT.md.
-UNIT_QUANTITIES = {
-    **dict.fromkeys(("g", "gn", "g0", "m/s^2", "m/s2", "m/s²", "m/s/s", "mm/s^2"), "acceleration"),
-    **dict.fromkeys(("pa",), "sound_pressure"),
-    **dict.fromkeys(("bar", "mbar", "hpa", "kpa", "mpa", "psi", "atm"), "pressure"),
-    **dict.fromkeys(("n", "kn", "dan", "lbf"), "force"),
-    **dict.fromkeys(("m/s", "mm/s", "in/s", "km/h", "rad/s", "rpm", "1/min"), "velocity"),
-    **dict.fromkeys(("m", "mm", "um", "µm", "μm", "in", "rad", "deg"), "displacement"),
-}
+from groanmeter.io.units import quantity_from_unit  # noqa: F401 - kept importable here
 
 #: Relative difference of two sample rates still taken as one rate.
 RATE_TOLERANCE = 1e-6
@@ -35,15 +26,6 @@ RATE_TOLERANCE = 1e-6
 #: Largest deviation of a sample interval from the median one, as a fraction
 #: of it, for time stamps to count as uniformly spaced (float32 stamps jitter).
 UNIFORM_TOLERANCE = 1e-3
-
-
-def quantity_from_unit(unit: str) -> str:
-    """The quantity a unit measures: ``g`` -> acceleration, ``Pa`` -> sound_pressure, ...
-
-    Pa is taken as sound pressure (microphones); hydraulic pressure comes in
-    bar, kPa, MPa or psi. Unknown units give ``other``.
-    """
-    return UNIT_QUANTITIES.get(unit.strip().replace(" ", "").lower(), "other")
 
 
 def optional_import(module: str, extra: str, path: Path) -> ModuleType:
