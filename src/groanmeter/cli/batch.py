@@ -169,7 +169,8 @@ def command(
     from groanmeter.batch.report import write_summary
     from groanmeter.batch.run import run_batch
     from groanmeter.batch.stats import campaign_stats, event_rows, known_names
-    from groanmeter.batch.store import CampaignStore, open_campaign
+    from groanmeter.batch.store import STORE_FORMAT, CampaignStore, open_campaign
+    from groanmeter.io.outputs import check_output_path, check_outputs
 
     config = load_config(config_path) if config_path else {"batch": {}, "fail_if": []}
     cfg = config["batch"]
@@ -184,10 +185,12 @@ def command(
     )
     gate = Gate([*config["fail_if"], *fail_if])
 
+    check_output_path(output, inputs=[config_path], store_format=STORE_FORMAT)
     store = CampaignStore(output)
     recordings = discover(paths, exclude=[store.path, store.parts_dir])
     if not recordings:
         raise GroanmeterError(f"no recordings found under {', '.join(paths)}")
+    check_outputs([summary], inputs=[*recordings, config_path, store.path])
     job = BatchJob(paths=recordings, settings=settings)
 
     show = progress_enabled()

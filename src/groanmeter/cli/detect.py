@@ -12,6 +12,7 @@ from groanmeter.analysis import events as ev
 from groanmeter.cli.options import band_option, echo_json, json_option
 from groanmeter.io import open_recording
 from groanmeter.io.atomic import atomic_path
+from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +228,7 @@ def command(
       groanmeter detect run.wav --reference-range strut=2.038 --reference-range caliper=3.801
       groanmeter detect run.wav --json | groanmeter metrics --band 50-250
     """
+    check_outputs([csv_path], inputs=[recording])
     rec = open_recording(recording)
     with rec:
         log.info("detecting on %s", rec)

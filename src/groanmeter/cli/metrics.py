@@ -22,7 +22,8 @@ from groanmeter.cli.options import (
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
-from groanmeter.io.atomic import atomic_path
+from groanmeter.io.atomic import atomic_outputs, atomic_path
+from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +247,7 @@ def command(
                 )
             recording = Path(detection.recording)
 
+    check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
     rec = open_recording(recording)
     with rec:
         if detection is None:
@@ -284,17 +286,19 @@ def command(
                 ref_label = "window"
         label = rec.label
 
-    if csv_path is not None:
-        write_csv(csv_path, rows + record_rows)
-        log.info("wrote %s", csv_path)
-    if plot_path is not None:
-        if not rows:
-            raise GroanmeterError(f"{label}: no events to rank; --plot needs at least one")
-        from groanmeter.plots.ranking import plot_ranking
+    if plot_path is not None and not rows:
+        raise GroanmeterError(f"{label}: no events to rank; --plot needs at least one")
+    with atomic_outputs(csv_path, plot_path) as (csv_tmp, plot_tmp):  # both or neither
+        if csv_tmp is not None:
+            write_csv(csv_tmp, rows + record_rows)
+        if plot_tmp is not None:
+            from groanmeter.plots.ranking import plot_ranking
 
-        band_text = f", band {band[0]:g}-{band[1]:g} Hz" if band else ""
-        plot_ranking(plot_path, rows, title=f"{label}: events by sqrt(Q4){band_text}")
-        log.info("wrote %s", plot_path)
+            band_text = f", band {band[0]:g}-{band[1]:g} Hz" if band else ""
+            plot_ranking(plot_tmp, rows, title=f"{label}: events by sqrt(Q4){band_text}")
+    for path in (csv_path, plot_path):
+        if path is not None:
+            log.info("wrote %s", path)
     if as_json:
         payload = {
             "recording": label,

@@ -82,6 +82,17 @@ channel_option = click.option(
 )
 
 
+def model_inputs(opts: dict) -> list[str]:
+    """Input files named by the model options (--params, --effect-file, --force-from):
+    outputs must not replace them (:func:`groanmeter.io.outputs.check_outputs`)."""
+    inputs = [opts.get("params_file"), *(opts.get("effect_files") or ())]
+    force_from = opts.get("force_from")
+    if force_from:
+        rec, sep, _ = force_from.rpartition(":")
+        inputs.append(force_from if Path(force_from).is_file() or not sep else rec)
+    return [p for p in inputs if p]
+
+
 def events_option(help_text: str):
     """``--events FILE.json|-``: detect's JSON, read with :func:`load_detection`."""
     return click.option("--events", "events_source", metavar="FILE.json|-", help=help_text)

@@ -18,6 +18,7 @@ from groanmeter.cli.options import (
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
+from groanmeter.io.outputs import check_outputs
 from groanmeter.plots.timehistory import WIDTH_PX, plot_time_history
 
 log = logging.getLogger(__name__)
@@ -91,6 +92,7 @@ def command(
     """
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise click.BadParameter(f"--end {end_s:g} must be after --start {start_s:g}")
+    check_outputs([output], inputs=[recording, events_source])
     rec = open_recording(recording)
     with rec:
         names = [rec.channels[rec.channel_index(c)].name for c in channels] or None

@@ -44,7 +44,10 @@ def command(store, output, metric, channel, releases_per_recording, title, as_js
     from groanmeter.batch.stats import campaign_stats
     from groanmeter.batch.store import open_campaign
     from groanmeter.io.atomic import atomic_path
+    from groanmeter.io.outputs import check_output_path
 
+    if output is not None:
+        check_output_path(output, inputs=[store])
     campaign = open_campaign(store)
     stats = campaign_stats(
         campaign, metric=metric, channel=channel, releases_per_recording=releases_per_recording

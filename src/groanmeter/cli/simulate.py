@@ -19,7 +19,10 @@ from groanmeter.cli.model_options import (
     solver_options,
     system_from_options,
 )
-from groanmeter.cli.options import echo_json, json_option
+from groanmeter.cli.options import echo_json, json_option, model_inputs
+from groanmeter.io.atomic import atomic_outputs
+from groanmeter.io.outputs import check_outputs
+from groanmeter.io.soundfile_reader import sidecar_path
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +103,8 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
             f"{wav}: needs a .wav name and a whole-number --fs (got {opts['fs_hz']:g} Hz)",
             param_hint="--wav",
         )
+    wav_sidecar = None if not wav else sidecar_path(wav)
+    check_outputs([output, wav, wav_sidecar, plot_path], inputs=model_inputs(opts))
     system = system_from_options(opts)
     kwargs = {"substeps": opts["substeps"]} if opts["solver"].lower() == "fast" else {}
     if opts["substeps"] != 1 and not kwargs:
@@ -123,20 +128,22 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         quality=result.quality,
         model=system.describe(),
     )
-    written = []
-    if output:
-        result.write_hdf5(output)
-        written.append(output)
-    if wav:
-        from groanmeter.io.soundfile_reader import write_soundfile
+    with atomic_outputs(output, wav, wav_sidecar, plot_path) as temps:  # all or none
+        h5_tmp, wav_tmp, side_tmp, plot_tmp = temps
+        if h5_tmp:
+            result.write_hdf5(h5_tmp)
+        if wav_tmp:
+            from groanmeter.io.soundfile_reader import write_soundfile
 
-        write_soundfile(wav, result.channel_data(), result.fs_hz, list(result.CHANNELS), "FLOAT")
-        written.append(wav)
-    if plot_path:
-        from groanmeter.plots.simulation import plot_simulation
+            channels = list(result.CHANNELS)
+            write_soundfile(
+                wav_tmp, result.channel_data(), result.fs_hz, channels, "FLOAT", sidecar=side_tmp
+            )
+        if plot_tmp:
+            from groanmeter.plots.simulation import plot_simulation
 
-        plot_simulation(result, plot_path)
-        written.append(plot_path)
+            plot_simulation(result, plot_tmp)
+    written = [p for p in (output, wav, plot_path) if p]
     summary["outputs"] = written
     if as_json:
         echo_json(summary)

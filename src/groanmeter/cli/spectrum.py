@@ -148,8 +148,10 @@ def command(
     """
     from groanmeter.analysis.spectra import spectra_report
     from groanmeter.io import open_recording
+    from groanmeter.io.outputs import check_outputs
 
     check_window_options(event, start_s, end_s, events_source)
+    check_outputs([plot_path], inputs=[recording, events_source])
     with open_recording(recording) as rec:
         report = spectra_report(
             rec,

@@ -23,8 +23,10 @@ from groanmeter.cli.model_options import (
     params_options,
     resolve_case,
 )
-from groanmeter.cli.options import echo_json, json_option, progress_enabled
+from groanmeter.cli.options import echo_json, json_option, model_inputs, progress_enabled
 from groanmeter.errors import GroanmeterError
+from groanmeter.io.atomic import atomic_outputs
+from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger("groanmeter.sweep")
 
@@ -153,6 +155,7 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
             f"a map figure shows 1 or 2 swept parameters, got {len(grid)}; use --data/--json",
             param_hint="-o/--output",
         )
+    check_outputs([output, data], inputs=model_inputs(model))
     spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))
@@ -173,13 +176,16 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
                 log.info("sweep: %d/%d points", n, _total)
 
         result = run_sweep(spec, grid, jobs=jobs, progress=progress)
-    if output:
-        from groanmeter.plots.sweep_map import plot_sweep_map
+    with atomic_outputs(output, data) as (map_tmp, data_tmp):  # both or neither
+        if map_tmp:
+            from groanmeter.plots.sweep_map import plot_sweep_map
 
-        plot_sweep_map(result, output)
+            plot_sweep_map(result, map_tmp)
+        if data_tmp:
+            result.write_hdf5(data_tmp)
+    if output:
         log.info("sweep: map written to %s", output)
     if data:
-        result.write_hdf5(data)
         log.info("sweep: data written to %s", data)
     if as_json:
         echo_json(result.to_dict())

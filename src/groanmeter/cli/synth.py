@@ -73,10 +73,15 @@ def command(
 ):
     """Write a measured-like recording (strut, caliper, wheel_arch, driver_ear) with the
     model's effects hidden in it; the truth goes to OUTPUT.truth.json, not the sidecar."""
+    from groanmeter.io.outputs import check_outputs
+    from groanmeter.io.soundfile_reader import sidecar_path
     from groanmeter.synth import truth_path, write_synth
 
     if not output.lower().endswith((".wav", ".flac")):
         raise click.BadParameter(f"{output!r} must end in .wav or .flac", param_hint="-o")
+    check_outputs(
+        [output, sidecar_path(output), truth_path(output)], inputs=list(effect_files or ())
+    )
     effects = effects_from_options({"effect_specs": effect_specs, "effect_files": effect_files})
     log.info(
         "synthesizing %d events, %g s, seed %d, effects %s",

@@ -106,10 +106,13 @@ def command(
     from groanmeter.analysis.spectra import select_window
     from groanmeter.analysis.waterfall import recording_waterfall, write_waterfall_hdf5
     from groanmeter.io import open_recording
+    from groanmeter.io.atomic import atomic_outputs
+    from groanmeter.io.outputs import check_outputs
 
     check_window_options(event, start_s, end_s, events_source)
     if low_cut_hz >= max_hz:
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
+    check_outputs([output, data_path], inputs=[recording, events_source])
     with open_recording(recording) as rec:
         window = select_window(
             rec,
@@ -134,18 +137,20 @@ def command(
             )
         except ValueError as exc:
             raise click.BadParameter(str(exc)) from None
-    if output is not None:
-        from groanmeter.plots.waterfall import plot_waterfall
+    with atomic_outputs(output, data_path) as (figure_tmp, data_tmp):  # both or neither
+        if figure_tmp is not None:
+            from groanmeter.plots.waterfall import plot_waterfall
 
-        plot_waterfall(
-            output,
-            wf,
-            title=f"{recording}  {window.start_s:.3f}-{window.end_s:.3f} s ({window.source})",
-        )
-        log.info("wrote %s", output)
-    if data_path is not None:
-        write_waterfall_hdf5(wf, data_path)
-        log.info("wrote %s", data_path)
+            plot_waterfall(
+                figure_tmp,
+                wf,
+                title=f"{recording}  {window.start_s:.3f}-{window.end_s:.3f} s ({window.source})",
+            )
+        if data_tmp is not None:
+            write_waterfall_hdf5(wf, data_tmp)
+    for path in (output, data_path):
+        if path is not None:
+            log.info("wrote %s", path)
     if as_json:
         echo_json(
             {

@@ -39,3 +39,37 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_outputs(*paths: str | Path | None) -> Iterator[list[Path | None]]:
+    """Temporary paths for several outputs, renamed to theirs only when all are written.
+
+    Yields one temporary path per entry of ``paths`` (None stays None), beside
+    its output and ending in the output's suffix, so writers that pick the
+    format from it (figures, WAV) work. When the block raises, every
+    temporary is removed and no output is touched: a command that fails
+    after writing its CSV leaves no CSV.
+    """
+    temps: list[Path | None] = []
+    try:
+        for path in paths:
+            if path is None:
+                temps.append(None)
+                continue
+            path = Path(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(
+                prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent
+            )
+            os.close(fd)
+            temps.append(Path(name))
+        yield temps
+        for path, tmp in zip(paths, temps, strict=True):
+            if tmp is not None:
+                os.chmod(tmp, _FILE_MODE)
+                os.replace(tmp, path)
+    finally:
+        for tmp in temps:
+            if tmp is not None and tmp.exists():
+                tmp.unlink()

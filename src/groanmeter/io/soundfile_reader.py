@@ -190,21 +190,26 @@ def write_soundfile(
     sample_rate_hz: float,
     channels: list[Channel],
     subtype: str = "FLOAT",
+    *,
+    sidecar: str | Path | None = None,
 ) -> None:
     """Write ``data`` (n, n_channels, physical units) as WAV/FLAC plus its sidecar.
 
     Stored samples are ``data / scale``; both files are written atomically.
+    ``sidecar`` is where the JSON goes (default :func:`sidecar_path`; given
+    when ``path`` is a temporary name, see ``io.atomic.atomic_outputs``).
     """
     from groanmeter.io.atomic import atomic_path
 
     path = Path(path)
     scales = np.array([c.scale for c in channels])
     stored = np.asarray(data, dtype=float) / scales
-    sidecar = {
+    side = sidecar_path(path) if sidecar is None else Path(sidecar)
+    meta = {
         "sample_rate": sample_rate_hz,
         "channels": [c.to_dict() for c in channels],
     }
-    with atomic_path(path) as tmp_audio, atomic_path(sidecar_path(path)) as tmp_side:
+    with atomic_path(path) as tmp_audio, atomic_path(side) as tmp_side:
         soundfile.write(
             str(tmp_audio),
             stored,
@@ -212,4 +217,4 @@ def write_soundfile(
             subtype=subtype,
             format=path.suffix.lstrip(".").upper(),
         )
-        tmp_side.write_text(json.dumps(sidecar, indent=2) + "\n")
+        tmp_side.write_text(json.dumps(meta, indent=2) + "\n")
