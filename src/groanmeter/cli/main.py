@@ -3,6 +3,9 @@
 A subcommand ``NAME`` lives in ``groanmeter/cli/NAME.py`` as ``command``.
 Runtime problems (:class:`~groanmeter.errors.GroanmeterError`) are printed as
 one line on stderr with exit status 1; bad option values exit 2 (click).
+SIGTERM ends a command like Ctrl-C does, through every ``finally`` (so
+temporary ``.part`` files are removed and no output is half-written), with
+one line on stderr and exit status 143 (128 + SIGTERM).
 """
 
 from __future__ import annotations
@@ -18,6 +21,9 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import importlib  # noqa: E402
 import importlib.util  # noqa: E402
 import logging  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
 
 import click  # noqa: E402
 
@@ -41,6 +47,30 @@ COMMANDS = {
     "batch": "Run the analysis over a test campaign into one HDF5 store.",
     "report": "Campaign statistics report from a batch store.",
 }
+
+
+#: Exit status of a command ended by SIGTERM (the shell's 128 + signal number).
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+def _terminate_cleanly(owner_pid: int):
+    """A SIGTERM handler that unwinds the command (SystemExit) in process ``owner_pid``.
+
+    Worker processes forked from the command inherit the handler; there it
+    restores the default action and re-raises the signal, so they just die
+    (their parent cleans up).
+    """
+
+    def handler(signum, frame):
+        if os.getpid() != owner_pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        signal.signal(signum, signal.SIG_IGN)  # a second SIGTERM must not interrupt cleanup
+        print("Error: terminated by SIGTERM; no partial output left", file=sys.stderr)
+        raise SystemExit(EXIT_TERMINATED)
+
+    return handler
 
 
 def _available(name: str) -> bool:
@@ -85,5 +115,8 @@ def cli(verbose: int, quiet: bool) -> None:
         logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     )
     logging.basicConfig(level=level, format="groanmeter: %(message)s")
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    if in_main_thread and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminate_cleanly(os.getpid()))
     ctx = click.get_current_context()
     ctx.obj = {"quiet": quiet}
