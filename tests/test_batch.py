@@ -448,11 +448,13 @@ def test_gate_expressions(text, expected):
         "sqrt_Q4 > 0.3 ;",
         "(Q1 > 1",
         "Q1 > 1 and 2",
-        "a.b > 1",
+        "a.b.c > 1",
+        ".b > 1",
     ],
 )
 def test_gate_rejects_bad_expressions(text):
-    with pytest.raises(GroanmeterError, match="--fail-if"):
+    # the library names the condition, not the CLI flag (the CLI adds --fail-if)
+    with pytest.raises(GroanmeterError, match="^condition "):
         Condition.parse(text)
 
 
@@ -469,6 +471,40 @@ def test_gate_lists_offending_events_and_unknown_names():
     with pytest.raises(GroanmeterError, match="unknown name"):
         Gate(["sqrt_q4 > 0.3"]).check(rows, known_names(rows))
     assert Gate(["fundamental_hz > 100"]).check([], []) == []
+
+
+def test_gate_channel_qualified_names_read_one_channel_of_the_event():
+    """caliper.sqrt_Q4 holds the caliper (g) to a limit, not the microphone (Pa)."""
+    rows = [
+        {"recording": "a.wav", "event_id": 1, "channel": "caliper", "sqrt_Q4": 0.2},
+        {"recording": "a.wav", "event_id": 1, "channel": "driver_ear", "sqrt_Q4": 5.0},
+        {"recording": "a.wav", "event_id": 2, "channel": "Caliper", "sqrt_Q4": 0.4},
+        {"recording": "a.wav", "event_id": 2, "channel": "driver_ear", "sqrt_Q4": 0.1},
+        {"recording": "b.wav", "event_id": 2, "channel": "driver_ear", "sqrt_Q4": 9.0},
+    ]
+    known = known_names(rows)
+    # a plain name mixes units: the microphone's 5 Pa s^0.5 and 9 trip a 0.3 g limit
+    plain = Gate(["sqrt_Q4 > 0.3"]).check(rows, known)
+    assert [(v.recording, v.event_id, v.channel) for v in plain] == [
+        ("a.wav", 1, "driver_ear"),
+        ("a.wav", 2, "Caliper"),
+        ("b.wav", 2, "driver_ear"),
+    ]
+    # qualified: one verdict per event, on the caliper only (matched case-insensitively)
+    (only,) = Gate(["CALIPER.sqrt_Q4 > 0.3"]).check(rows, known)
+    assert (only.recording, only.event_id, only.channel) == ("a.wav", 2, "CALIPER")
+    assert only.values == {"CALIPER.sqrt_Q4": 0.4}
+    assert "CALIPER.sqrt_Q4=0.4" in only.line()
+    both = Gate(["caliper.sqrt_Q4 > 0.3 and driver_ear.sqrt_Q4 < 1"]).check(rows, known)
+    assert [(v.event_id, v.channel) for v in both] == [(2, "caliper+driver_ear")]
+    # mixed: per row, the qualified term read from the same event
+    mixed = Gate(["sqrt_Q4 < 0.15 and caliper.sqrt_Q4 > 0.3"]).check(rows, known)
+    assert [(v.event_id, v.channel) for v in mixed] == [(2, "driver_ear")]
+    with pytest.raises(GroanmeterError, match="no channel 'calipr' in the campaign"):
+        Gate(["calipr.sqrt_Q4 > 0.3"]).check(rows, known)
+    with pytest.raises(GroanmeterError, match=r"unknown name\(s\) caliper.sqrtQ4"):
+        Gate(["caliper.sqrtQ4 > 0.3"]).check(rows, known)
+    assert Gate(["caliper.sqrt_Q4 > 0.3"]).check([], []) == []  # no events: nothing to read
 
 
 # -- statistics -------------------------------------------------------------------------

@@ -84,8 +84,36 @@ def test_rerun_skips_done_and_gate_exit_code(campaign):
         text = _batch(campaign, "--fail-if", "sqrt_Q4 > 0.3")
         assert text.exit_code == EXIT_GATE
         assert re.search(r"GATE .*groan-run.wav: event \d+ channel \w+: sqrt_Q4=", text.output)
+        # a limit in g on the caliper only: once per event, no microphone row (Pa)
+        one = _batch(campaign, "--json", "--fail-if", "caliper.sqrt_Q4 > 0.1")
+        assert one.exit_code == EXIT_GATE, one.output
+        on_caliper = json.loads(one.output)["violations"]
+        assert on_caliper and {v["channel"] for v in on_caliper} == {"caliper"}
+        ids = [(v["recording"], v["event_id"]) for v in on_caliper]
+        assert len(ids) == len(set(ids))
     finally:
         (root / "broken.wav.away").rename(data / "day2" / "broken.wav")
+
+
+def test_gate_shows_with_a_failed_file_in_distinct_bits(campaign):
+    """broken.wav fails (bit 1) and the gate trips (bit 4): exit 5, not just 1."""
+    from groanmeter.cli.batch import EXIT_FAILED
+
+    assert (EXIT_FAILED, EXIT_GATE) == (1, 4)
+    both = _batch(campaign, "--json", "--fail-if", "sqrt_Q4 > 0.3")
+    assert both.exit_code == EXIT_FAILED | EXIT_GATE == 5, both.output
+    payload = json.loads(both.stdout)
+    assert payload["n_failed"] == 1 and payload["violations"] and payload["exit_code"] == 5
+    assert _batch(campaign, "--fail-if", "sqrt_Q4 > 1000").exit_code == EXIT_FAILED
+
+
+def test_every_name_a_run_writes_is_known_before_the_run(campaign):
+    from groanmeter.batch.gate import default_analysis_names
+    from groanmeter.batch.stats import event_rows, known_names
+
+    _, _, store, _ = campaign
+    written = set(known_names(event_rows(open_campaign(store))))
+    assert written and written <= set(default_analysis_names())
 
 
 def test_summary_csv_and_json(campaign):
@@ -118,11 +146,37 @@ def test_config_toml_gate_and_settings(campaign, tmp_path):
     assert bad.exit_code == 1 and "unknown [batch] key" in bad.output
 
 
-def test_bad_usage(campaign, tmp_path):
+def test_bad_usage(campaign, tmp_path, monkeypatch):
+    import groanmeter.batch.run
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(groanmeter.batch.run, "run_batch", no_run)
     syntax = _batch(campaign, "--fail-if", "sqrt_Q4 >")
     assert syntax.exit_code == 2 and "--fail-if" in syntax.output
+    # an unknown name is refused before the run, as a usage error naming --fail-if
     unknown = _batch(campaign, "--fail-if", "sqrtQ4 > 1")
-    assert unknown.exit_code == 1 and "unknown name" in unknown.output
+    assert unknown.exit_code == 2 and "unknown name(s) sqrtQ4" in unknown.output
+    assert "for --fail-if: condition" in unknown.output and "the run started" not in unknown.output
+    qualified = _batch(campaign, "--fail-if", "caliper.sqrtQ4 > 1")
+    assert qualified.exit_code == 2 and "unknown name(s) caliper.sqrtQ4" in qualified.output
+    other = _batch(campaign, "--channel", "strut", "--fail-if", "caliper.Q1 > 1")
+    assert other.exit_code == 2 and "no channel 'caliper'" in other.output
+    config = tmp_path / "gate.toml"
+    config.write_text('[gate]\nfail_if = ["nosuch > 1"]\n')
+    from_config = _batch(campaign, "--config", str(config))
+    assert from_config.exit_code == 1 and f"{config}: [gate] fail_if: " in from_config.output
+    # a band no filter can apply at the files' 48 kHz is refused before the run too
+    for band, problem in (
+        ("0-30000", "covers 0 Hz to the Nyquist frequency 24000 Hz"),
+        ("30000-40000", "starts at or above the Nyquist frequency"),
+        ("0.000001-1", "a band edge must be 0 or at least"),
+    ):
+        bad_band = _batch(campaign, "--band", band)
+        assert bad_band.exit_code == 1, bad_band.output
+        (line,) = bad_band.output.strip().splitlines()
+        assert line.startswith("Error: ") and ": band: band " in line and problem in line
     missing = CliRunner().invoke(cli, ["batch", str(tmp_path / "nothing*.wav")])
     assert missing.exit_code == 1 and "no such file" in missing.output
 

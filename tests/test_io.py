@@ -1,6 +1,6 @@
-"""Recording readers: good input reads right, bad input gets one clear line (DATA-FORMAT.md).
+"""Recording readers: good input reads right, bad input gets one clear line (docs/format.md).
 
-Every bad input of DATA-FORMAT.md "What bad input gets" goes through the
+Every bad input of docs/format.md "What bad input gets" goes through the
 command line (``spectrum --plot``, ``waterfall -o`` and ``detect --csv``): a one-line
 ``Error: <file>: <problem>``, exit status 1, no traceback, and no output
 file (or temporary file) left behind.

@@ -18,6 +18,11 @@ class RecordingError(GroanmeterError):
         super().__init__(problem if path is None else f"{path}: {problem}")
 
 
+class ParameterError(GroanmeterError, ValueError):
+    """A value given to a library function is outside what it accepts (a band above
+    the Nyquist frequency, a window of no samples...); the message names the value."""
+
+
 class ModelError(GroanmeterError):
     """A model parameter, effect or forcing is not physical or not known."""
 

@@ -25,19 +25,90 @@ to within that tolerance.
 from __future__ import annotations
 
 import functools
+import logging
 import math
 from collections.abc import Iterator, Sequence
 
 import numpy as np
 from scipy import signal
 
+from groanmeter.errors import ParameterError, RecordingError
 from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
+
+log = logging.getLogger(__name__)
 
 #: Butterworth order of one pass; forward-backward doubles the roll-off.
 DEFAULT_ORDER = 4
 
 #: Relative level at which the impulse response counts as decayed (margins).
 MARGIN_TOLERANCE = 1e-6
+
+#: Lowest non-zero band edge as a fraction of the sample rate (0.48 Hz at 48 kHz):
+#: the filter's impulse response, and so the block margin, lasts ~60 / edge seconds,
+#: and a Butterworth section that close to 0 Hz is numerically meaningless.
+MIN_EDGE_FRACTION = 1e-5
+
+
+def check_band(fs_hz: float, band_hz: tuple[float, float]) -> tuple[float, float]:
+    """``(lo, hi)`` in Hz, checked against the sample rate ``fs_hz``.
+
+    An upper edge at or above the Nyquist frequency makes the band a
+    high-pass at ``lo``; a warning says so (once per sample rate and band).
+
+    Raises
+    ------
+    ParameterError
+        The band is not ``0 <= lo < hi`` (finite), starts at or above the
+        Nyquist frequency, covers 0 Hz to Nyquist (nothing to filter), or
+        has a non-zero edge below :data:`MIN_EDGE_FRACTION` of the sample rate.
+    """
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    text = f"band {lo:g}-{hi:g} Hz"
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+        raise ParameterError(f"{text} needs 0 <= lo < hi, both finite")
+    nyquist = fs_hz / 2.0
+    if lo >= nyquist:
+        raise ParameterError(
+            f"{text} starts at or above the Nyquist frequency {nyquist:g} Hz "
+            f"(sample rate {fs_hz:g} Hz)"
+        )
+    if lo <= 0 and hi >= nyquist:
+        raise ParameterError(
+            f"{text} covers 0 Hz to the Nyquist frequency {nyquist:g} Hz: nothing to filter"
+        )
+    lowest = MIN_EDGE_FRACTION * fs_hz
+    low_edges = [edge for edge in (lo, hi if hi < nyquist else None) if edge]
+    if any(edge < lowest for edge in low_edges):
+        raise ParameterError(
+            f"{text}: a band edge must be 0 or at least {lowest:.3g} Hz at {fs_hz:g} Hz "
+            f"({MIN_EDGE_FRACTION:g} of the sample rate)"
+        )
+    if hi >= nyquist:
+        _warn_high_pass(fs_hz, lo, hi)
+    return lo, hi
+
+
+@functools.lru_cache(maxsize=64)
+def _warn_high_pass(fs_hz: float, lo: float, hi: float) -> None:
+    log.warning(
+        "band %g-%g Hz reaches the Nyquist frequency %g Hz: filtering with a %g Hz high-pass",
+        lo,
+        hi,
+        fs_hz / 2.0,
+        lo,
+    )
+
+
+def check_recording_band(
+    recording: Recording, band_hz: tuple[float, float] | None
+) -> tuple[float, float] | None:
+    """:func:`check_band` at the recording's sample rate; the error names the file."""
+    if band_hz is None:
+        return None
+    try:
+        return check_band(recording.sample_rate_hz, band_hz)
+    except ParameterError as exc:
+        raise RecordingError(recording.path, str(exc)) from None
 
 
 def design_bandpass(
@@ -61,19 +132,13 @@ def design_bandpass(
 
     Raises
     ------
-    ValueError
-        The band is empty or entirely above the Nyquist frequency.
+    ParameterError
+        The band is not accepted by :func:`check_band`, or ``order < 1``.
     """
-    lo, hi = float(band_hz[0]), float(band_hz[1])
+    lo, hi = check_band(fs_hz, band_hz)
     nyquist = fs_hz / 2.0
-    if not 0 <= lo < hi:
-        raise ValueError(f"band {band_hz!r} Hz needs 0 <= lo < hi")
-    if lo >= nyquist:
-        raise ValueError(f"band {band_hz!r} Hz starts above the Nyquist frequency {nyquist:g} Hz")
     if order < 1:
-        raise ValueError(f"{order=} must be >= 1")
-    if lo <= 0 and hi >= nyquist:
-        raise ValueError(f"band {band_hz!r} Hz covers 0 to Nyquist: nothing to filter")
+        raise ParameterError(f"filter order {order} must be >= 1")
     if lo <= 0:
         return signal.butter(order, hi, btype="lowpass", fs=fs_hz, output="sos")
     if hi >= nyquist:
@@ -166,7 +231,8 @@ def bandpass_blocks(
         Filtered samples in physical units.
     """
     if block_samples < 1:
-        raise ValueError(f"{block_samples=} must be >= 1")
+        raise ParameterError(f"block of {block_samples} samples: must be >= 1")
+    check_recording_band(recording, band_hz)
     margin = filter_margin_samples(recording.sample_rate_hz, band_hz, order=order)
     stop = recording.n_samples if stop is None else min(int(stop), recording.n_samples)
     for first in range(max(int(start), 0), stop, block_samples):

@@ -29,6 +29,8 @@ import functools
 import numpy as np
 from scipy import signal
 
+from groanmeter.errors import ParameterError
+
 #: Reference sound pressure, Pa.
 P_REF_PA = 20e-6
 
@@ -124,7 +126,7 @@ _A_FIT_MAX_HZ = 20000.0
 @functools.lru_cache(maxsize=16)
 def _a_weighting_sos(fs_hz: float) -> np.ndarray:
     if not fs_hz > 2 * A_WEIGHTING_POLES_HZ[3]:
-        raise ValueError(
+        raise ParameterError(
             f"A-weighting needs a sample rate above {2 * A_WEIGHTING_POLES_HZ[3]:.0f} Hz, "
             f"got {fs_hz:g} Hz"
         )

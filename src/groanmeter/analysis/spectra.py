@@ -40,7 +40,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import ndimage, signal
 
-from groanmeter.errors import GroanmeterError, RecordingError
+from groanmeter.errors import GroanmeterError, ParameterError, RecordingError
 from groanmeter.io.recording import Recording
 
 if TYPE_CHECKING:
@@ -80,7 +80,7 @@ def fft_length(fs_hz: float, resolution_hz: float | None = None, n_samples: int 
     """
     df = PAPER_DF_HZ if resolution_hz is None else float(resolution_hz)
     if not df > 0:
-        raise ValueError(f"{resolution_hz=} must be > 0 Hz")
+        raise ParameterError(f"{resolution_hz=} must be > 0 Hz")
     needed = max(math.ceil(fs_hz / df - 1e-9), int(n_samples), 1)
     return int(sp_fft.next_fast_len(needed, real=True))
 
@@ -399,11 +399,11 @@ def band_mean_square(
     if m_bins is None:
         target = PAPER_BAND_HZ if band_hz is None else float(band_hz)
         if not target > 0:
-            raise ValueError(f"{band_hz=} must be > 0 Hz")
+            raise ParameterError(f"{band_hz=} must be > 0 Hz")
         m_bins = max(1, round(target / df))
     m_bins = int(m_bins)
     if m_bins < 1:
-        raise ValueError(f"{m_bins=} must be >= 1")
+        raise ParameterError(f"{m_bins=} must be >= 1")
     contrib = spectrum.density * df
     n_bands = math.ceil(contrib.size / m_bins)
     padded = np.zeros(n_bands * m_bins)
@@ -426,7 +426,7 @@ def band_area(spectrum: Spectrum, band_hz: tuple[float, float]) -> float:
     """Integral of psi^2(f) over bins with lo <= f < hi: the band's mean square, unit^2."""
     lo, hi = band_hz
     if not 0 <= lo < hi:
-        raise ValueError(f"{band_hz=} needs 0 <= lo < hi")
+        raise ParameterError(f"{band_hz=} needs 0 <= lo < hi")
     inside = (spectrum.freqs_hz >= lo) & (spectrum.freqs_hz < hi)
     return float(np.sum(spectrum.density[inside]) * spectrum.df_hz)
 
@@ -599,9 +599,9 @@ def find_orders(
     """
     lo, hi = float(search_hz[0]), float(search_hz[1])
     if not 0 < lo < hi:
-        raise ValueError(f"{search_hz=} needs 0 < lo < hi")
+        raise ParameterError(f"{search_hz=} needs 0 < lo < hi")
     if n_orders < 1 or n_score < 1:
-        raise ValueError(f"{n_orders=} and {n_score=} must be >= 1")
+        raise ParameterError(f"{n_orders=} and {n_score=} must be >= 1")
     df = spectrum.df_hz
     f_top = max(n_orders, n_score) * hi * 1.05 + floor_hz
     n_bins = min(spectrum.amplitude.size, int(f_top / df) + 2)

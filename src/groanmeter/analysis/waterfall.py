@@ -22,7 +22,7 @@ from scipy import fft as sp_fft
 from scipy import signal
 
 from groanmeter.analysis.spectra import fft_length, parabolic_peak
-from groanmeter.errors import GroanmeterError
+from groanmeter.errors import GroanmeterError, ParameterError
 from groanmeter.io.recording import Recording
 
 #: The paper's waterfall spacing, Hz: 48 kHz zero-padded to 2^16 points.
@@ -129,12 +129,12 @@ def waterfall(
     """
     x = np.asarray(x, dtype=float)
     if not 0 <= overlap < 1:
-        raise ValueError(f"{overlap=} must be in [0, 1)")
+        raise ParameterError(f"{overlap=} must be in [0, 1)")
     if not 0 <= low_cut_hz < max_hz:
-        raise ValueError(f"{low_cut_hz=} and {max_hz=} need 0 <= low_cut < max")
+        raise ParameterError(f"{low_cut_hz=} and {max_hz=} need 0 <= low_cut < max")
     n_rec = int(round(record_s * fs_hz))
     if n_rec < 4:
-        raise ValueError(f"{record_s=} s is shorter than 4 samples at {fs_hz:g} Hz")
+        raise ParameterError(f"{record_s=} s is shorter than 4 samples at {fs_hz:g} Hz")
     if x.ndim != 1 or x.size < n_rec:
         raise GroanmeterError(
             f"a waterfall needs at least one {record_s:g} s record ({n_rec} samples), "
@@ -147,7 +147,7 @@ def waterfall(
     i_lo = int(np.ceil(low_cut_hz / df - 1e-9))
     i_hi = min(int(np.floor(max_hz / df + 1e-9)), n_fft // 2)
     if i_hi <= i_lo:
-        raise ValueError(f"no bins between {low_cut_hz=} and {max_hz=} Hz")
+        raise ParameterError(f"no bins between {low_cut_hz=} and {max_hz=} Hz")
     window = signal.get_window("hann", n_rec, fftbins=False)
     gain = 2.0 / float(np.sum(window))
     amplitude = np.empty((starts.size, i_hi - i_lo + 1))

@@ -145,7 +145,7 @@ class DaskExecutor(Executor):
             from distributed import Client
         except ImportError:
             raise GroanmeterError(
-                "--scheduler needs dask distributed: install groanmeter[dask]"
+                "a Dask scheduler needs dask distributed: install groanmeter[dask]"
             ) from None
         try:
             self._client = Client(address, set_as_default=False)

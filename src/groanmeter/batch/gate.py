@@ -11,10 +11,17 @@ Grammar (keywords case-insensitive)::
 Names are metric columns of an event row (:func:`groanmeter.batch.stats.event_rows`):
 ``Q1, Q2, Q3, Q4, sqrt_Q4, duration_s, n_impulses, impulse_rate_hz, kind,
 peak_abs, fundamental_hz, n_discernible, area_50_250`` ... and ``channel``.
+A plain name reads the row's own channel, so ``sqrt_Q4 > 0.3`` holds g
+(accelerometers) and Pa (microphones) to one limit. ``CHANNEL.NAME``
+(``caliper.sqrt_Q4``, channel matched case-insensitively) reads that
+channel's row of the same event, so a limit applies in one unit, and two
+channels can be combined (``caliper.sqrt_Q4 > 0.3 and driver_ear.level_db > 70``).
+
 An expression is evaluated on every event row (one per event and channel);
-a row *offends* when it is true. A comparison with a missing value (None,
-e.g. ``fundamental_hz`` of a creak) is false. An unknown name is an error
-that lists the known ones.
+a row *offends* when it is true. An expression of channel-qualified names
+only is evaluated once per event. A comparison with a missing value (None,
+e.g. ``fundamental_hz`` of a creak, or a channel the event has no row for)
+is false. An unknown name is an error that lists the known ones.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from groanmeter.errors import GroanmeterError
 _TOKEN = re.compile(
     r"""\s*(?:
         (?P<number>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)
-      | (?P<name>[A-Za-z_][A-Za-z0-9_]*)
+      | (?P<name>[A-Za-z0-9_]+\.[A-Za-z_][A-Za-z0-9_]*|[A-Za-z_][A-Za-z0-9_]*)
       | (?P<string>'[^']*'|"[^"]*")
       | (?P<op><=|>=|==|!=|<|>|\(|\)|-)
     )""",
@@ -68,6 +75,27 @@ STANDARD_NAMES = (
     "area_50_250",
 )
 
+
+def default_analysis_names() -> tuple[str, ...]:
+    """Every event-row name the default analysis (:mod:`groanmeter.batch.analysis`) writes,
+    so a condition can be checked before a run: the event fields, the metric row
+    (:func:`groanmeter.analysis.metrics.event_metrics`) and the spectrum row."""
+    from groanmeter.analysis.events import EVENT_FIELDS
+    from groanmeter.analysis.metrics import METRIC_KEYS
+    from groanmeter.batch.analysis import N_ORDERS
+
+    metric_row = ("quantity", "unit", "level_db", "level_dba", "noise_class", "dominant_hz")
+    metric_row += ("rank", "detected_on", *METRIC_KEYS)
+    spectrum_row = (
+        "df_hz",
+        "band_width_hz",
+        *(f"order_{k}_amplitude" for k in range(1, N_ORDERS + 1)),
+    )
+    row = ("recording", "recording_index", "event_id")
+    names = (*STANDARD_NAMES, *EVENT_FIELDS, *metric_row, *spectrum_row, *row)
+    return tuple(dict.fromkeys(names))
+
+
 # An expression tree: ("num", v) | ("str", s) | ("name", n) | ("neg", t)
 # | ("cmp", op, a, b) | ("and", a, b) | ("or", a, b) | ("not", a)
 Node = tuple
@@ -80,7 +108,7 @@ def _tokens(text: str) -> list[tuple[str, str]]:
         match = _TOKEN.match(text, pos)
         if match is None or match.end() == pos:
             raise GroanmeterError(
-                f"--fail-if {text!r}: cannot read {text[pos:].strip()!r} (at character {pos + 1})"
+                f"condition {text!r}: cannot read {text[pos:].strip()!r} (at character {pos + 1})"
             )
         kind = match.lastgroup
         value = match.group(kind)
@@ -98,7 +126,7 @@ class _Parser:
         self.pos = 0
 
     def error(self, what: str) -> GroanmeterError:
-        return GroanmeterError(f"--fail-if {self.text!r}: {what}")
+        return GroanmeterError(f"condition {self.text!r}: {what}")
 
     def peek(self) -> tuple[str, str] | None:
         return self.tokens[self.pos] if self.pos < len(self.tokens) else None
@@ -188,30 +216,47 @@ class _Missing(Exception):
     """A compared value is None: the comparison is false."""
 
 
-def _evaluate(node: Node, row: dict) -> object:
+def split_name(name: str) -> tuple[str | None, str]:
+    """``"caliper.sqrt_Q4"`` -> ``("caliper", "sqrt_Q4")``; ``"Q1"`` -> ``(None, "Q1")``."""
+    channel, dot, metric = name.rpartition(".")
+    return (channel, metric) if dot else (None, name)
+
+
+def _lookup(name: str, row: dict, by_channel: dict[str, dict]) -> object:
+    channel, metric = split_name(name)
+    if channel is None:
+        return row.get(metric)
+    other = by_channel.get(channel.lower())
+    return None if other is None else other.get(metric)
+
+
+def _evaluate(node: Node, row: dict, by_channel: dict[str, dict]) -> object:
     kind = node[0]
     if kind in ("num", "str"):
         return node[1]
     if kind == "name":
-        value = row.get(node[1])
+        value = _lookup(node[1], row, by_channel)
         if value is None:
             raise _Missing
         return value
     if kind == "neg":
-        return -_evaluate(node[1], row)
+        return -_evaluate(node[1], row, by_channel)
     if kind == "cmp":
         try:
-            left, right = _evaluate(node[2], row), _evaluate(node[3], row)
+            left = _evaluate(node[2], row, by_channel)
+            right = _evaluate(node[3], row, by_channel)
             return bool(_COMPARE[node[1]](left, right))
         except _Missing:
             return False
         except TypeError:
             return False
     if kind == "not":
-        return not _evaluate(node[1], row)
+        return not _evaluate(node[1], row, by_channel)
     if kind == "and":
-        return bool(_evaluate(node[1], row)) and bool(_evaluate(node[2], row))
-    return bool(_evaluate(node[1], row)) or bool(_evaluate(node[2], row))
+        return bool(_evaluate(node[1], row, by_channel)) and bool(
+            _evaluate(node[2], row, by_channel)
+        )
+    return bool(_evaluate(node[1], row, by_channel)) or bool(_evaluate(node[2], row, by_channel))
 
 
 @dataclass(frozen=True)
@@ -223,7 +268,7 @@ class Condition:
     text : str
         The expression as written.
     names : tuple of str
-        The metric names it reads, in order of appearance.
+        The names it reads (``sqrt_Q4``, ``caliper.sqrt_Q4``), in order of appearance.
     """
 
     text: str
@@ -241,18 +286,43 @@ class Condition:
             )
         return cls(text=text, names=tuple(dict.fromkeys(_names(tree))), _tree=tree)
 
-    def check_names(self, known: Iterable[str]) -> None:
-        """Raise GroanmeterError when the expression reads a name not in ``known``."""
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels named by ``CHANNEL.NAME`` terms, in order of appearance."""
+        named = (split_name(n)[0] for n in self.names)
+        return tuple(dict.fromkeys(c for c in named if c is not None))
+
+    @property
+    def per_event(self) -> bool:
+        """True when every name is channel-qualified: one verdict per event, not per row."""
+        return all(split_name(n)[0] is not None for n in self.names)
+
+    def check_names(self, known: Iterable[str], channels: Iterable[str] | None = None) -> None:
+        """Raise GroanmeterError when the expression reads a metric not in ``known``, or
+        (when ``channels`` is given) a channel not in ``channels`` (case-insensitive)."""
         known = set(known)
-        unknown = [n for n in self.names if n not in known]
+        unknown = [n for n in self.names if split_name(n)[1] not in known]
         if unknown:
             raise GroanmeterError(
-                f"--fail-if {self.text!r}: unknown name(s) {', '.join(unknown)}; "
-                f"known: {', '.join(sorted(known))}"
+                f"condition {self.text!r}: unknown name(s) {', '.join(unknown)}; "
+                f"known: {', '.join(sorted(known))}, each optionally as CHANNEL.NAME"
+            )
+        if channels is None:
+            return
+        channels = list(dict.fromkeys(channels))
+        lowered = {c.lower() for c in channels}
+        missing = [c for c in self.channels if c.lower() not in lowered]
+        if missing:
+            raise GroanmeterError(
+                f"condition {self.text!r}: no channel {missing[0]!r} in the campaign; "
+                f"channels: {', '.join(channels) or 'none'}"
             )
 
-    def __call__(self, row: dict) -> bool:
-        return bool(_evaluate(self._tree, row))
+    def __call__(self, row: dict, event_rows: Sequence[dict] = ()) -> bool:
+        """The verdict on ``row``; ``CHANNEL.NAME`` reads the row of ``event_rows`` (the
+        rows of the same event, one per channel) whose channel is CHANNEL."""
+        by_channel = {str(r.get("channel", "")).lower(): r for r in event_rows or (row,)}
+        return bool(_evaluate(self._tree, row, by_channel))
 
 
 @dataclass(frozen=True)
@@ -305,22 +375,44 @@ class Gate:
     def __bool__(self) -> bool:
         return bool(self.conditions)
 
-    def check(self, rows: Sequence[dict], known_names: Iterable[str]) -> list[Violation]:
-        """Violations over ``rows`` (each with ``recording``, ``event_id``, ``channel``)."""
+    def check_names(
+        self, known_names: Iterable[str], channels: Iterable[str] | None = None
+    ) -> None:
+        """Raise GroanmeterError when a condition reads an unknown metric (or channel)."""
         known = set(known_names) | set(STANDARD_NAMES)
         for condition in self.conditions:
-            condition.check_names(known)
+            condition.check_names(known, channels)
+
+    def check(self, rows: Sequence[dict], known_names: Iterable[str]) -> list[Violation]:
+        """Violations over ``rows`` (each with ``recording``, ``event_id``, ``channel``).
+
+        A channel-qualified name must name a channel of ``rows`` (when there are any).
+        """
+        self.check_names(known_names, [str(r.get("channel", "")) for r in rows] if rows else None)
+        events: dict[tuple, list[dict]] = {}
+        for row in rows:
+            events.setdefault((row.get("recording"), row.get("event_id")), []).append(row)
         violations = []
         for condition in self.conditions:
-            for row in rows:
-                if condition(row):
+            for event_rows in events.values():
+                for row in event_rows:
+                    if not condition(row, event_rows):
+                        continue
+                    by_channel = {str(r.get("channel", "")).lower(): r for r in event_rows}
+                    channel = (
+                        "+".join(condition.channels)
+                        if condition.per_event
+                        else str(row.get("channel", ""))
+                    )
                     violations.append(
                         Violation(
                             condition=condition.text,
                             recording=str(row.get("recording", "")),
                             event_id=row.get("event_id"),
-                            channel=str(row.get("channel", "")),
-                            values={n: row.get(n) for n in condition.names},
+                            channel=channel,
+                            values={n: _lookup(n, row, by_channel) for n in condition.names},
                         )
                     )
+                    if condition.per_event:
+                        break  # the same verdict on every row of the event
         return violations

@@ -1,9 +1,11 @@
 """``groanmeter batch``: detect, metrics and spectrum over a whole test campaign.
 
-Exit status: 0 all recordings analysed and no ``--fail-if`` tripped;
-1 a recording failed (or a runtime error); 2 bad usage;
-3 (:data:`EXIT_GATE`) every recording analysed but a ``--fail-if`` condition
-was true for some event. Failures win over the gate.
+Exit status, a sum of bits so a gate violation shows even when a file failed:
+0 every recording analysed and no ``--fail-if`` tripped; +1
+(:data:`EXIT_FAILED`) a recording failed or was not run (``--fail-fast``);
++4 (:data:`EXIT_GATE`) a ``--fail-if`` condition was true for some event of
+the recordings analysed; so 5 is both. 1 alone is also any error that
+stopped the command (one ``Error:`` line), 2 bad usage (click), 143 SIGTERM.
 """
 
 from __future__ import annotations
@@ -21,10 +23,10 @@ from groanmeter.errors import GroanmeterError
 log = logging.getLogger("groanmeter.batch")
 
 
-#: Exit status when every recording was analysed but a --fail-if condition tripped.
-EXIT_GATE = 3
-#: Exit status when any recording failed (or the run stopped at one, --fail-fast).
+#: Exit status bit: a recording failed, or was not run (the run stopped at one, --fail-fast).
 EXIT_FAILED = 1
+#: Exit status bit: a --fail-if condition was true for an event (4, clear of click's 2).
+EXIT_GATE = 4
 
 _CONFIG_BATCH_KEYS = {
     "jobs",
@@ -58,6 +60,50 @@ def _fail_if_callback(ctx, param, value):
         except GroanmeterError as exc:
             raise click.BadParameter(str(exc)) from None
     return value
+
+
+def _gate(config_fail_if, fail_if, config_path, channels):
+    """The Gate of the config's and the command line's conditions, their names checked
+    against what the default analysis writes (and --channel) before anything runs."""
+    from groanmeter.batch.gate import Gate, default_analysis_names
+
+    known = default_analysis_names()
+    try:
+        Gate(config_fail_if).check_names(known, channels)
+    except GroanmeterError as exc:
+        raise GroanmeterError(f"{config_path}: [gate] fail_if: {exc}") from None
+    try:
+        Gate(fail_if).check_names(known, channels)
+    except GroanmeterError as exc:
+        raise click.BadParameter(str(exc), param_hint="--fail-if") from None
+    return Gate([*config_fail_if, *fail_if])
+
+
+def check_bands(recordings, settings) -> None:
+    """Refuse a band that no filter can apply at a recording's sample rate before the run
+    (e.g. --band 0-30000 on 8 kHz files), naming the first such recording."""
+    from groanmeter.analysis.filters import check_band
+    from groanmeter.io import open_recording
+
+    bands = {"band": settings.band_hz, "detect_band": settings.detect_band_hz}
+    bands = {name: band for name, band in bands.items() if band is not None}
+    if not bands:
+        return
+    seen: set[float] = set()
+    for path in recordings:
+        try:
+            with open_recording(path) as rec:
+                rate = rec.sample_rate_hz
+        except GroanmeterError:
+            continue  # a bad file fails in the run, with its own error
+        if rate in seen:
+            continue
+        seen.add(rate)
+        for name, band in bands.items():
+            try:
+                check_band(rate, band)
+            except GroanmeterError as exc:
+                raise GroanmeterError(f"{path}: {name}: {exc}") from None
 
 
 def load_config(path: Path) -> dict:
@@ -126,7 +172,9 @@ def load_config(path: Path) -> dict:
     multiple=True,
     callback=_fail_if_callback,
     metavar="EXPR",
-    help="Exit 3 when EXPR is true for any event, e.g. 'sqrt_Q4 > 0.3'; repeatable.",
+    help="Gate: exit status bit 4 when EXPR is true for any event, e.g. "
+    "'caliper.sqrt_Q4 > 0.3' (CHANNEL.NAME reads that channel, so g and Pa are not held "
+    "to one limit; a plain name reads every channel); repeatable.",
 )
 @click.option(
     "--keep-going/--fail-fast",
@@ -161,10 +209,14 @@ def command(
     settings (same file bytes and sidecar), also after a killed run. Bad
     files are listed with their error and the others still analysed.
 
-    Exit status: 0 ok, 1 some recording failed, 3 a --fail-if tripped.
+    \b
+    Exit status, a sum of bits:
+      0  every recording analysed, no --fail-if tripped
+      1  a recording failed or was not run (also: an error stopped the command)
+      4  a --fail-if condition was true for an event (5 = both 1 and 4)
+      2  bad usage
     """
     from groanmeter.batch.executors import make_executor
-    from groanmeter.batch.gate import Gate
     from groanmeter.batch.job import AnalysisSettings, BatchJob, discover
     from groanmeter.batch.report import write_summary
     from groanmeter.batch.run import run_batch
@@ -183,7 +235,7 @@ def command(
         channels=tuple(channels) or (tuple(cfg["channels"]) if cfg.get("channels") else None),
         **{k: cfg[k] for k in ("cutoff_fraction", "spectrum_max_hz") if k in cfg},
     )
-    gate = Gate([*config["fail_if"], *fail_if])
+    gate = _gate(config["fail_if"], fail_if, config_path, settings.channels)
 
     check_output_path(output, inputs=[config_path], store_format=STORE_FORMAT)
     store = CampaignStore(output)
@@ -191,6 +243,7 @@ def command(
     if not recordings:
         raise GroanmeterError(f"no recordings found under {', '.join(paths)}")
     check_outputs([summary], inputs=[*recordings, config_path, store.path])
+    check_bands(recordings, settings)
     job = BatchJob(paths=recordings, settings=settings)
 
     show = progress_enabled()
@@ -221,7 +274,7 @@ def command(
         write_summary(summary, stats, violations)
 
     failed = run.failed
-    code = EXIT_FAILED if failed or run.pending else (EXIT_GATE if violations else 0)
+    code = (EXIT_FAILED if failed or run.pending else 0) | (EXIT_GATE if violations else 0)
     if as_json:
         echo_json(
             {

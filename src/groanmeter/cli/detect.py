@@ -43,6 +43,20 @@ def parse_per_channel(values: tuple[str, ...], what: str) -> float | dict[str, f
     return plain[0] if plain else named
 
 
+def check_named_channels(values, names: list[str], flag: str) -> None:
+    """click.BadParameter when NAME=VALUE names a channel not detected on (a typo is
+    otherwise silently ignored)."""
+    if not isinstance(values, dict):
+        return
+    known = {n.lower() for n in names}
+    unknown = [k for k in values if k.lower() not in known]
+    if unknown:
+        raise click.BadParameter(
+            f"{unknown[0]!r} is not a channel detected on (channels: {', '.join(names) or 'none'})",
+            param_hint=flag,
+        )
+
+
 def _cutoff_cb(ctx, param, value):
     return parse_per_channel(value, "cutoff")
 
@@ -231,6 +245,10 @@ def command(
     check_outputs([csv_path], inputs=[recording])
     rec = open_recording(recording)
     with rec:
+        names = [rec.channel(c).name for c in channels] or ev.default_channels(rec)
+        rec.check_samples([c for c in rec.channel_names if c not in names])  # names: read below
+        check_named_channels(cutoff, names, "--cutoff")
+        check_named_channels(reference_range, names, "--reference-range")
         log.info("detecting on %s", rec)
         detection = ev.detect_events(
             rec,

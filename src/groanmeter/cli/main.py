@@ -115,6 +115,9 @@ def cli(verbose: int, quiet: bool) -> None:
         logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     )
     logging.basicConfig(level=level, format="groanmeter: %(message)s")
+    reader = sys.modules.get("groanmeter.io.soundfile_reader")
+    if reader is not None:  # a new command (CliRunner, notebooks) gives its own notes
+        reader.NOTED.clear()
     in_main_thread = threading.current_thread() is threading.main_thread()
     if in_main_thread and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _terminate_cleanly(os.getpid()))

@@ -250,6 +250,8 @@ def command(
     check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
     rec = open_recording(recording)
     with rec:
+        measured = [rec.channel(c).name for c in channels] or ev.default_channels(rec)
+        rec.check_samples([c for c in rec.channel_names if c not in measured])  # read below
         if detection is None:
             log.info("detecting events in %s", rec.label)
             detection = ev.detect_events(rec)
@@ -271,6 +273,7 @@ def command(
             target = table1_event(events, event_ids)
             if reference_path is not None:
                 with open_recording(reference_path) as quiet:
+                    quiet.check_samples()
                     table = mt.table1(
                         rec, (target.start_s, target.end_s), quiet, channels=names, band_hz=band
                     )

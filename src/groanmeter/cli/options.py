@@ -82,6 +82,47 @@ channel_option = click.option(
 )
 
 
+#: Most output samples (times --substeps) one simulation may produce: about 200 bytes
+#: each in memory, so ~2 GB (208 s at 48 kHz).
+MAX_SIMULATION_SAMPLES = 10_000_000
+
+
+def _flag(name: str) -> str:
+    return "--" + name.removesuffix("_s").removesuffix("_hz").removesuffix("_n").replace("_", "-")
+
+
+def check_finite_options(opts: dict) -> None:
+    """click.BadParameter naming the flag of the first float option that is inf or NaN
+    (``--duration inf``, ``--set mu_k=nan``, ``--gamma inf``...)."""
+    import math
+
+    for name, value in opts.items():
+        if isinstance(value, dict):
+            for key, item in value.items():
+                if isinstance(item, float) and not math.isfinite(item):
+                    hint = "--set" if name == "param_sets" else _flag(key)
+                    raise click.BadParameter(
+                        f"{key}={item!r} is not a finite number", param_hint=hint
+                    )
+        elif isinstance(value, float) and not math.isfinite(value):
+            flag = {"fs_hz": "--fs", "force_n": "--force"}.get(name, _flag(name))
+            raise click.BadParameter(f"{value!r} is not a finite number", param_hint=flag)
+
+
+def check_simulation_size(duration_s: float, fs_hz: float, substeps: int = 1) -> None:
+    """click.BadParameter when duration x sample rate (x substeps) exceeds
+    :data:`MAX_SIMULATION_SAMPLES` (``--duration 1e6`` or ``--fs 1e9`` would need TBs)."""
+    n = duration_s * fs_hz * substeps
+    if n > MAX_SIMULATION_SAMPLES:
+        raise click.BadParameter(
+            f"{duration_s:g} s at {fs_hz:g} Hz"
+            + (f" x {substeps} substeps" if substeps > 1 else "")
+            + f" is {n:.3g} samples, more than {MAX_SIMULATION_SAMPLES:.0e} "
+            f"({MAX_SIMULATION_SAMPLES / 48000:.0f} s at 48 kHz): shorten --duration or lower --fs",
+            param_hint="--duration/--fs",
+        )
+
+
 def model_inputs(opts: dict) -> list[str]:
     """Input files named by the model options (--params, --effect-file, --force-from):
     outputs must not replace them (:func:`groanmeter.io.outputs.check_outputs`)."""

@@ -95,6 +95,7 @@ def command(
     check_outputs([output], inputs=[recording, events_source])
     rec = open_recording(recording)
     with rec:
+        rec.check_samples()
         names = [rec.channels[rec.channel_index(c)].name for c in channels] or None
         if start_s is not None and start_s >= rec.duration_s:
             raise GroanmeterError(

@@ -19,7 +19,13 @@ from groanmeter.cli.model_options import (
     solver_options,
     system_from_options,
 )
-from groanmeter.cli.options import echo_json, json_option, model_inputs
+from groanmeter.cli.options import (
+    check_finite_options,
+    check_simulation_size,
+    echo_json,
+    json_option,
+    model_inputs,
+)
 from groanmeter.io.atomic import atomic_outputs
 from groanmeter.io.outputs import check_outputs
 from groanmeter.io.soundfile_reader import sidecar_path
@@ -45,6 +51,26 @@ ROWS = (
     ("solver", "solver", "", "{}"),
     ("wall_time_s", "wall time", "s", "{:.3f}"),
 )
+
+
+#: Points at which the forcing is sampled to check it never pushes the pads apart.
+FORCE_CHECK_POINTS = 20001
+
+
+def check_normal_force(system) -> None:
+    """click.BadParameter when the normal force history goes negative (e.g. Case I with
+    gamma above the slip line); the force is sampled at :data:`FORCE_CHECK_POINTS`."""
+    import numpy as np
+
+    t_s = np.linspace(0.0, system.duration_s, FORCE_CHECK_POINTS)
+    force_n = np.asarray(system.forcing(t_s), dtype=float)
+    lowest = int(np.argmin(force_n))
+    if force_n[lowest] < 0:
+        raise click.BadParameter(
+            f"the normal force falls to {force_n[lowest]:.4g} N at {t_s[lowest]:.3g} s; a "
+            f"normal force cannot be negative (slip line {system.params.slip_line_force_n:.4g} N)",
+            param_hint="--gamma/--force/--force-from",
+        )
 
 
 @click.command("simulate")
@@ -103,9 +129,12 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
             f"{wav}: needs a .wav name and a whole-number --fs (got {opts['fs_hz']:g} Hz)",
             param_hint="--wav",
         )
+    check_finite_options(opts)
     wav_sidecar = None if not wav else sidecar_path(wav)
     check_outputs([output, wav, wav_sidecar, plot_path], inputs=model_inputs(opts))
     system = system_from_options(opts)
+    check_simulation_size(system.duration_s, opts["fs_hz"], opts["substeps"])
+    check_normal_force(system)
     kwargs = {"substeps": opts["substeps"]} if opts["solver"].lower() == "fast" else {}
     if opts["substeps"] != 1 and not kwargs:
         raise click.BadParameter("--substeps applies to --solver fast only")

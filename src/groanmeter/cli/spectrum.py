@@ -153,6 +153,7 @@ def command(
     check_window_options(event, start_s, end_s, events_source)
     check_outputs([plot_path], inputs=[recording, events_source])
     with open_recording(recording) as rec:
+        rec.check_samples()
         report = spectra_report(
             rec,
             detection=window_detection(events_source, rec),

@@ -23,7 +23,14 @@ from groanmeter.cli.model_options import (
     params_options,
     resolve_case,
 )
-from groanmeter.cli.options import echo_json, json_option, model_inputs, progress_enabled
+from groanmeter.cli.options import (
+    check_finite_options,
+    check_simulation_size,
+    echo_json,
+    json_option,
+    model_inputs,
+    progress_enabled,
+)
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.atomic import atomic_outputs
 from groanmeter.io.outputs import check_outputs
@@ -155,8 +162,16 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
             f"a map figure shows 1 or 2 swept parameters, got {len(grid)}; use --data/--json",
             param_hint="-o/--output",
         )
+    check_finite_options({**model, "fs_hz": fs_hz})
+    for name, values in grid.items():
+        bad = [v for v in values if not math.isfinite(v)]
+        if bad:
+            raise click.BadParameter(
+                f"{name}={float(bad[0])!r} is not a finite number", param_hint="--vary"
+            )
     check_outputs([output, data], inputs=model_inputs(model))
     spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
+    check_simulation_size(spec.duration_s, fs_hz)
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))
     if progress_enabled():

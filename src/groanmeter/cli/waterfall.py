@@ -114,6 +114,7 @@ def command(
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
     check_outputs([output, data_path], inputs=[recording, events_source])
     with open_recording(recording) as rec:
+        rec.check_samples()
         window = select_window(
             rec,
             event=event,

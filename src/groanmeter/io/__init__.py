@@ -1,4 +1,4 @@
-"""Recordings in: the Recording abstraction, readers and writers (DATA-FORMAT.md)."""
+"""Recordings in: the Recording abstraction, readers and writers (docs/format.md)."""
 
 from groanmeter.io.readers import open_recording, register_reader
 from groanmeter.io.recording import ArrayRecording, Channel, Recording

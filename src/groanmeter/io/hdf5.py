@@ -1,4 +1,4 @@
-"""HDF5 recordings (DATA-FORMAT.md): one 1-D dataset per channel.
+"""HDF5 recordings (docs/format.md): one 1-D dataset per channel.
 
 A channel is a 1-D numeric dataset with a ``quantity`` attribute (and
 ``unit``, optionally ``scale``, ``description``) in the group that carries

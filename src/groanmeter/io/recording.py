@@ -1,4 +1,4 @@
-"""The one recording abstraction every command reads (../DATA-FORMAT.md).
+"""The one recording abstraction every command reads (docs/format.md).
 
 A :class:`Recording` is a multi-channel time series at one sample rate, read
 lazily: ``read`` returns one slice of one channel in physical units
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.errors import RecordingError
+from groanmeter.errors import ParameterError, RecordingError
 
 QUANTITIES = (
     "acceleration",
@@ -163,10 +163,27 @@ class Recording:
     ) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(first_sample_index, block)`` pairs covering ``[start, stop)``."""
         if block_samples < 1:
-            raise ValueError(f"{block_samples=} must be >= 1")
+            raise ParameterError(f"block of {block_samples} samples: must be >= 1")
         stop = self.n_samples if stop is None else min(int(stop), self.n_samples)
         for first in range(max(int(start), 0), stop, block_samples):
             yield first, self.read_channels(channels, first, min(first + block_samples, stop))
+
+    def check_samples(
+        self,
+        channels: Sequence[str | int] | None = None,
+        block_samples: int = 4 * DEFAULT_BLOCK_SAMPLES,
+    ) -> None:
+        """Read ``channels`` (default all) once, so a NaN/inf sample (or a clipped run)
+        anywhere in the record is a RecordingError even for a command that analyses one
+        channel or one window. A command that reads some channels whole anyway passes
+        the others only."""
+        indices = self._indices(channels)
+        checked = getattr(self, "_checked_channels", set())
+        todo = [i for i in indices if i not in checked]
+        if todo:
+            for _ in self.blocks(todo, block_samples):
+                pass
+        self._checked_channels = checked | set(todo)
 
     def _indices(self, channels: Sequence[str | int] | None) -> list[int]:
         if channels is None:

@@ -1,4 +1,4 @@
-"""WAV / FLAC recordings through soundfile, with the JSON sidecar of DATA-FORMAT.md.
+"""WAV / FLAC recordings through soundfile, with the JSON sidecar of docs/format.md.
 
 ``run.wav`` is described by ``run.json`` (same stem): channel names,
 quantities, units, optional ``scale`` and ``sample_rate`` (docs/format.md).
@@ -53,10 +53,18 @@ def _empty_sidecar_reason(side: Path) -> str:
     return "empty sidecar (0 bytes): a shell redirection to it, e.g. `> run.json`, empties it"
 
 
+#: Files whose no-sidecar note this command (and its forked workers) has given; the
+#: CLI empties it when a command starts.
+NOTED: set[Path] = set()
+
+
 def raw_channels(path: Path, n_channels: int, why: str) -> tuple[Channel, ...]:
-    """``ch0, ch1, ...`` (quantity ``other``, file units) for an undescribed file, with a note."""
-    names = "channel ch0" if n_channels == 1 else f"channels ch0..ch{n_channels - 1}"
-    log.warning("%s: %s: %s in raw file units", path, why, names)
+    """``ch0, ch1, ...`` (quantity ``other``, file units) for an undescribed file, with a
+    note, once per file and process."""
+    if path.resolve() not in NOTED:
+        NOTED.add(path.resolve())
+        names = "channel ch0" if n_channels == 1 else f"channels ch0..ch{n_channels - 1}"
+        log.warning("%s: %s: %s in raw file units", path, why, names)
     return tuple(Channel(name=f"ch{i}") for i in range(n_channels))
 
 

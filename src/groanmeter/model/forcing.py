@@ -14,6 +14,10 @@ import numpy as np
 
 from groanmeter.errors import ModelError
 
+#: A tabulated force may dip below 0 N by this fraction of its peak (sensor noise
+#: around a released brake); lower is a sign error and is refused.
+NEGATIVE_FORCE_TOLERANCE = 0.01
+
 
 class Forcing:
     """A normal force history Fn(t) (N); subclasses implement ``__call__``."""
@@ -116,6 +120,10 @@ class Constant(Forcing):
     force_n: float
     kind: str = "constant"
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.force_n) and self.force_n >= 0):
+            raise ModelError(f"constant normal force {self.force_n!r} N must be finite and >= 0")
+
     def __call__(self, t_s):
         return np.full_like(np.asarray(t_s, dtype=float), self.force_n)
 
@@ -136,6 +144,12 @@ class Tabulated(Forcing):
             raise ModelError(f"{source or 'force history'}: time must increase strictly")
         if not np.all(np.isfinite(force_n)):
             raise ModelError(f"{source or 'force history'}: NaN/inf force values")
+        lowest = float(force_n.min())
+        if lowest < -NEGATIVE_FORCE_TOLERANCE * max(float(np.abs(force_n).max()), 1.0):
+            raise ModelError(
+                f"{source or 'force history'}: normal force {lowest:.4g} N at "
+                f"{time_s[np.argmin(force_n)]:.4g} s; a normal force cannot be negative"
+            )
         self.time_s, self.force_n, self.source = time_s, force_n, source
 
     def __call__(self, t_s):

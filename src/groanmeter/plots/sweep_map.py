@@ -39,7 +39,7 @@ def plot_sweep_map(result: SweepResult, path: str | Path, *, title: str | None =
     if len(result.names) not in (1, 2):
         raise GroanmeterError(
             f"a sweep map shows 1 or 2 swept parameters, this sweep has {len(result.names)} "
-            f"({', '.join(result.names)}); use --data for the full grid"
+            f"({', '.join(result.names)}); its HDF5 data holds the full grid"
         )
     fig = Figure(figsize=(9, 5.5), dpi=100, layout="constrained")
     ax = fig.subplots()

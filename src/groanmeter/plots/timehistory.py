@@ -18,6 +18,7 @@ import numpy as np
 
 from groanmeter.analysis.events import Event
 from groanmeter.analysis.filters import bandpass_blocks
+from groanmeter.errors import ParameterError
 from groanmeter.io.atomic import atomic_path
 from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
 
@@ -130,7 +131,7 @@ def plot_time_history(
     start = 0 if start_s is None else recording.seconds_to_index(start_s)
     stop = recording.n_samples if end_s is None else recording.seconds_to_index(end_s)
     if stop <= start:
-        raise ValueError(f"empty time range {start_s!r}-{end_s!r} s")
+        raise ParameterError(f"empty time range {start_s!r}-{end_s!r} s")
     n = stop - start
     envelope = n > RAW_SAMPLES_PER_COLUMN * width_px
     if envelope:
