@@ -93,6 +93,7 @@ def analyze_recording(recording: Recording, settings: AnalysisSettings) -> Recor
         band_hz=settings.detect_band_hz,
     )
     names = [c.name for c in detection.channels]
+    recording.check_samples([c for c in recording.channel_names if c not in names])  # NaN/inf
     events = [{k: _scalar(e.to_dict()[k]) for k in EVENT_COLUMNS} for e in detection.events]
     times, time_offsets = _ragged([np.asarray(e.impulse_times_s) for e in detection.events])
 
