@@ -18,6 +18,7 @@ from groanmeter.cli.options import (
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
+from groanmeter.io.outputs import check_outputs
 from groanmeter.plots.timehistory import WIDTH_PX, plot_time_history
 
 log = logging.getLogger(__name__)
@@ -91,8 +92,10 @@ def command(
     """
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise click.BadParameter(f"--end {end_s:g} must be after --start {start_s:g}")
+    check_outputs([output], inputs=[recording, events_source])
     rec = open_recording(recording)
     with rec:
+        rec.check_samples()
         names = [rec.channels[rec.channel_index(c)].name for c in channels] or None
         if start_s is not None and start_s >= rec.duration_s:
             raise GroanmeterError(
@@ -106,7 +109,7 @@ def command(
                 events = detection.events
             else:
                 log.info("detecting events in %s", rec.label)
-                events = ev.detect_events(rec).events
+                events = ev.detect_events(rec, names).events
         info = plot_time_history(
             output,
             rec,

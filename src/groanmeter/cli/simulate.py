@@ -19,7 +19,16 @@ from groanmeter.cli.model_options import (
     solver_options,
     spec_from_options,
 )
-from groanmeter.cli.options import echo_json, json_option
+from groanmeter.cli.options import (
+    check_finite_options,
+    check_simulation_size,
+    echo_json,
+    json_option,
+    model_inputs,
+)
+from groanmeter.io.atomic import atomic_outputs
+from groanmeter.io.outputs import check_outputs
+from groanmeter.io.soundfile_reader import sidecar_path
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +51,26 @@ ROWS = (
     ("solver", "solver", "", "{}"),
     ("wall_time_s", "wall time", "s", "{:.3f}"),
 )
+
+
+#: Points at which the forcing is sampled to check it never pushes the pads apart.
+FORCE_CHECK_POINTS = 20001
+
+
+def check_normal_force(system) -> None:
+    """click.BadParameter when the normal force history goes negative (e.g. Case I with
+    gamma above the slip line); the force is sampled at :data:`FORCE_CHECK_POINTS`."""
+    import numpy as np
+
+    t_s = np.linspace(0.0, system.duration_s, FORCE_CHECK_POINTS)
+    force_n = np.asarray(system.forcing(t_s), dtype=float)
+    lowest = int(np.argmin(force_n))
+    if force_n[lowest] < 0:
+        raise click.BadParameter(
+            f"the normal force falls to {force_n[lowest]:.4g} N at {t_s[lowest]:.3g} s; a "
+            f"normal force cannot be negative (slip line {system.params.slip_line_force_n:.4g} N)",
+            param_hint="--gamma/--force/--force-from",
+        )
 
 
 @click.command("simulate")
@@ -98,6 +127,9 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     from groanmeter.sim import simulate
     from groanmeter.sim.orbit import classify_motion, summarize
 
+    check_finite_options(opts)
+    wav_sidecar = None if not wav else sidecar_path(wav)
+    check_outputs([output, wav, wav_sidecar, plot_path], inputs=model_inputs(opts))
     spec, _ = spec_from_options(opts)
     if spec.forcing is None:  # the paper's Case I sample event (and its dt, 600)
         spec, _ = spec_from_options({**opts, "case": "I"})
@@ -109,6 +141,8 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     if spec.substeps != 1 and spec.solver != "fast":
         raise click.BadParameter("--substeps applies to --solver fast only")
     system = spec.system()
+    check_simulation_size(system.duration_s, spec.fs_hz, spec.substeps)
+    check_normal_force(system)
     kwargs = {"substeps": spec.substeps} if spec.solver == "fast" else {}
     log.info(
         "simulating %.3g s at %g Hz with the %s solver (forcing %s)",
@@ -130,20 +164,22 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         quality=result.quality,
         model=spec.describe(),
     )
-    written = []
-    if output:
-        result.write_hdf5(output)
-        written.append(output)
-    if wav:
-        from groanmeter.io.soundfile_reader import write_soundfile
+    with atomic_outputs(output, wav, wav_sidecar, plot_path) as temps:  # all or none
+        h5_tmp, wav_tmp, side_tmp, plot_tmp = temps
+        if h5_tmp:
+            result.write_hdf5(h5_tmp)
+        if wav_tmp:
+            from groanmeter.io.soundfile_reader import write_soundfile
 
-        write_soundfile(wav, result.channel_data(), result.fs_hz, list(result.CHANNELS), "FLOAT")
-        written.append(wav)
-    if plot_path:
-        from groanmeter.plots.simulation import plot_simulation
+            channels = list(result.CHANNELS)
+            write_soundfile(
+                wav_tmp, result.channel_data(), result.fs_hz, channels, "FLOAT", sidecar=side_tmp
+            )
+        if plot_tmp:
+            from groanmeter.plots.simulation import plot_simulation
 
-        plot_simulation(result, plot_path)
-        written.append(plot_path)
+            plot_simulation(result, plot_tmp)
+    written = [p for p in (output, wav, plot_path) if p]
     summary["outputs"] = written
     if as_json:
         echo_json(summary)

@@ -105,12 +105,17 @@ def command(
         slow wander; white/pink/brown noise; sample rate 48 kHz (70 %), 44.1,
         24 or 16 kHz; brake sensor gain +-3 %, noise, 10-30 ms lag.
     """
+    from groanmeter.io.outputs import check_outputs
+    from groanmeter.io.soundfile_reader import sidecar_path
     from groanmeter.synth import truth_path, write_synth
 
     if not output.lower().endswith((".wav", ".flac")):
         raise click.BadParameter(f"{output!r} must end in .wav or .flac", param_hint="-o")
     if force_channel and pressure_channel:
         raise click.UsageError("--force-channel and --pressure-channel exclude each other")
+    check_outputs(
+        [output, sidecar_path(output), truth_path(output)], inputs=list(effect_files or ())
+    )
     spec, _ = spec_from_options(
         {"effect_specs": effect_specs, "effect_files": effect_files}, forcing=False
     )
