@@ -83,7 +83,10 @@ def command(
             "drives a simulated model; SIMULATED is a recording with its own forcing",
             param_hint="--forcing",
         )
-    _check_outputs(output, [measured, simulated], output_paths(output))
+    from groanmeter.io.outputs import check_outputs
+
+    inputs = [measured, simulated, opts.get("params_file"), *(opts.get("effect_files") or ())]
+    check_outputs(list(output_paths(output).values()), inputs=inputs)
     spec, _ = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)
     with open_recording(measured) as recording:
         if simulated:
@@ -132,19 +135,3 @@ def command(
     for line in result.pooled.where_it_fails():
         click.echo(f"  {line}")
     click.echo(f"wrote {written['html']}")
-
-
-def _check_outputs(output, inputs, paths) -> None:
-    """Refuse an output that would overwrite an input or its sidecar (one-line error)."""
-    from pathlib import Path
-
-    from groanmeter.errors import GroanmeterError
-
-    taken = set()
-    for item in inputs:
-        if item:
-            p = Path(item).resolve()
-            taken |= {p, p.with_suffix(".json")}
-    for path in paths.values():
-        if Path(path).resolve() in taken:
-            raise GroanmeterError(f"{path}: would overwrite an input or its sidecar; choose -o")

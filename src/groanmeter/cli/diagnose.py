@@ -106,6 +106,10 @@ def command(
         )
     if report is not None and not report.lower().endswith((".html", ".htm")):
         raise click.BadParameter(f"{report!r} must end in .html", param_hint="--report")
+    from groanmeter.io.outputs import check_outputs
+
+    reports = [] if report is None else list(output_paths(report).values())
+    check_outputs([output, *reports], inputs=[measured, opts.get("params_file"), *effect_files])
     opts["effect_files"] = effect_files
     spec, fixed = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)
     if spec.effects:

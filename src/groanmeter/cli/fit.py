@@ -85,7 +85,11 @@ def command(
     from groanmeter.compare.fit import calibrate
     from groanmeter.compare.simulation import COMPARE_FS_HZ
     from groanmeter.io import open_recording
+    from groanmeter.io.outputs import check_outputs
 
+    check_outputs(
+        [output], inputs=[measured, opts.get("params_file"), *(opts.get("effect_files") or ())]
+    )
     spec, fixed = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)
     with open_recording(measured) as recording:
         features = extract_features(
