@@ -643,15 +643,9 @@ class BrakeInput:
             )
         return (
             f"the recording has a brake-pressure channel {self.channel!r} "
-            f"({self.unit or 'no unit'}) but no pressure-to-force gain: pass --pressure-gain "
-            "N_PER_BAR to drive the model with it"
+            f"({self.unit or 'no unit'}) but no pressure-to-force gain: give the gain in N/bar "
+            "to drive the model with it"
         )
-
-    @property
-    def missing_gain(self) -> str:
-        """The older name of :attr:`unusable_reason` (first written for a pressure channel
-        without a gain; it also covers a force channel in an unknown unit)."""
-        return self.unusable_reason
 
     def read_force_n(
         self, recording: Recording, start: int = 0, stop: int | None = None

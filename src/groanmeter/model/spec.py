@@ -264,7 +264,7 @@ class ModelSpec:
     def built_forcing(self) -> Forcing:
         """The forcing object for these parameters (their slip line)."""
         if self.forcing is None:
-            raise ModelError("the model has no forcing (give [forcing] or --case)")
+            raise ModelError("the model has no forcing (a [forcing] table or a forcing case)")
         return self.forcing.build(self.params.slip_line_force_n)
 
     def system(self):
