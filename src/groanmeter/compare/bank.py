@@ -14,11 +14,15 @@ distinct entries start the local fits (:func:`nearest`). A bank with an
 effect samples that effect's search box jointly with the calibrated
 parameters.
 
-Banks are built once and cached (:func:`load`): in ``$GROANMETER_CACHE``,
-else ``$XDG_CACHE_HOME/groanmeter``, else ``~/.cache/groanmeter``, one
-``.npz`` per key (bank version, names, ranges, size, seed, the effect and
-the groanmeter version), so a change of the code or of the ranges builds a
-new one. Building runs on any executor (``map``).
+Banks are built once (:func:`build`, on any executor's ``map``) and looked
+up by key (bank version, names, ranges, size, seed, the effect): first among
+the banks shipped with the package (``groanmeter/compare/banks/``, built by
+``scripts/build_banks.py`` for the built-in effects), then in the cache
+(``$GROANMETER_CACHE``, else ``$XDG_CACHE_HOME/groanmeter``, else
+``~/.cache/groanmeter``), else built and cached (:func:`load`): a user's
+effect costs its bank once. A change of the ranges, the effects' search
+boxes or :data:`BANK_VERSION` (bumped whenever the simulation or the
+features change what an entry holds) changes the key.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +40,7 @@ from scipy.stats import qmc
 
 from groanmeter.compare.discrepancy import SCALAR_COMPONENTS, FeatureStack, residual_matrix
 from groanmeter.compare.features import SegmentFeatures
-from groanmeter.compare.simulation import COMPARE_FS_HZ, RELEASE_SHAPES, run_release
+from groanmeter.compare.simulation import RELEASE_SHAPES, run_release
 from groanmeter.compare.space import LEVEL, ParameterSpace, split_values
 from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
@@ -64,12 +68,9 @@ class BankSpec:
         return self.base.effects[0].name if self.base.effects else None
 
     def key(self) -> str:
-        from groanmeter import __version__
-
         text = json.dumps(
             {
                 "version": BANK_VERSION,
-                "groanmeter": __version__,
                 "params": self.base.params.to_dict(),
                 "effects": [e.describe() for e in self.base.effects],
                 "space": [[p.name, p.lo, p.hi, p.log_scale] for p in self.space.parameters],
@@ -122,9 +123,9 @@ class Bank:
             "names": np.array(self.names),
             "values": self.values,
             "shapes": self.shapes,
-            "cycle": self.stack.cycle.astype(np.float32),
+            "cycle": self.stack.cycle.astype(np.float16),
             "band_centre_hz": self.stack.band_centre_hz,
-            "band_share": self.stack.band_share.astype(np.float32),
+            "band_share": self.stack.band_share.astype(np.float16),
             "order_ratios": self.stack.order_ratios.astype(np.float32),
         }
         arrays.update({f"scalar_{k}": v for k, v in self.stack.scalars.items()})
@@ -144,6 +145,14 @@ class Bank:
                 order_ratios=data["order_ratios"].astype(float),
             )
             return cls([str(n) for n in data["names"]], data["values"], data["shapes"], stack)
+
+
+#: Where the banks shipped with the package live.
+SHIPPED_DIR = Path(__file__).parent / "banks"
+
+
+def file_name(spec: BankSpec) -> str:
+    return f"bank-{spec.effect or 'baseline'}-{spec.key()}.npz"
 
 
 def cache_dir() -> Path:
@@ -203,8 +212,11 @@ def load(
     map_fn: Callable = map,
     progress: Callable[[int, int], None] | None = None,
 ) -> Bank:
-    """The cached bank of ``spec``, built (and cached) first when there is none."""
-    path = cache_dir() / f"bank-{spec.effect or 'baseline'}-{spec.key()}.npz"
+    """The bank of ``spec``: shipped, cached, or built (and cached) now."""
+    shipped = SHIPPED_DIR / file_name(spec)
+    if shipped.is_file():
+        return Bank.read(shipped)
+    path = cache_dir() / file_name(spec)
     if path.is_file():
         try:
             return Bank.read(path)
@@ -240,9 +252,3 @@ def nearest(
         if len(chosen) == k:
             break
     return [dict(zip(bank.names, bank.values[i], strict=True)) for i in chosen]
-
-
-def baseline_spec(base: ModelSpec, names: Sequence[str], *, size: int = BASELINE_SIZE) -> BankSpec:
-    """The bank of the calibrated parameters ``names`` of ``base`` (no effect)."""
-    base = ModelSpec(params=base.params, fs_hz=COMPARE_FS_HZ)
-    return BankSpec(base, ParameterSpace.create(base, names), size)

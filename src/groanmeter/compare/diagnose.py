@@ -174,7 +174,7 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
     fits: list[FitResult] = []
     used = 0
     try:
-        starts = bank_starts(job.measured, job.start, job.free, s.bank_starts, effect=cls)
+        starts = bank_starts(job.measured, names, s.bank_starts, effect=cls)
         origin = job.start.with_effects([neutral_effect(cls)])
         fits.append(
             fit(
@@ -546,7 +546,6 @@ def diagnose(
     for job in jobs:  # the effect banks, built on the executor when not cached yet
         bank_starts(
             measured,
-            spec,
             free,
             settings.bank_starts,
             effect=get_effect(job.effect),
@@ -633,7 +632,6 @@ def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:
     """The calibrated baseline: descents from the nearest bank entries, then refined."""
     starts = bank_starts(
         measured,
-        spec,
         free,
         settings.bank_starts,
         map_fn=map_fn,

@@ -373,8 +373,7 @@ def calibrate(
         if set(free) <= set(calibrated) | set(bank_names) and calibrated:
             points += start_points.bank_starts(
                 measured,
-                spec.without_effects(),
-                calibrated,
+                free,
                 bank_starts,
                 effect=effect,
                 map_fn=map_fn,

@@ -17,8 +17,8 @@ from collections.abc import Callable, Sequence
 from groanmeter.compare import bank
 from groanmeter.compare.discrepancy import compare_features
 from groanmeter.compare.features import Features
-from groanmeter.compare.simulation import run_release
-from groanmeter.compare.space import LEVEL, ParameterSpace
+from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
+from groanmeter.compare.space import CALIBRATED, LEVEL, ParameterSpace
 from groanmeter.effects.base import Effect
 from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
@@ -62,22 +62,21 @@ def search_bounds(cls: type[Effect]) -> dict[str, tuple[float, float]]:
     return out
 
 
-def bank_spec(base: ModelSpec, names: Sequence[str], effect: type[Effect] | None = None):
-    """The :class:`~groanmeter.compare.bank.BankSpec` sampling ``names`` (and, with
-    ``effect``, its search box) around ``base``'s other values."""
-    model = ModelSpec(params=base.params, fs_hz=base.fs_hz)
+def bank_spec(effect: type[Effect] | None = None) -> bank.BankSpec:
+    """The install-wide bank: the paper's model at the comparison rate, every calibrated
+    parameter (:data:`~groanmeter.compare.space.CALIBRATED`) over its range and, with
+    ``effect``, that effect's search box (:func:`search_bounds`) sampled jointly."""
+    model = ModelSpec(fs_hz=COMPARE_FS_HZ)
     if effect is None:
-        space = ParameterSpace.create(model, names)
-        return bank.BankSpec(model, space, bank.BASELINE_SIZE)
+        return bank.BankSpec(model, ParameterSpace.create(model, CALIBRATED), bank.BASELINE_SIZE)
     model = model.with_effects([neutral_effect(effect)])
     own = [f"{effect.name}.{k}" for k in effect.parameters]
-    space = ParameterSpace.create(model, [*names, *own], bounds=search_bounds(effect))
+    space = ParameterSpace.create(model, [*CALIBRATED, *own], bounds=search_bounds(effect))
     return bank.BankSpec(model, space, bank.EFFECT_SIZE)
 
 
 def bank_starts(
     measured: Features,
-    base: ModelSpec,
     names: Sequence[str],
     k: int,
     *,
@@ -86,10 +85,16 @@ def bank_starts(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, float]]:
     """The ``k`` bank entries nearest ``measured`` (distinct), as start points of
-    ``names`` (and the effect's parameters)."""
-    spec = bank_spec(base, names, effect)
+    ``names`` (values of other names, e.g. ones the user fixed, are dropped).
+
+    The bank samples the calibrated parameters around the paper's model, so a
+    start is where a model that looks like the measurement lies; the fit then
+    moves from there with the user's fixed values in place.
+    """
+    spec = bank_spec(effect)
     loaded = bank.load(spec, map_fn=map_fn, progress=progress)
-    return bank.nearest(loaded, measured.overall, k, space=spec.space)
+    nearest = bank.nearest(loaded, measured.overall, k, space=spec.space)
+    return [{n: v for n, v in point.items() if n in names} for point in nearest]
 
 
 def hint_starts(
