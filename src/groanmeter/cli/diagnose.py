@@ -160,6 +160,11 @@ def command(
     if as_json:
         echo_json({**result.to_dict(), "output": output, "next_command": next_command})
         return
+    _echo_text(result, output, next_command)
+
+
+def _echo_text(result, output, next_command) -> None:
+    """The text output: baseline, events left out, candidates, verdict, next command."""
     b = result.baseline
     click.echo(f"{result.source} ({result.channel})")
     fixed_text = f"; known: {', '.join(result.fixed)}" if result.fixed else ""

@@ -334,7 +334,7 @@ def run_recordings(
     measured = extract_features(measured_recording, channel=channel)
     if event_id is not None:
         measured = measured.only(event_id)
-    simulated = extract_features(simulated_recording, channel=channel)
+    simulated = extract_features(simulated_recording, channel=channel, simulated=True)
     pooled = compare_features(measured, simulated)
     from groanmeter.compare.simulation import EventResult
 

@@ -267,6 +267,25 @@ def recalibration_bounds(values: dict[str, float], factor: float) -> dict[str, t
 
 
 # -- results ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BaselineRefit:
+    """The baseline refitted from a candidate's calibration (:func:`polish_baseline`)."""
+
+    origin: str
+    error_before: float
+    error: float
+
+    @property
+    def note(self) -> str:
+        return (
+            f"refitted from {self.origin}'s calibration (without the effect): "
+            f"{self.error_before:.3f} -> {self.error:.3f}"
+        )
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 @dataclass
 class Candidate:
     """One candidate effect as diagnose saw it.
@@ -344,7 +363,7 @@ class Diagnosis:
     reason: str
     residual_signature: list[str]
     settings: Settings
-    baseline_refit: dict | None = None
+    baseline_refit: BaselineRefit | None = None
     brake: BrakeInput | None = None
     wall_time_s: float = 0.0
 
@@ -376,13 +395,7 @@ class Diagnosis:
 
     @property
     def refit_note(self) -> str:
-        r = self.baseline_refit
-        if r is None:
-            return ""
-        return (
-            f"refitted from {r['from']}'s calibration (without the effect): "
-            f"{r['error_before_refit']:.3f} -> {r['error']:.3f}"
-        )
+        return "" if self.baseline_refit is None else self.baseline_refit.note
 
     def to_dict(self) -> dict:
         b = self.baseline
@@ -401,7 +414,7 @@ class Diagnosis:
                 "window": b.evaluation.window,
                 "where_it_fails": b.discrepancy.where_it_fails(),
                 "gain_ratio": b.discrepancy.gain_ratio,
-                "refit": self.baseline_refit,
+                "refit": None if self.baseline_refit is None else self.baseline_refit.to_dict(),
             },
             "candidates": [c.to_dict() for c in self.candidates],
             "verdict": self.verdict,
@@ -504,45 +517,15 @@ def diagnose(
     measured = extract_features(
         recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
     )
-    brake = measured.brake
     fixed = sorted(set(fixed))
     free = [n for n in CALIBRATED if n not in fixed]
     say(f"baseline: calibrating {', '.join(free)}")
     baseline = _fit_baseline(measured, spec, free, settings, map_fn, say)
     say(f"baseline: error {baseline.error_before:.3f} -> {baseline.error:.3f}")
-
     registry = available_effects()
     if candidates is not None:
         registry = {get_effect(n).name.lower(): get_effect(n) for n in candidates}
-    results: list[Candidate] = []
-    jobs: list[CandidateJob] = []
-    timing: list[type[Effect]] = []
-    baseline_values = {n: baseline.values[n] for n in free}
-    for name, cls in sorted(registry.items()):
-        cand = Candidate(effect=name, signature=cls.signature, identifiable=True, tested="no")
-        results.append(cand)
-        if cls.identifiable_from_acceleration:
-            cand.tested = "features"
-            jobs.append(
-                CandidateJob(
-                    measured,
-                    name,
-                    spec,
-                    baseline.spec,
-                    baseline_values,
-                    tuple(free),
-                    tuple(spec.effect_files),
-                    settings,
-                    baseline.discrepancy.slip_residual_hz,
-                )
-            )
-        elif brake is not None and brake.usable and acts_on_force_path(cls):
-            cand.tested = "force timing"
-            timing.append(cls)
-        else:
-            cand.identifiable = False
-            cand.note = identifiability_note(cls, brake)
-    by_name = {c.effect: c for c in results}
+    results, jobs, timing = _candidates(measured, spec, baseline, free, registry, settings)
     for job in jobs:  # the effect banks, built on the executor when not cached yet
         bank_starts(
             measured,
@@ -559,47 +542,23 @@ def diagnose(
             f"{out.effect}: "
             + (f"fit failed ({out.failed})" if out.fit is None else f"error {out.error:.3f}")
         )
-
     polished, refit_from = polish_baseline(
         measured, baseline, {f.effect: f.calibration for f in fitted if f.fit is not None}, settings
     )
-    baseline_refit = None
+    refit = None
     if refit_from is not None:
-        baseline_refit = {
-            "from": refit_from,
-            "error_before_refit": baseline.error,
-            "error": polished.error,
-        }
-        say(
-            f"baseline refitted from {refit_from}'s calibration: "
-            f"{baseline.error:.3f} -> {polished.error:.3f}"
-        )
+        refit = BaselineRefit(refit_from, baseline.error, polished.error)
+        say(f"baseline {refit.note}")
         baseline = polished
     n_eff = effective_observations(baseline.discrepancy, settings.cycle_dof)
-    bic_base = information_criterion(baseline.error, len(free), n_eff)
-    for out in fitted:
-        cand = by_name[out.effect]
-        cand.baseline_error = baseline.error
-        cand.n_evaluations = out.n_evaluations
-        if out.fit is None:
-            cand.note = f"fit failed: {out.failed}"
-            continue
-        # the candidate nests the baseline: it is never worse than its vanishing limit
-        error = min(out.error, baseline.error)
-        cand.error = error
-        cand.spec = out.fit.spec if out.error <= baseline.error else baseline.spec
-        cand.evaluation = out.fit.evaluation if out.error <= baseline.error else baseline.evaluation
-        own = {k.split(".", 1)[1]: v for k, v in out.fit.values.items() if "." in k}
-        cand.params = {**own, "model": out.calibration}
-        cand.score = information_criterion(error, out.n_free, n_eff) - bic_base
-
+    by_name = {c.effect: c for c in results}
+    _score_fits(fitted, by_name, baseline, n_eff, len(free))
     for cls in timing:
         cand = by_name[cls.name.lower()]
-        outcome = force_timing_test(recording, channel, brake, baseline.spec.params, cls)
+        outcome = force_timing_test(recording, channel, measured.brake, baseline.spec.params, cls)
         cand.error, cand.baseline_error = outcome.error, outcome.baseline_error
         cand.score, cand.params, cand.note = outcome.score, outcome.params, outcome.note
         say(f"{cand.effect}: force timing score {cand.score:+.1f}")
-
     for cand in results:
         if cand.score is None:
             continue
@@ -622,10 +581,63 @@ def diagnose(
         reason=reason,
         residual_signature=residual_signature(baseline.discrepancy),
         settings=settings,
-        baseline_refit=baseline_refit,
-        brake=brake,
+        baseline_refit=refit,
+        brake=measured.brake,
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def _candidates(measured, spec, baseline, free, registry, settings):
+    """The candidate rows, the feature fits to run and the force-timing tests to run."""
+    brake = measured.brake
+    results: list[Candidate] = []
+    jobs: list[CandidateJob] = []
+    timing: list[type[Effect]] = []
+    for name, cls in sorted(registry.items()):
+        cand = Candidate(effect=name, signature=cls.signature, identifiable=True, tested="no")
+        results.append(cand)
+        if cls.identifiable_from_acceleration:
+            cand.tested = "features"
+            jobs.append(
+                CandidateJob(
+                    measured,
+                    name,
+                    spec,
+                    baseline.spec,
+                    {n: baseline.values[n] for n in free},
+                    tuple(free),
+                    tuple(spec.effect_files),
+                    settings,
+                    baseline.discrepancy.slip_residual_hz,
+                )
+            )
+        elif brake is not None and brake.usable and acts_on_force_path(cls):
+            cand.tested = "force timing"
+            timing.append(cls)
+        else:
+            cand.identifiable = False
+            cand.note = identifiability_note(cls, brake)
+    return results, jobs, timing
+
+
+def _score_fits(fitted, by_name, baseline: FitResult, n_eff: int, n_baseline: int) -> None:
+    """Each feature fit's error and BIC score against the (final) baseline."""
+    bic_base = information_criterion(baseline.error, n_baseline, n_eff)
+    for out in fitted:
+        cand = by_name[out.effect]
+        cand.baseline_error = baseline.error
+        cand.n_evaluations = out.n_evaluations
+        if out.fit is None:
+            cand.note = f"fit failed: {out.failed}"
+            continue
+        # the candidate nests the baseline: it is never worse than its vanishing limit
+        better = out.error <= baseline.error
+        cand.error = out.error if better else baseline.error
+        cand.spec = out.fit.spec if better else baseline.spec
+        cand.evaluation = out.fit.evaluation if better else baseline.evaluation
+        own = {k.split(".", 1)[1]: v for k, v in out.fit.values.items() if "." in k}
+        cand.params = {**own, "model": out.calibration}
+        cand.score = information_criterion(cand.error, out.n_free, n_eff) - bic_base
 
 
 def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:

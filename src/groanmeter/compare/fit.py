@@ -289,19 +289,9 @@ def fit(
     search = Search(objective, space.size, budget, report)
     first = search.evaluate(space.start_unit)
     error_before = first.error
-    points = [space.unit(p) for p in starts]
-    if LEVEL in space and level_line:
-        i = space.names.index(LEVEL)
-        for k in range(LEVEL_LINE_POINTS):
-            u = space.start_unit.copy()
-            u[i] = (k + 0.5) / LEVEL_LINE_POINTS
-            points.append(u)
-    if space.size:
-        n_scan = min(max(8, 4 * space.size), budget // 3) if n_scan is None else n_scan
-        if n_scan > 0:
-            m = max(0, math.ceil(math.log2(n_scan)))
-            sobol = qmc.Sobol(space.size, scramble=True, seed=seed).random_base2(m)[:n_scan]
-            points += list(sobol)
+    points = [space.unit(p) for p in starts] + _scan_points(
+        space, level_line=level_line, n_scan=n_scan, budget=budget, seed=seed
+    )
     search.scan(points)
     for trial in search.best_trials(descents):
         search.local(trial, max_jacobians=max_jacobians)
@@ -315,8 +305,7 @@ def fit(
         zoomed = space.zoom(best_values, width)
         inner = Search(Objective(measured, spec, zoomed, mode), zoomed.size, refine_budget, report)
         inner.evaluate(zoomed.unit(best_values))
-        m = max(0, math.ceil(math.log2(REFINE_SCAN)))
-        inner.scan(qmc.Sobol(zoomed.size, scramble=True, seed=seed).random_base2(m)[:REFINE_SCAN])
+        inner.scan(_sobol(zoomed.size, REFINE_SCAN, seed))
         for trial in inner.best_trials(1):
             inner.local(trial, max_jacobians=max_jacobians)
         if inner.best is not None and inner.best.error < best_eval.error:
@@ -332,6 +321,27 @@ def fit(
         wall_time_s=time.perf_counter() - started,
         measured=measured,
     )
+
+
+def _sobol(n_dims: int, n_points: int, seed: int) -> list[np.ndarray]:
+    """``n_points`` of a scrambled Sobol sequence in the unit box (deterministic)."""
+    if n_dims == 0 or n_points <= 0:
+        return []
+    m = max(0, math.ceil(math.log2(n_points)))
+    return list(qmc.Sobol(n_dims, scramble=True, seed=seed).random_base2(m)[:n_points])
+
+
+def _scan_points(space: ParameterSpace, *, level_line: bool, n_scan, budget: int, seed: int):
+    """The line over the forcing level (others at their start), then the Sobol scan."""
+    points = []
+    if LEVEL in space and level_line:
+        i = space.names.index(LEVEL)
+        for k in range(LEVEL_LINE_POINTS):
+            u = space.start_unit.copy()
+            u[i] = (k + 0.5) / LEVEL_LINE_POINTS
+            points.append(u)
+    n_scan = min(max(8, 4 * space.size), budget // 3) if n_scan is None else n_scan
+    return points + _sobol(space.size, n_scan, seed)
 
 
 def calibrate(

@@ -170,12 +170,12 @@ def run_spec(
     result = simulate(system, fs_hz=spec.fs_hz, solver=spec.solver, **_solver_options(spec))
     recording = result.to_recording()
     if is_steady(spec):
-        features = extract_features(recording, window=steady_window(spec))
+        features = extract_features(recording, window=steady_window(spec), simulated=True)
         aligned = None
         if aligned_window is not None:
             aligned = aligned_features(recording, result.transition_times("slip"), aligned_window)
     else:
-        features, aligned = extract_features(recording), None
+        features, aligned = extract_features(recording, simulated=True), None
     return ModelRun(spec, features, aligned, recording if keep_recording else None)
 
 
@@ -284,7 +284,8 @@ def run_event(spec: ModelSpec, event: SegmentFeatures, *, keep_recording: bool =
     t0 = float(event.force_time_s[0])
     fs_force = 1.0 / (event.force_time_s[1] - t0)
     step = max(1, int(round(fs_force / MODEL_FORCE_RATE_HZ)))
-    force_n = lowpassed_force_n(event.force_n, fs_force)
+    # the low-pass rings below a fast re-application; a normal force is never negative
+    force_n = np.maximum(lowpassed_force_n(event.force_n, fs_force), 0.0)
     table = Tabulated(
         event.force_time_s[::step] - t0, force_n[::step], source=f"{event.label} force"
     )
