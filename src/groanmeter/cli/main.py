@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import importlib  # noqa: E402
 import importlib.util  # noqa: E402
 import logging  # noqa: E402
+import signal  # noqa: E402
 
 import click  # noqa: E402
 
@@ -71,6 +72,11 @@ class LazyGroup(click.Group):
             raise click.ClickException(str(exc)) from None
 
 
+def _exit_on_sigterm(signum: int, _frame) -> None:
+    """SIGTERM unwinds like Ctrl-C: temporary outputs are removed, worker processes stopped."""
+    raise SystemExit(128 + signum)
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="groanmeter")
 @click.option("-v", "--verbose", count=True, help="More log output on stderr (-v info, -vv debug).")
@@ -85,5 +91,6 @@ def cli(verbose: int, quiet: bool) -> None:
         logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     )
     logging.basicConfig(level=level, format="groanmeter: %(message)s")
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     ctx = click.get_current_context()
     ctx.obj = {"quiet": quiet}

@@ -25,10 +25,11 @@ Grid parameter names (case-sensitive):
 - effect parameters as ``effect.param`` (e.g. ``stribeck.vs``); an effect
   named in the grid but not in the spec is added with its defaults.
 
-Points run in a :class:`concurrent.futures.ProcessPoolExecutor` in chunks
-(several points per task, so the per-task overhead is amortized). Workers
-are forked (they inherit the imports and compiled kernels, and the one-BLAS-
-thread environment the CLI sets); results do not depend on the number of jobs.
+Points run on an executor of :mod:`groanmeter.executors` (serially, or in
+forked local worker processes that inherit the imports, compiled kernels and
+the one-BLAS-thread environment the CLI sets), several points per task so
+the per-task overhead is amortized; Ctrl-C stops the workers at once. Results
+do not depend on the number of jobs.
 """
 
 from __future__ import annotations
@@ -36,11 +37,9 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +47,7 @@ import numpy as np
 
 from groanmeter.effects.registry import parse_effect
 from groanmeter.errors import ModelError
+from groanmeter.executors import make_executor
 from groanmeter.model.forcing import CaseI, CaseII, Constant
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
@@ -343,17 +343,12 @@ def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000
     )
 
 
-def _run_chunk(task) -> list[tuple[int, PointResult]]:
-    """Worker: one chunk of (flat index, overrides) points of one spec."""
-    spec, points = task
-    out = []
-    for flat, overrides in points:
-        if isinstance(spec, SweepSpec):
-            system, solver, fs = spec.build(overrides), spec.solver, spec.fs_hz
-        else:
-            system, solver, fs = spec(overrides), "fast", 8000.0
-        out.append((flat, measure_point(system, solver, fs)))
-    return out
+def _run_point(task: tuple) -> PointResult:
+    """Worker: one grid point ``(spec, overrides)``."""
+    spec, overrides = task
+    if isinstance(spec, SweepSpec):
+        return measure_point(spec.build(overrides), spec.solver, spec.fs_hz)
+    return measure_point(spec(overrides), "fast", 8000.0)
 
 
 def parse_values(text: str) -> np.ndarray:
@@ -395,7 +390,7 @@ def run_sweep(
         Worker processes; default ``os.cpu_count()``. ``1`` runs serially in
         this process.
     progress : callable(done, total), optional
-        Called after each finished chunk with the number of points done.
+        Called after each finished point with the number of points done.
 
     Returns
     -------
@@ -415,13 +410,13 @@ def run_sweep(
     if jobs < 1:
         raise ModelError(f"{jobs=} must be >= 1")
     points = [
-        (flat, dict(zip(names, map(float, values), strict=True)))
-        for flat, values in enumerate(itertools.product(*axes))
+        (spec, dict(zip(names, map(float, values), strict=True)))
+        for values in itertools.product(*axes)
     ]
-    total = len(points)
+    chunk = 1 if jobs == 1 else max(MIN_CHUNK, math.ceil(len(points) / (4 * jobs)))
     started = time.perf_counter()
-    results = _execute(spec, points, jobs, progress)
-    ordered = [results[k] for k in range(total)]
+    with make_executor(jobs, n_tasks=math.ceil(len(points) / chunk)) as executor:
+        ordered = list(executor.map(_run_point, points, chunksize=chunk, progress=progress))
     shape = tuple(a.size for a in axes)
     return SweepResult(
         names=names,
@@ -438,28 +433,3 @@ def run_sweep(
         wall_time_s=time.perf_counter() - started,
         units=[spec.parameter_unit(n) for n in names] if isinstance(spec, SweepSpec) else [],
     )
-
-
-def _execute(spec, points, jobs, progress) -> dict[int, PointResult]:
-    """Run the points serially (jobs 1) or in chunks in forked worker processes."""
-    total = len(points)
-    results: dict[int, PointResult] = {}
-    if jobs == 1 or total == 1:
-        for flat, overrides in points:
-            results.update(_run_chunk((spec, [(flat, overrides)])))
-            if progress:
-                progress(len(results), total)
-    else:
-        chunk = max(MIN_CHUNK, math.ceil(total / (4 * jobs)))
-        tasks = [(spec, points[i : i + chunk]) for i in range(0, total, chunk)]
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(tasks)),
-            mp_context=context,
-        ) as pool:
-            for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
-                results.update(future.result())
-                if progress:
-                    progress(len(results), total)
-    return results
