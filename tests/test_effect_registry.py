@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import sys
 import textwrap
@@ -52,7 +53,15 @@ PLUGIN_SOURCE = textwrap.dedent(
 @pytest.fixture
 def clean_user_registry(monkeypatch):
     """Isolate the user-file registry so one test's files do not leak into another."""
-    monkeypatch.setattr(registry, "_USER", {})
+    monkeypatch.setattr(registry.EFFECTS, "_registered", {})
+
+
+@pytest.fixture(autouse=True)
+def rescan_entry_points():
+    """Plug-ins installed by a test are found by a fresh scan, and gone after it."""
+    registry.EFFECTS.refresh()
+    yield
+    registry.EFFECTS.refresh()
 
 
 def _install_plugin(root: Path, name: str, monkeypatch, value: str | None = None) -> None:
@@ -66,6 +75,7 @@ def _install_plugin(root: Path, name: str, monkeypatch, value: str | None = None
     (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{name} = {target}\n")
     monkeypatch.syspath_prepend(str(root))
     monkeypatch.delitem(sys.modules, module, raising=False)
+    registry.EFFECTS.refresh()  # installed into a running interpreter
 
 
 def test_lookup_is_case_insensitive():
@@ -143,6 +153,7 @@ def test_the_example_effect_loads_by_entry_point(tmp_path, monkeypatch, clean_us
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.syspath_prepend(str(EXAMPLE.parent))
     monkeypatch.delitem(sys.modules, "my_effect", raising=False)
+    registry.EFFECTS.refresh()
     cls = get_effect("PAD_TEMPERATURE")
     assert cls.__module__ == "my_effect" and cls.name == "pad_temperature"
     assert parse_effect("pad_temperature:temperature_c=20").kinetic_factor() == 1.0
@@ -152,19 +163,76 @@ def test_entry_point_disappears_with_its_distribution(tmp_path, monkeypatch):
     with monkeypatch.context() as patch:
         _install_plugin(tmp_path, "transient_plugin", patch)
         assert "transient_plugin" in available_effects()
+    registry.EFFECTS.refresh()
     assert "transient_plugin" not in available_effects()
 
 
-def test_broken_entry_point_is_reported_not_hidden(tmp_path, monkeypatch):
+def test_broken_entry_point_warns_once_and_the_others_still_work(tmp_path, monkeypatch, caplog):
     _install_plugin(tmp_path, "broken_ep", monkeypatch, value="no_such_module_xyz:Effect")
-    with pytest.raises(ModelError, match="broken_ep.*failed to load"):
-        available_effects()
+    _install_plugin(tmp_path, "rotor_runout", monkeypatch)
+    with caplog.at_level("WARNING", logger="groanmeter.registry"):
+        assert get_effect("rotor_runout").__name__ == "RotorRunout"
+        assert get_effect("stribeck").name == "stribeck"
+        assert "broken_ep" not in available_effects()
+        assert type(parse_effect("caliper_mode:kc=60000")) is CaliperMode
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1, warnings
+    assert "broken_ep" in warnings[0] and "ModuleNotFoundError" in warnings[0]
+    with pytest.raises(ModelError, match="unknown effect 'broken_ep'; choose from .*rotor_runout"):
+        get_effect("broken_ep")
 
 
-def test_entry_point_that_is_not_an_effect_is_rejected(tmp_path, monkeypatch):
+def test_entry_point_that_is_not_an_effect_is_skipped(tmp_path, monkeypatch, caplog):
     _install_plugin(tmp_path, "not_effect", monkeypatch, value="textwrap:dedent")
-    with pytest.raises(ModelError, match="not_effect.*not an Effect subclass"):
+    with caplog.at_level("WARNING", logger="groanmeter.registry"):
+        effects = available_effects()
+    assert "not_effect" not in effects and "caliper_mode" in effects
+    assert "not an Effect subclass" in caplog.text
+
+
+class _EntryPoint:
+    """The part of importlib.metadata.EntryPoint the registry uses."""
+
+    def __init__(self, name, value, load):
+        self.name, self.value, self.load = name, value, load
+
+
+def test_a_plugin_that_raises_on_load_is_skipped(monkeypatch, caplog):
+    def explode():
+        raise RuntimeError("plug-in import crashed")
+
+    broken = _EntryPoint("exploding", "exploding_pkg:Effect", explode)
+    monkeypatch.setattr(
+        importlib.metadata,
+        "entry_points",
+        lambda group: [broken] if group == ENTRY_POINT_GROUP else [],
+    )
+    registry.EFFECTS.refresh()
+    with caplog.at_level("WARNING", logger="groanmeter.registry"):
+        assert get_effect("Stribeck").name == "stribeck"
+        assert sorted(available_effects()) == sorted(registry.BUILTIN)
+    assert [r.getMessage() for r in caplog.records] == [
+        "effect plug-in 'exploding' (exploding_pkg:Effect) skipped: "
+        "RuntimeError: plug-in import crashed"
+    ]
+
+
+def test_lookups_do_not_rescan(monkeypatch):
+    calls = []
+    real = importlib.metadata.entry_points
+
+    def counting(**kwargs):
+        calls.append(kwargs)
+        return real(**kwargs)
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", counting)
+    registry.EFFECTS.refresh()
+    scans = registry.EFFECTS.n_scans
+    for _ in range(50):
+        get_effect("stribeck")
+        parse_effect("hydraulic_lag:tau_h=0.1")
         available_effects()
+    assert len(calls) == 1 and registry.EFFECTS.n_scans == scans + 1
 
 
 def test_cli_simulate_loads_the_example_with_effect_file(tmp_path, clean_user_registry):

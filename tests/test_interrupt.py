@@ -61,20 +61,24 @@ def _alive(pid: int) -> bool:
     return fields is not None and fields[0] != "Z"
 
 
-def _interrupt_when_busy(command: list[str], how: str, n_workers: int = 2) -> tuple[float, list]:
-    """Start ``command``, signal it once its workers are busy; (seconds to exit, worker pids)."""
-    proc = subprocess.Popen(
-        command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
-    )
+def _interrupt_when_busy(command: list[str], how: str, log: Path, n_workers: int = 2) -> float:
+    """Start ``command``, signal it once its workers are busy; the seconds it took to exit.
+
+    stderr goes to the file ``log``, not a pipe: orphaned workers would hold a pipe open.
+    """
+    with log.open("wb") as stderr:
+        proc = subprocess.Popen(
+            command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=stderr
+        )
+    workers: list[int] = []
     try:
         deadline = time.monotonic() + 120
-        workers: list[int] = []
         while time.monotonic() < deadline and proc.poll() is None:
             workers = _children(proc.pid)
             if len(workers) >= n_workers and all(_cpu_s(w) > BUSY_CPU_S for w in workers):
                 break
             time.sleep(0.05)
-        assert proc.poll() is None, f"finished before the signal: {proc.stderr.read().decode()}"
+        assert proc.poll() is None, f"finished before the signal: {log.read_text()}"
         assert len(workers) >= n_workers, "the worker processes never got busy"
         sent = time.monotonic()
         if how == "SIGINT":
@@ -87,10 +91,14 @@ def _interrupt_when_busy(command: list[str], how: str, n_workers: int = 2) -> tu
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        survivors = [pid for pid in workers if _alive(pid)]
+        for pid in survivors:  # orphans the command left: do not let them run on
+            os.kill(pid, signal.SIGKILL)
     print(f"{how}: exited {elapsed:.2f} s after the signal, load {os.getloadavg()[0]:.2f}")
+    assert survivors == [], "worker processes outlived the command"
     assert proc.returncode != 0
-    assert "Traceback" not in proc.stderr.read().decode()
-    return elapsed, workers
+    assert "Traceback" not in log.read_text()
+    return elapsed
 
 
 def _leftovers(folder: Path) -> list[Path]:
@@ -106,9 +114,7 @@ def test_sweep_stops_within_2_s(tmp_path, how):
         *CLI, "sweep", "--case", "II", "--duration", "20", "--vary", "gamma=100:400:20",
         "--jobs", "2", "-o", str(out / "map.png"), "--data", str(out / "map.h5"),
     ]  # fmt: skip
-    elapsed, workers = _interrupt_when_busy(command, how)
-    assert elapsed < STOP_LIMIT_S
-    assert not any(_alive(pid) for pid in workers)
+    assert _interrupt_when_busy(command, how, tmp_path / "stderr.txt") < STOP_LIMIT_S
     assert list(out.iterdir()) == []
 
 
@@ -128,9 +134,7 @@ def test_batch_stops_within_2_s(tmp_path, how):
     store = tmp_path / "out" / "campaign.h5"
     summary = tmp_path / "out" / "summary.json"
     command = [*CLI, "batch", str(data), "-j", "2", "-o", str(store), "--summary", str(summary)]
-    elapsed, workers = _interrupt_when_busy(command, how)
-    assert elapsed < STOP_LIMIT_S
-    assert not any(_alive(pid) for pid in workers)
+    assert _interrupt_when_busy(command, how, tmp_path / "stderr.txt") < STOP_LIMIT_S
     assert not summary.exists()
     assert _leftovers(tmp_path) == []
     if store.exists():  # the finished recordings are kept, the rest pending: a rerun resumes

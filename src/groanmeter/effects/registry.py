@@ -2,38 +2,55 @@
 
 - Built-ins live in ``groanmeter/effects/<name>.py`` (listed in ``BUILTIN``).
 - Installed packages add effects through the entry-point group
-  ``groanmeter.effects`` (``name = "package.module:EffectClass"``).
+  ``groanmeter.effects`` (``name = "package.module:EffectClass"``); one that
+  fails to load or is not an Effect subclass is skipped with a warning.
 - ``load_effect_file("my_effect.py")`` registers every Effect subclass in a file.
 
+Built-ins and entry points are found once, at the first lookup
+(:class:`groanmeter.registry.Registry`); ``EFFECTS.refresh()`` scans again.
 ``parse_effect("stribeck:vs=0.05,dmu=0.2")`` builds an instance.
 """
 
 from __future__ import annotations
 
-import importlib
 import importlib.util
 import inspect
-from importlib.metadata import entry_points
 from pathlib import Path
 
 from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
+from groanmeter.registry import Registry
 
-BUILTIN = ("stribeck", "pad_viscous", "caliper_mode", "hydraulic_lag", "torque_ripple", "backlash")
+#: Built-in effects: name -> "module:class", imported at the first lookup.
+BUILTIN = {
+    "stribeck": "groanmeter.effects.stribeck:Stribeck",
+    "pad_viscous": "groanmeter.effects.pad_viscous:PadViscous",
+    "caliper_mode": "groanmeter.effects.caliper_mode:CaliperMode",
+    "hydraulic_lag": "groanmeter.effects.hydraulic_lag:HydraulicLag",
+    "torque_ripple": "groanmeter.effects.torque_ripple:TorqueRipple",
+    "backlash": "groanmeter.effects.backlash:Backlash",
+}
 ENTRY_POINT_GROUP = "groanmeter.effects"
 
-_USER: dict[str, type[Effect]] = {}
+
+def _accept(name: str, cls: object) -> str:
+    """An effect is registered under its class's ``name`` (the entry point's name if empty)."""
+    if not (inspect.isclass(cls) and issubclass(cls, Effect)):
+        raise TypeError(f"{cls!r} is not an Effect subclass")
+    return cls.name or name
 
 
-def _builtin(name: str) -> type[Effect] | None:
-    if importlib.util.find_spec(f"groanmeter.effects.{name}") is None:
-        return None
-    module = importlib.import_module(f"groanmeter.effects.{name}")
-    return _effect_classes(module)[0]
+EFFECTS: Registry[type[Effect]] = Registry(
+    "effect",
+    builtins=BUILTIN,
+    entry_point_group=ENTRY_POINT_GROUP,
+    accept=_accept,
+    error=ModelError,
+)
 
 
 def _effect_classes(module) -> list[type[Effect]]:
-    found = [
+    return [
         obj
         for obj in vars(module).values()
         if inspect.isclass(obj)
@@ -42,41 +59,16 @@ def _effect_classes(module) -> list[type[Effect]]:
         and obj.name
         and obj.__module__ == module.__name__
     ]
-    return found
 
 
 def available_effects() -> dict[str, type[Effect]]:
     """Every effect known now: name -> class (built-ins, entry points, user files)."""
-    found: dict[str, type[Effect]] = {}
-    for name in BUILTIN:
-        cls = _builtin(name)
-        if cls is not None:
-            found[cls.name.lower()] = cls
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            cls = ep.load()
-        except Exception as exc:  # a broken plug-in must not hide the others
-            raise ModelError(
-                f"effect entry point {ep.name!r} ({ep.value}) failed to load: {exc}"
-            ) from None
-        if not (inspect.isclass(cls) and issubclass(cls, Effect)):
-            raise ModelError(
-                f"effect entry point {ep.name!r} ({ep.value}) is not an Effect subclass"
-            )
-        found[(cls.name or ep.name).lower()] = cls
-    found.update(_USER)
-    return found
+    return EFFECTS.as_dict()
 
 
 def get_effect(name: str) -> type[Effect]:
     """The effect class called ``name`` (case-insensitive); unknown names list the choices."""
-    effects = available_effects()
-    try:
-        return effects[name.strip().lower()]
-    except KeyError:
-        raise ModelError(
-            f"unknown effect {name!r}; choose from {', '.join(sorted(effects)) or 'none'}"
-        ) from None
+    return EFFECTS.get(name)
 
 
 def parse_effect(spec: str) -> Effect:
@@ -111,5 +103,5 @@ def load_effect_file(path: str | Path) -> list[type[Effect]]:
     if not classes:
         raise ModelError(f"{path}: defines no Effect subclass with a name")
     for cls in classes:
-        _USER[cls.name.lower()] = cls
+        EFFECTS.register(cls.name, cls)
     return classes

@@ -3,7 +3,8 @@
 Built-in: ``.wav``, ``.flac`` (soundfile + JSON sidecar) and ``.h5``/``.hdf5``
 (h5py). Readers for test-bench formats (MDF4, TDMS, UFF58, MAT) register here
 too; they import their optional dependency lazily and name the extra to
-install when it is missing.
+install when it is missing. Suffixes are case-insensitive keys of a
+:class:`groanmeter.registry.Registry`.
 """
 
 from __future__ import annotations
@@ -13,19 +14,20 @@ from pathlib import Path
 
 from groanmeter.errors import RecordingError
 from groanmeter.io.recording import Recording
+from groanmeter.registry import Registry
 
 ReaderFactory = Callable[[Path], Recording]
-_READERS: dict[str, ReaderFactory] = {}
+READERS: Registry[ReaderFactory] = Registry("recording format")
 
 
 def register_reader(suffixes: tuple[str, ...], factory: ReaderFactory) -> None:
     """Make ``open_recording`` use ``factory`` for files ending in ``suffixes``."""
     for suffix in suffixes:
-        _READERS[suffix.lower()] = factory
+        READERS.register(suffix, factory)
 
 
 def reader_suffixes() -> list[str]:
-    return sorted(_READERS)
+    return READERS.names()
 
 
 def open_recording(path: str | Path) -> Recording:
@@ -35,7 +37,7 @@ def open_recording(path: str | Path) -> Recording:
         raise RecordingError(path, "no such file")
     if path.is_dir():
         raise RecordingError(path, "is a directory, not a recording")
-    factory = _READERS.get(path.suffix.lower())
+    factory = READERS.find(path.suffix)
     if factory is None:
         raise RecordingError(
             path, f"unknown recording format {path.suffix!r}; known: {', '.join(reader_suffixes())}"
