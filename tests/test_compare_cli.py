@@ -8,6 +8,7 @@ from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
 from groanmeter.compare.fit import fitted_toml
+from groanmeter.io.simulation import write_simulation
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
@@ -19,7 +20,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def _simulate(path, mu_k, gamma=60.0, fs_hz=24000.0):
     p = ModelParams(dt=200.0, mu_k=mu_k)
     system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=gamma, tau_s=0.2), duration_s=1.6)
-    simulate(system, fs_hz=fs_hz).write_hdf5(path)
+    write_simulation(path, simulate(system, fs_hz=fs_hz))
     return path
 
 

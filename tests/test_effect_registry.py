@@ -197,7 +197,7 @@ class _EntryPoint:
         self.name, self.value, self.load = name, value, load
 
 
-def test_a_plugin_that_raises_on_load_is_skipped(monkeypatch, caplog):
+def test_a_plugin_that_raises_on_load_is_skipped(monkeypatch, caplog, clean_user_registry):
     def explode():
         raise RuntimeError("plug-in import crashed")
 

@@ -26,6 +26,7 @@ from groanmeter.compare.fit import (
 from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.errors import ModelError
 from groanmeter.io import ArrayRecording
+from groanmeter.io.simulation import write_simulation
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams, load_params_toml
 from groanmeter.model.system import ModelSystem
@@ -129,7 +130,7 @@ def measured_h5(tmp_path_factory):
     p = ModelParams(dt=200.0, mu_k=0.40)
     system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2), duration_s=1.6)
     path = tmp_path_factory.mktemp("fit") / "measured.h5"
-    simulate(system, fs_hz=48000.0).write_hdf5(path)
+    write_simulation(path, simulate(system, fs_hz=48000.0))
     return path
 
 

@@ -125,7 +125,9 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     )
     written = []
     if output:
-        result.write_hdf5(output)
+        from groanmeter.io.simulation import write_simulation
+
+        write_simulation(output, result)
         written.append(output)
     if wav:
         from groanmeter.io.soundfile_reader import write_soundfile

@@ -179,7 +179,9 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
         plot_sweep_map(result, output)
         log.info("sweep: map written to %s", output)
     if data:
-        result.write_hdf5(data)
+        from groanmeter.io.simulation import write_sweep
+
+        write_sweep(data, result)
         log.info("sweep: data written to %s", data)
     if as_json:
         echo_json(result.to_dict())

@@ -3,7 +3,8 @@
 Both solvers (``sim.fast`` and the paper's reference ``sim.paper``) return a
 :class:`SimResult`. ``to_recording()`` makes it a :class:`Recording` with the
 channels a measured one has for the sensors the model represents, so every
-analysis command runs on it unchanged (DATA-FORMAT.md):
+analysis command runs on it unchanged (DATA-FORMAT.md); ``io.simulation``
+writes it to a file:
 
 - ``caliper`` = rb theta_b'' / g and ``rotor`` = rb theta_r'' / g (g),
 - ``normal_force`` (N), ``slip_velocity`` = theta_r' - theta_b' (rad/s).
@@ -11,9 +12,7 @@ analysis command runs on it unchanged (DATA-FORMAT.md):
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -22,6 +21,9 @@ from groanmeter.io.recording import ArrayRecording, Channel
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
 
 STANDARD_GRAVITY = 9.80665  # m/s^2
+
+#: One row of a transition log: time (s), 1 if a slip began (0 a stick), direction +1/-1.
+TRANSITION_DTYPE = np.dtype([("time_s", "f8"), ("is_slip", "i1"), ("direction", "i1")])
 
 
 @dataclass(frozen=True)
@@ -110,28 +112,9 @@ class SimResult:
             "quality": self.quality,
         }
 
-    def write_hdf5(self, path: str | Path) -> None:
-        """An HDF5 recording (DATA-FORMAT.md) plus states and the transition log.
-
-        Root: channels ``caliper``, ``rotor``, ``normal_force``, ``slip_velocity``;
-        ``states/theta_<q>``, ``states/omega_<q>``, ``states/accel_<q>`` per
-        coordinate, ``states/sticking``; ``transitions`` (time_s, is_slip,
-        direction); attributes ``model`` (JSON) and the parameters one by one.
-        """
-        from groanmeter.io.hdf5 import write_hdf5_recording
-
-        extra: dict[str, np.ndarray] = {"states/time_s": self.time_s}
-        for i, q in enumerate(self.system.coordinates):
-            extra[f"states/theta_{q}"] = self.theta[:, i]
-            extra[f"states/omega_{q}"] = self.omega[:, i]
-            extra[f"states/accel_{q}"] = self.accel[:, i]
-        extra["states/sticking"] = self.sticking.astype(np.int8)
-        extra["transitions"] = np.array(
+    def transition_table(self) -> np.ndarray:
+        """The transition log as a structured array (time_s, is_slip, direction)."""
+        return np.array(
             [(t.time_s, t.kind == "slip", t.direction) for t in self.transitions],
-            dtype=[("time_s", "f8"), ("is_slip", "i1"), ("direction", "i1")],
-        )
-        attrs = {"model": json.dumps(self.metadata()), "solver": self.solver}
-        attrs.update({f"param_{k}": v for k, v in self.system.params.to_dict().items()})
-        write_hdf5_recording(
-            path, self.channel_data(), self.fs_hz, list(self.CHANNELS), attrs=attrs, extra=extra
+            dtype=TRANSITION_DTYPE,
         )

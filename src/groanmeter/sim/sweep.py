@@ -41,7 +41,7 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -51,6 +51,7 @@ from groanmeter.executors import make_executor
 from groanmeter.model.forcing import CaseI, CaseII, Constant
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
+from groanmeter.sim.result import TRANSITION_DTYPE
 
 log = logging.getLogger(__name__)
 
@@ -240,6 +241,9 @@ class SweepResult:
     wall_time_s: float
     units: list[str] = field(default_factory=list)
 
+    #: Motion type -> the integer code of :attr:`motion_codes`.
+    MOTION_CODES: ClassVar[dict[str, int]] = MOTION_CODES
+
     def label(self, axis: int) -> str:
         """Axis label: parameter name with its unit."""
         unit = self.units[axis] if axis < len(self.units) else ""
@@ -282,43 +286,18 @@ class SweepResult:
             "points": self.points(),
         }
 
-    def write_hdf5(self, path: str | Path) -> None:
-        """The map as HDF5 (atomically): grid axes, type codes, frequency, transitions.
+    def transition_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every point's transitions in one structured array, and the offsets of each point.
 
-        Datasets: ``axes/<name>``; ``motion_code`` (int8, grid shape; names in the
-        attribute ``motion_codes`` as JSON), ``frequency_hz``,
-        ``stick_phases_per_period``, ``slip_rate_hz``; ``transitions`` (flat structured array
-        time_s, is_slip, direction) with ``transition_offsets`` (C-order point
-        k owns rows offsets[k]:offsets[k+1]). Attribute ``spec`` (JSON).
+        Point k (C order of the grid) owns rows ``offsets[k]:offsets[k + 1]``.
         """
-        import json
-
-        import h5py
-
-        from groanmeter.io.atomic import atomic_path
-
         offsets = np.concatenate([[0], np.cumsum([len(t) for t in self.transitions])])
         flat = (
             np.concatenate(self.transitions)
             if self.transitions
-            else np.zeros(0, dtype=_TRANSITION_DTYPE)
+            else np.zeros(0, dtype=TRANSITION_DTYPE)
         )
-        with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
-            for name, axis in zip(self.names, self.axes, strict=True):
-                h5[f"axes/{name}"] = axis
-            h5["motion_code"] = self.motion_codes
-            h5["frequency_hz"] = self.frequency_hz
-            h5["stick_phases_per_period"] = self.stick_phases_per_period
-            h5["slip_rate_hz"] = self.slip_rate_hz
-            h5["transitions"] = flat.astype(_TRANSITION_DTYPE)
-            h5["transition_offsets"] = offsets
-            h5.attrs["parameters"] = json.dumps(self.names)
-            h5.attrs["motion_codes"] = json.dumps(MOTION_CODES)
-            h5.attrs["spec"] = json.dumps(self.spec)
-            h5.attrs["wall_time_s"] = self.wall_time_s
-
-
-_TRANSITION_DTYPE = np.dtype([("time_s", "f8"), ("is_slip", "i1"), ("direction", "i1")])
+        return flat.astype(TRANSITION_DTYPE), offsets.astype(np.int64)
 
 
 def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000.0) -> PointResult:
@@ -329,10 +308,7 @@ def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000
     result = simulate(system, fs_hz=fs_hz, solver=solver)
     motion = orbit.classify_motion(result)
     frequency = motion["frequency_hz"]
-    transitions = np.array(
-        [(t.time_s, t.kind == "slip", t.direction) for t in result.transitions],
-        dtype=_TRANSITION_DTYPE,
-    )
+    transitions = result.transition_table()
     return PointResult(
         motion=motion["type"],
         frequency_hz=float("nan") if frequency is None else float(frequency),
