@@ -1,7 +1,7 @@
 """The default per-recording analysis of a batch: detect, metrics, spectrum.
 
 :func:`analyze_recording` runs on a worker and turns the analysis library's
-results into store-ready tables (``job.RecordingResult``):
+results into store-ready tables (``settings.RecordingResult``):
 
 - ``events``: one row per detected event (:func:`groanmeter.analysis.events.detect_events`);
   impulse times as the ragged arrays ``events_impulse_times_s`` (flat) and
@@ -35,7 +35,7 @@ from groanmeter.analysis.spectra import (
     find_orders,
     recording_spectrum,
 )
-from groanmeter.batch.job import AnalysisSettings, RecordingResult
+from groanmeter.batch.settings import AnalysisSettings, RecordingResult
 from groanmeter.io.recording import Recording
 
 #: Orders of the stick-slip fundamental reported per spectrum row (paper: to the 11th).
