@@ -11,10 +11,12 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.analysis.events import Event
+from groanmeter.analysis.timehistory import minmax_envelope, time_history
 from groanmeter.cli.main import cli
+from groanmeter.errors import GroanmeterError
 from groanmeter.io import ArrayRecording, Channel
 from groanmeter.plots.ranking import plot_ranking
-from groanmeter.plots.timehistory import minmax_envelope, plot_time_history
+from groanmeter.plots.timehistory import plot_time_history
 
 matplotlib.use("Agg")
 
@@ -51,11 +53,12 @@ def test_plot_time_history_draws_events(tmp_path):
         Event(3, "caliper", 6.0, 6.5, 1, "creak", (), None, 0.1),  # outside the range
     ]
     out = tmp_path / "th.png"
-    info = plot_time_history(out, rec, events=events, end_s=5.0)
+    info = plot_time_history(out, time_history(rec, end_s=5.0), events=events)
     assert out.read_bytes()[:8] == PNG
     assert info["envelope"] and info["columns"] <= 1600
     assert info["events"] == [1, 2]
-    info = plot_time_history(tmp_path / "zoom.png", rec, start_s=1.0, end_s=1.01, band_hz=(50, 250))
+    zoom = time_history(rec, start_s=1.0, end_s=1.01, band_hz=(50, 250))
+    info = plot_time_history(tmp_path / "zoom.png", zoom)
     assert not info["envelope"] and info["samples"] == 480
 
 
@@ -67,7 +70,7 @@ def test_plot_ranking_writes_file(tmp_path):
     out = tmp_path / "rank.png"
     plot_ranking(out, rows, title="t")
     assert out.read_bytes()[:8] == PNG
-    with pytest.raises(ValueError):
+    with pytest.raises(GroanmeterError, match="none.png: no event metrics"):
         plot_ranking(tmp_path / "none.png", [])
     assert not (tmp_path / "none.png").exists()
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from groanmeter.analysis import events as ev
+from groanmeter.analysis.timehistory import time_history
 from groanmeter.cli.options import (
     band_option,
     check_detection_recording,
@@ -107,16 +108,11 @@ def command(
             else:
                 log.info("detecting events in %s", rec.label)
                 events = ev.detect_events(rec).events
+        history = time_history(
+            rec, channels=names, start_s=start_s, end_s=end_s, band_hz=band, n_columns=width_px
+        )
         info = plot_time_history(
-            output,
-            rec,
-            channels=names,
-            start_s=start_s,
-            end_s=end_s,
-            events=events,
-            band_hz=band,
-            width_px=width_px,
-            title=str(recording),
+            output, history, events=events, width_px=width_px, title=str(recording)
         )
     log.info("wrote %s", output)
     if as_json:

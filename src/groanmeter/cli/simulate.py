@@ -100,6 +100,10 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
             f"{wav}: needs a .wav name and a whole-number --fs (got {opts['fs_hz']:g} Hz)",
             param_hint="--wav",
         )
+    if plot_path:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(plot_path)  # before the run, not after it
     system = system_from_options(opts)
     kwargs = {"substeps": opts["substeps"]} if opts["solver"].lower() == "fast" else {}
     if opts["substeps"] != 1 and not kwargs:

@@ -153,6 +153,10 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
             f"a map figure shows 1 or 2 swept parameters, got {len(grid)}; use --data/--json",
             param_hint="-o/--output",
         )
+    if output:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(output)  # before the run, not after it
     spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))

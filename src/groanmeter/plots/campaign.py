@@ -1,4 +1,4 @@
-"""Campaign figures from :func:`groanmeter.batch.stats.campaign_stats`.
+"""Campaign figures of a :class:`groanmeter.batch.stats.CampaignStats` (its plain fields).
 
 - frequency vs severity: each groan/creak event's stick-slip fundamental
   (Hz) against its severity (e.g. sqrt(Q4), g s^0.5);
@@ -6,17 +6,15 @@
   trend over the campaign (bedding-in, wear, temperature) shows;
 - distributions: histograms of fundamental frequency and severity.
 
-Each function returns PNG bytes (matplotlib ``Agg``, no display needed), so
-the HTML report can embed them and a caller can also write them to a file.
+Each function returns PNG bytes (:func:`groanmeter.plots.figure.figure_png`),
+so the HTML report can embed them and a caller can also write them to a file.
 """
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
-from groanmeter.batch.stats import CampaignStats
+from groanmeter.plots.figure import figure_png, new_figure
 
 #: Figure size, inches, and resolution, dots per inch, of every campaign figure.
 FIGSIZE_IN = (7.0, 3.6)
@@ -25,30 +23,15 @@ DPI = 110
 _KIND_STYLE = {"groan": ("tab:red", "o"), "creak": ("tab:blue", "^")}
 
 
-def _figure():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
-
-
-def _png(fig) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    return buffer.getvalue()
-
-
-def _severity_label(stats: CampaignStats) -> str:
+def _severity_label(stats) -> str:
     sev = stats.severity
     unit = f" [{sev['unit']}]" if sev.get("unit") else ""
     return f"{sev['metric']} on {sev['channel']}{unit}"
 
 
-def frequency_severity_png(stats: CampaignStats) -> bytes:
+def frequency_severity_png(stats) -> bytes:
     """Scatter of fundamental frequency (Hz) against severity, by event kind."""
-    fig = _figure()
+    fig = new_figure(FIGSIZE_IN, dpi=DPI)
     ax = fig.add_subplot()
     for kind, (colour, marker) in _KIND_STYLE.items():
         points = [
@@ -67,12 +50,12 @@ def frequency_severity_png(stats: CampaignStats) -> bytes:
         ax.legend(loc="best", fontsize="small")
     else:
         ax.text(0.5, 0.5, "no events with a fundamental", ha="center", transform=ax.transAxes)
-    return _png(fig)
+    return figure_png(fig)
 
 
-def history_png(stats: CampaignStats) -> bytes:
+def history_png(stats) -> bytes:
     """Event severity against recording order (VDA 306-style history chart)."""
-    fig = _figure()
+    fig = new_figure(FIGSIZE_IN, dpi=DPI)
     ax = fig.add_subplot()
     for kind, (colour, marker) in _KIND_STYLE.items():
         points = [(h["recording_index"], h["severity"]) for h in stats.history if h["kind"] == kind]
@@ -92,12 +75,12 @@ def history_png(stats: CampaignStats) -> bytes:
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize="small")
-    return _png(fig)
+    return figure_png(fig)
 
 
-def distributions_png(stats: CampaignStats) -> bytes:
+def distributions_png(stats) -> bytes:
     """Histograms of the fundamental frequency and the severity of groan/creak events."""
-    fig = _figure()
+    fig = new_figure(FIGSIZE_IN, dpi=DPI)
     panels = (
         ("fundamental_hz", "stick-slip fundamental [Hz]"),
         ("severity", _severity_label(stats)),
@@ -113,4 +96,4 @@ def distributions_png(stats: CampaignStats) -> bytes:
         ax.set_xlabel(label)
         ax.set_ylabel("events")
         ax.grid(alpha=0.3)
-    return _png(fig)
+    return figure_png(fig)

@@ -15,9 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from groanmeter.errors import GroanmeterError
-from groanmeter.io.atomic import atomic_path
-from groanmeter.model.system import CALIPER, ROTOR
-from groanmeter.sim.result import SimResult
+from groanmeter.plots.figure import new_figure, save_figure
 
 SLIP_COLOUR, STICK_COLOUR = "tab:blue", "tab:red"
 
@@ -32,7 +30,7 @@ def _segments(x: np.ndarray, y: np.ndarray, mask: np.ndarray):
 
 
 def plot_phase_plane(
-    result: SimResult,
+    result,
     path: str | Path,
     *,
     start_s: float | None = None,
@@ -44,7 +42,9 @@ def plot_phase_plane(
     Parameters
     ----------
     result : SimResult
-        A simulation from any solver.
+        A simulation from any solver: ``time_s``, ``slip_displacement``,
+        ``slip_velocity``, ``rotor_angle``, ``rotor_speed``, ``sticking``,
+        ``solver``.
     path : str or Path
         Output image; the format follows the suffix (png, pdf, svg).
     start_s, end_s : float, optional
@@ -58,21 +58,18 @@ def plot_phase_plane(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
-
-    path = Path(path)
     t = result.time_s
     lo = t[0] if start_s is None else float(start_s)
     hi = t[-1] if end_s is None else float(end_s)
     keep = (t >= lo) & (t <= hi)
     if keep.sum() < 2:
         raise GroanmeterError(f"phase plane window {lo:g}-{hi:g} s holds fewer than two samples")
-    delta = (result.theta[:, ROTOR] - result.theta[:, CALIPER])[keep]
+    delta = result.slip_displacement[keep]
     v = result.slip_velocity[keep]
-    r, r_dot = result.theta[keep, ROTOR], result.omega[keep, ROTOR]
+    r, r_dot = result.rotor_angle[keep], result.rotor_speed[keep]
     stuck = result.sticking[keep]
 
-    fig = Figure(figsize=(11, 4.5), dpi=100, layout="constrained")
+    fig = new_figure((11, 4.5), dpi=100)
     panels = fig.subplots(1, 2)
     for ax, (x, y, xlabel, ylabel) in zip(
         panels,
@@ -102,6 +99,4 @@ def plot_phase_plane(
     panels[0].set_title("(a) slip phase plane")
     panels[1].set_title("(b) rotor phase plane")
     fig.suptitle(title or f"{result.solver}: {lo:.3f}-{hi:.3f} s")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png")
-    return path
+    return save_figure(fig, path)

@@ -10,7 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from groanmeter.io.atomic import atomic_path
+from groanmeter.errors import GroanmeterError
+from groanmeter.plots.figure import new_figure, save_figure
 
 
 def plot_ranking(path: str | Path, rows: Sequence[dict], *, title: str = "") -> None:
@@ -25,21 +26,11 @@ def plot_ranking(path: str | Path, rows: Sequence[dict], *, title: str = "") -> 
         ``event``, ``kind``, ``channel``, ``unit``, ``sqrt_Q4``).
     title : str
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if not rows:
-        raise ValueError("no event metrics to rank")
+        raise GroanmeterError(f"{path}: no event metrics to rank")
     channels = list(dict.fromkeys(r["channel"] for r in rows))
-    fig, axes = plt.subplots(
-        len(channels),
-        1,
-        figsize=(8, 1.0 + 2.2 * len(channels)),
-        squeeze=False,
-        constrained_layout=True,
-    )
+    fig = new_figure((8, 1.0 + 2.2 * len(channels)), dpi=110)
+    axes = fig.subplots(len(channels), 1, squeeze=False)
     for name, ax in zip(channels, axes[:, 0], strict=True):
         mine = sorted((r for r in rows if r["channel"] == name), key=lambda r: -r["sqrt_Q4"])
         colors = ["C3" if r["kind"] == "groan" else "C2" for r in mine]
@@ -51,7 +42,4 @@ def plot_ranking(path: str | Path, rows: Sequence[dict], *, title: str = "") -> 
     axes[-1, 0].set_xlabel("event (ranked by sqrt(Q4); red groan, green creak)")
     if title:
         axes[0, 0].set_title(title, fontsize=9)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

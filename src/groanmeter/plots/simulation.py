@@ -3,8 +3,8 @@
 Four stacked panels on one time axis: the normal force Fn (N) with the slip
 line Fn_hat = Td/(rb mu_s), the slip velocity r' - b' (rad/s), and the rotor
 and caliper accelerations rb theta''/g (g). Sticking intervals are shaded in
-every panel. Long records are drawn as per-column min/max envelopes so every
-slip impulse stays visible.
+every panel. Lines are drawn at the pixel width of their axes (min/max per
+column), so every slip impulse stays visible.
 """
 
 from __future__ import annotations
@@ -13,23 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.io.atomic import atomic_path
-from groanmeter.model.system import CALIPER, ROTOR
-
-#: Envelope columns (about the figure width in pixels).
-COLUMNS = 1400
-
-
-def _envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(time, value) with min and max of each column interleaved, or the samples as they are."""
-    if t.size <= 2 * COLUMNS:
-        return t, y
-    edges = np.linspace(0, t.size, COLUMNS + 1).astype(int)
-    lo = np.minimum.reduceat(y, edges[:-1])
-    hi = np.maximum.reduceat(y, edges[:-1])
-    tt = np.repeat(t[edges[:-1]], 2)
-    yy = np.column_stack([lo, hi]).ravel()
-    return tt, yy
+from groanmeter.plots.figure import new_figure, plot_line, save_figure
 
 
 def _stick_spans(t: np.ndarray, sticking: np.ndarray) -> list[tuple[float, float]]:
@@ -48,7 +32,9 @@ def plot_simulation(result, path: str | Path, *, title: str | None = None) -> Pa
     Parameters
     ----------
     result : SimResult
-        Any solver's result.
+        Any solver's result: ``time_s``, ``sticking``, ``channel_data()``
+        with ``CHANNELS`` (normal_force, slip_velocity, rotor, caliper),
+        ``system.params.slip_line_force_n``, ``system.forcing``, ``solver``.
     path : str or Path
         Output image (png, pdf, svg), written atomically.
     title : str, optional
@@ -58,31 +44,27 @@ def plot_simulation(result, path: str | Path, *, title: str | None = None) -> Pa
     -------
     Path
     """
-    from matplotlib.figure import Figure
-
-    path = Path(path)
     t = result.time_s
-    p = result.system.params
+    data = dict(zip((c.name for c in result.CHANNELS), result.channel_data().T, strict=True))
     panels = [
-        (result.normal_force_n, "Fn (N)"),
-        (result.slip_velocity, "r' - b' (rad/s)"),
-        (result.accel_g(ROTOR), "rotor (g)"),
-        (result.accel_g(CALIPER), "caliper (g)"),
+        (data["normal_force"], "Fn (N)"),
+        (data["slip_velocity"], "r' - b' (rad/s)"),
+        (data["rotor"], "rotor (g)"),
+        (data["caliper"], "caliper (g)"),
     ]
-    fig = Figure(figsize=(11, 8), dpi=100, layout="constrained")
+    fig = new_figure((11, 8), dpi=100)
     axes = fig.subplots(len(panels), 1, sharex=True)
     spans = _stick_spans(t, result.sticking)
     for ax, (values, label) in zip(axes, panels, strict=True):
         for a, b in spans:
             ax.axvspan(a, b, color="tab:red", alpha=0.12, lw=0)
-        ax.plot(*_envelope(t, values), lw=0.6, color="tab:blue")
+        plot_line(ax, t, values, lw=0.6, color="tab:blue")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    axes[0].axhline(p.slip_line_force_n, color="0.3", ls="--", lw=0.8, label="slip line")
+    slip_line_n = result.system.params.slip_line_force_n
+    axes[0].axhline(slip_line_n, color="0.3", ls="--", lw=0.8, label="slip line")
     axes[0].legend(loc="best")
     axes[-1].set_xlabel("time (s)")
     forcing = result.system.forcing.describe().get("kind", "")
     fig.suptitle(title or f"{forcing} - {result.solver} solver (shaded: sticking)")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png")
-    return path
+    return save_figure(fig, path)

@@ -2,7 +2,9 @@
 
 One row per channel: the narrowband amplitude spectrum (log amplitude) with
 the stick-slip orders marked, and beside it the band-limited mean square
-psi_ms(n) as bars at the band centres (paper section 3).
+psi_ms(n) as bars at the band centres (paper section 3). The narrowband
+line is drawn at the pixel width of its axes (min/max per column), so a
+2^18-bin spectrum draws as fast as a short one and keeps its peaks.
 """
 
 from __future__ import annotations
@@ -12,13 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.analysis.spectra import BandSpectrum, Orders, Spectrum
-from groanmeter.io.atomic import atomic_path
+from groanmeter.plots.figure import new_figure, plot_line, save_figure
 
 
 def plot_spectra(
     path: str | Path,
-    rows: Sequence[tuple[Spectrum, BandSpectrum, Orders]],
+    rows: Sequence[tuple],
     *,
     max_hz: float | None = None,
     title: str = "",
@@ -30,28 +31,28 @@ def plot_spectra(
     path : str or Path
         Output file; its suffix picks the format.
     rows : sequence of (Spectrum, BandSpectrum, Orders)
-        One figure row per channel.
+        One figure row per channel (:mod:`groanmeter.analysis.spectra`):
+        ``Spectrum`` with ``freqs_hz``, ``amplitude``, ``unit``, ``channel``,
+        ``record_s``, ``df_hz``; ``BandSpectrum`` with ``centre_hz``,
+        ``upper_hz``, ``mean_square``, ``band_hz``, ``m_bins``; ``Orders`` with
+        ``fundamental_hz`` and ``orders`` (``k``, ``frequency_hz``,
+        ``amplitude``, ``nominal_hz``, ``discernible``).
     max_hz : float, optional
         Upper frequency limit, Hz; default: just past the highest reported
         order, at least 300 Hz (the paper shows 0-300 Hz).
     title : str
         Figure title.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(
-        len(rows), 2, figsize=(12, 3.2 * len(rows)), squeeze=False, constrained_layout=True
-    )
+    fig = new_figure((12, 3.2 * len(rows)), dpi=110)
+    axes = fig.subplots(len(rows), 2, squeeze=False)
     for (spec, bands, orders), (ax_nb, ax_band) in zip(rows, axes, strict=True):
         top = max_hz
         if top is None:
             top = max([300.0] + [o.nominal_hz * 1.05 for o in orders.orders])
         keep = (spec.freqs_hz > 0) & (spec.freqs_hz <= top)
         unit = spec.unit or "unit"
-        ax_nb.semilogy(spec.freqs_hz[keep], spec.amplitude[keep], lw=0.7, color="C0")
+        plot_line(ax_nb, spec.freqs_hz[keep], spec.amplitude[keep], lw=0.7, color="C0")
+        ax_nb.set_yscale("log")
         for o in orders.orders:
             if o.discernible:
                 ax_nb.plot(o.frequency_hz, o.amplitude, "v", color="C3", ms=5)
@@ -99,7 +100,4 @@ def plot_spectra(
         ax_band.grid(True, which="both", alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=10)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from groanmeter.errors import GroanmeterError
-from groanmeter.io.atomic import atomic_path
-from groanmeter.sim.sweep import SweepResult
+from groanmeter.plots.figure import new_figure, save_figure
 
 TYPE_COLOURS = {
     "stuck": "0.55",
@@ -31,17 +30,19 @@ TYPE_COLOURS = {
 ORBIT_MARKERS = {1: "o", 2: "s", 3: "^"}  # stick phases per period; 4+ use "D"
 
 
-def plot_sweep_map(result: SweepResult, path: str | Path, *, title: str | None = None) -> Path:
-    """Write the sweep map of ``result`` (1-D or 2-D) to ``path``; the suffix sets the format."""
-    from matplotlib.figure import Figure
+def plot_sweep_map(result, path: str | Path, *, title: str | None = None) -> Path:
+    """Write the sweep map of ``result`` (1-D or 2-D) to ``path``; the suffix sets the format.
 
-    path = Path(path)
+    ``result`` is a :class:`groanmeter.sim.sweep.SweepResult` (``names``,
+    ``axes``, ``label(i)``, ``motion``, ``frequency_hz``,
+    ``stick_phases_per_period``, ``spec``).
+    """
     if len(result.names) not in (1, 2):
         raise GroanmeterError(
             f"a sweep map shows 1 or 2 swept parameters, this sweep has {len(result.names)} "
             f"({', '.join(result.names)}); use --data for the full grid"
         )
-    fig = Figure(figsize=(9, 5.5), dpi=100, layout="constrained")
+    fig = new_figure((9, 5.5), dpi=100)
     ax = fig.subplots()
     if len(result.names) == 1:
         _one_axis(ax, result)
@@ -53,12 +54,10 @@ def plot_sweep_map(result: SweepResult, path: str | Path, *, title: str | None =
         or f"case {spec.get('case', '?')}, {spec.get('duration_s', '?')} s, "
         f"solver {spec.get('solver', '?')}"
     )
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png")
-    return path
+    return save_figure(fig, path)
 
 
-def _one_axis(ax, result: SweepResult) -> None:
+def _one_axis(ax, result) -> None:
     x = result.axes[0]
     freq = result.frequency_hz
     finite = np.isfinite(freq)
@@ -82,7 +81,7 @@ def _one_axis(ax, result: SweepResult) -> None:
     ax.legend(loc="best", fontsize="small")
 
 
-def _two_axes(fig, ax, result: SweepResult) -> None:
+def _two_axes(fig, ax, result) -> None:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 

@@ -12,16 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.analysis.waterfall import Waterfall
-from groanmeter.io.atomic import atomic_path
+from groanmeter.plots.figure import decimate_minmax, new_figure, save_figure
 
 #: Most short-time spectra drawn as lines in the 3-D panel (every n-th beyond).
 MAX_LINES = 60
+#: Points per line of the 3-D panel at most (min/max per column beyond).
+LINE_COLUMNS = 600
 
 
-def plot_waterfall(
-    path: str | Path, wf: Waterfall, *, max_hz: float | None = None, title: str = ""
-) -> None:
+def plot_waterfall(path: str | Path, wf, *, max_hz: float | None = None, title: str = "") -> None:
     """Write the waterfall and spectrogram of ``wf`` to one image, atomically.
 
     Parameters
@@ -29,14 +28,14 @@ def plot_waterfall(
     path : str or Path
         Output file; its suffix picks the format (PNG by default).
     wf : Waterfall
+        :class:`groanmeter.analysis.waterfall.Waterfall`: ``times_s``,
+        ``freqs_hz``, ``amplitude`` (time x frequency), ``dominant_hz``,
+        ``unit``, ``channel``, ``record_s``, ``df_hz``, ``low_cut_hz``.
     max_hz : float, optional
         Upper frequency limit shown, Hz; default the waterfall's full range.
     title : str
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
 
     top = wf.freqs_hz[-1] if max_hz is None else min(max_hz, wf.freqs_hz[-1])
     keep = wf.freqs_hz <= top
@@ -44,12 +43,13 @@ def plot_waterfall(
     amp = wf.amplitude[:, keep]
     unit = wf.unit or "unit"
 
-    fig = plt.figure(figsize=(13, 5.2), constrained_layout=True)
+    fig = new_figure((13, 5.2), dpi=110)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     step = max(1, int(np.ceil(wf.times_s.size / MAX_LINES)))
-    colors = plt.cm.viridis(np.linspace(0, 1, wf.times_s[::step].size))
+    colors = colormaps["viridis"](np.linspace(0, 1, wf.times_s[::step].size))
     for t, row, color in zip(wf.times_s[::step], amp[::step], colors, strict=True):
-        ax3.plot(freqs, np.full(freqs.size, t), row, lw=0.7, color=color)
+        f_line, a_line = decimate_minmax(freqs, row, LINE_COLUMNS)
+        ax3.plot(f_line, np.full(f_line.size, t), a_line, lw=0.7, color=color)
     ax3.set_xlim(freqs[0], freqs[-1])
     ax3.set_xlabel("frequency (Hz)")
     ax3.set_ylabel("time (s)")
@@ -85,7 +85,4 @@ def plot_waterfall(
     fig.colorbar(mesh, ax=ax, label="dB")
     if title:
         fig.suptitle(title, fontsize=10)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

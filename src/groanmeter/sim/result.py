@@ -79,6 +79,21 @@ class SimResult:
         """v = theta_r' - theta_b' (rad/s)."""
         return self.omega[:, ROTOR] - self.omega[:, CALIPER]
 
+    @property
+    def slip_displacement(self) -> np.ndarray:
+        """delta = theta_r - theta_b (rad), constant while sticking."""
+        return self.theta[:, ROTOR] - self.theta[:, CALIPER]
+
+    @property
+    def rotor_angle(self) -> np.ndarray:
+        """theta_r (rad)."""
+        return self.theta[:, ROTOR]
+
+    @property
+    def rotor_speed(self) -> np.ndarray:
+        """theta_r' (rad/s)."""
+        return self.omega[:, ROTOR]
+
     def accel_g(self, coordinate: int) -> np.ndarray:
         """rb theta'' / g of one coordinate (g), as the paper plots accelerations."""
         return self.system.params.rb * self.accel[:, coordinate] / STANDARD_GRAVITY
