@@ -158,3 +158,47 @@ def progress_enabled() -> bool:
     ctx = click.get_current_context(silent=True)
     quiet = bool(ctx and ctx.find_root().obj and ctx.find_root().obj.get("quiet"))
     return not quiet and sys.stderr.isatty()
+
+
+def window_options(func):
+    """--events / --event / --start / --end, shared by spectrum and waterfall."""
+    func = click.option(
+        "--end", "end_s", type=float, default=None, metavar="S", help="Window end, s."
+    )(func)
+    func = click.option(
+        "--start", "start_s", type=float, default=None, metavar="S", help="Window start, s."
+    )(func)
+    func = click.option(
+        "--event",
+        type=click.IntRange(min=0),
+        default=None,
+        metavar="N",
+        help="Analyse event N: detect's id in --events, else as found by 'groanmeter "
+        "detect' with its default settings.",
+    )(func)
+    func = events_option(
+        "Events from 'groanmeter detect REC --json' (a file, or - for stdin) that "
+        "--event N refers to, so ids match a detect run with custom options. Default: "
+        "detect with default settings."
+    )(func)
+    return func
+
+
+def check_window_options(event, start_s, end_s, events_source=None) -> None:
+    if events_source is not None and event is None:
+        raise click.BadParameter("--events needs --event N", param_hint="--events")
+    if event is not None and (start_s is not None or end_s is not None):
+        raise click.BadParameter("use either --event or --start/--end", param_hint="--event")
+    if start_s is not None and start_s < 0:
+        raise click.BadParameter(f"{start_s=} must be >= 0 s", param_hint="--start")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise click.BadParameter(f"{end_s=} must be > {start_s=}", param_hint="--end")
+
+
+def window_detection(events_source, recording):
+    """detect's events read from ``--events`` and checked against ``recording``, or None."""
+    if events_source is None:
+        return None
+    detection = load_detection(events_source)
+    check_detection_recording(detection, recording)
+    return detection

@@ -8,12 +8,12 @@ import click
 
 from groanmeter.cli.options import (
     channel_option,
-    check_detection_recording,
+    check_window_options,
     echo_json,
-    events_option,
     json_option,
-    load_detection,
     parse_band,
+    window_detection,
+    window_options,
 )
 
 log = logging.getLogger(__name__)
@@ -24,41 +24,6 @@ def _search_callback(ctx, param, value):
     if lo <= 0:
         raise click.BadParameter(f"{value!r}: the lower bound must be > 0 Hz")
     return lo, hi
-
-
-def window_options(func):
-    """--events / --event / --start / --end, shared by spectrum and waterfall."""
-    func = click.option(
-        "--end", "end_s", type=float, default=None, metavar="S", help="Window end, s."
-    )(func)
-    func = click.option(
-        "--start", "start_s", type=float, default=None, metavar="S", help="Window start, s."
-    )(func)
-    func = click.option(
-        "--event",
-        type=click.IntRange(min=0),
-        default=None,
-        metavar="N",
-        help="Analyse event N: detect's id in --events, else as found by 'groanmeter "
-        "detect' with its default settings.",
-    )(func)
-    func = events_option(
-        "Events from 'groanmeter detect REC --json' (a file, or - for stdin) that "
-        "--event N refers to, so ids match a detect run with custom options. Default: "
-        "detect with default settings."
-    )(func)
-    return func
-
-
-def check_window_options(event, start_s, end_s, events_source=None) -> None:
-    if events_source is not None and event is None:
-        raise click.BadParameter("--events needs --event N", param_hint="--events")
-    if event is not None and (start_s is not None or end_s is not None):
-        raise click.BadParameter("use either --event or --start/--end", param_hint="--event")
-    if start_s is not None and start_s < 0:
-        raise click.BadParameter(f"{start_s=} must be >= 0 s", param_hint="--start")
-    if start_s is not None and end_s is not None and end_s <= start_s:
-        raise click.BadParameter(f"{end_s=} must be > {start_s=}", param_hint="--end")
 
 
 @click.command(name="spectrum")
@@ -228,12 +193,3 @@ def _print_table(recording, report, bands_max_hz: float) -> None:
             f"  total mean square: {b.mean_square.sum():.4g} {unit}^2 "
             f"(windowed; plain mean square of the record {s.record_mean_square:.4g})"
         )
-
-
-def window_detection(events_source, recording):
-    """detect's events read from ``--events`` and checked against ``recording``, or None."""
-    if events_source is None:
-        return None
-    detection = load_detection(events_source)
-    check_detection_recording(detection, recording)
-    return detection

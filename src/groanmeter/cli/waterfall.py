@@ -6,8 +6,13 @@ import logging
 
 import click
 
-from groanmeter.cli.options import echo_json, json_option
-from groanmeter.cli.spectrum import check_window_options, window_detection, window_options
+from groanmeter.cli.options import (
+    check_window_options,
+    echo_json,
+    json_option,
+    window_detection,
+    window_options,
+)
 
 log = logging.getLogger(__name__)
 
