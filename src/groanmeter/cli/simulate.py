@@ -41,6 +41,7 @@ ROWS = (
     ("steady_peak_caliper_g", "steady-orbit caliper peak", "g", "{:.3f}"),
     ("solver", "solver", "", "{}"),
     ("wall_time_s", "wall time", "s", "{:.3f}"),
+    ("kernel_setup_s", "kernel compile/load", "s", "{:.2f}"),
 )
 
 
@@ -122,6 +123,7 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         motion=motion,
         solver=result.solver,
         wall_time_s=result.wall_time_s,
+        kernel_setup_s=result.quality.get("kernel_setup_s"),
         fs_hz=result.fs_hz,
         duration_s=system.duration_s,
         quality=result.quality,

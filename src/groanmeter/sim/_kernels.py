@@ -1,4 +1,4 @@
-"""Compiled kernels of the fast event-located solver (numba, ``cache=True``).
+"""Compiled kernels of the fast event-located solver (numba, explicit signatures, ``cache=True``).
 
 The march in :func:`march` advances the piecewise-linear model of
 :mod:`groanmeter.sim.fast` sample by sample:
@@ -23,13 +23,26 @@ generalized forces.
 
 The effect kernels of the built-in effects are :func:`effect_forces` codes
 (see ``KERNELS``); their parameter rows are built by each effect's
-``kernel_params``.
+``kernel_params``. So one march serves every combination of effects.
+
+Every kernel has one explicit signature and is compiled when this module is
+imported (:func:`groanmeter.sim.fast.load_kernels` imports it at the first
+simulation): once after installing, about 5-10 s; later processes load the
+machine code from numba's cache in a fraction of a second. The kernels use
+plain loops, not array expressions or slice assignments, whose numba
+implementations (broadcasting checks with formatted error messages) cost
+more to compile than the solver itself. A call with other argument types
+fails loudly instead of compiling a second specialization.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+from numba import boolean as b1
+from numba import float64 as f8
+from numba import int8, int64, void
+from numba import int64 as i8
 
 ROTOR, CALIPER = 1, 2
 #: Kernel name -> code understood by :func:`effect_forces`.
@@ -45,8 +58,40 @@ MAX_EVENTS_PER_STEP = 16
 # march() status codes
 OK, EVENT_OVERFLOW, CHATTER, SERIES_DIVERGED = 0, 1, 2, 3
 
+# argument types: C-contiguous float64 arrays of 1-3 dimensions, int64 and bool vectors
+A1, A2, A3 = f8[::1], f8[:, ::1], f8[:, :, ::1]
+I1, B1 = int64[::1], b1[::1]
 
-@numba.njit(cache=True)
+#: Scratch vectors of :func:`march`, in the order of its ``vectors`` argument, with their
+#: lengths ("dim" = 2 n states, "mw" = effect inputs, else a number); see :func:`workspace`.
+MARCH_VECTORS = (
+    ("x", "dim"), ("gv", MAX_TERMS), ("gs", MAX_TERMS), ("v_row", "dim"),
+    ("c0", 2), ("c1", 2), ("c2", 2), ("u", 2), ("du", 2), ("ddu", 2),
+    ("w_a", "mw"), ("w_b", "mw"), ("dw", "mw"), ("y", "dim"), ("xp", "dim"),
+)  # fmt: skip
+
+#: march(n, h, n_steps, out_every, A, B, G, Gw, td_half, fn_half, st_row, jr, jb, rb_mu_s, x0,
+#: phase0, has_effects, codes, params, theta, omega, accel, sticking, ev_time, ev_kind, ev_dir,
+#: terms, vectors)
+MARCH_SIGNATURE = numba.types.UniTuple(i8, 2)(
+    i8, f8, i8, i8, A3, A3, A3, A3, A1, A1, A1, f8, f8, f8, A1,
+    i8, b1, I1, A2, A2, A2, A2, B1, A1, int8[::1], int8[::1],
+    A2, numba.types.UniTuple(A1, len(MARCH_VECTORS)),
+)  # fmt: skip
+
+
+def workspace(n: int, n_effect_inputs: int) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """Zeroed scratch of :func:`march` for ``n`` DOFs: ``terms`` and the ``vectors`` tuple.
+
+    Allocated here, in Python, so the compiled kernels allocate nothing
+    (numba's array constructors cost more to compile than the march itself).
+    """
+    sizes = {"dim": 2 * n, "mw": n_effect_inputs}
+    vectors = tuple(np.zeros(sizes.get(size, size)) for _, size in MARCH_VECTORS)
+    return np.zeros((MAX_TERMS, 2 * n)), vectors
+
+
+@numba.njit(void(f8, A1, f8, f8, b1, i8, I1, A2, A1), cache=True)
 def effect_forces(t, x, fn, direction, sticking, n, codes, params, out):
     """Forces of compiled built-in effects at one state: out = [dTb, w_0..w_{n-1}].
 
@@ -54,7 +99,8 @@ def effect_forces(t, x, fn, direction, sticking, n, codes, params, out):
     row. dTb (N m) is the signed change of the slipping friction torque from
     the paper's rb mu_k Fn (zero while sticking); w (N m) generalized forces.
     """
-    out[:] = 0.0
+    for r in range(out.shape[0]):
+        out[r] = 0.0
     v = x[n + ROTOR] - x[n + CALIPER]
     speed = abs(v)
     for i in range(codes.shape[0]):
@@ -80,7 +126,7 @@ def effect_forces(t, x, fn, direction, sticking, n, codes, params, out):
             out[1 + i_r] -= correction
 
 
-@numba.njit(cache=True)
+@numba.njit(i8(A2, A2, A1, A1, A1, A1, A1, A1, f8, A2), cache=True)
 def series(A, B, x, u, du, ddu, w, dw, tau, terms):
     """Exact power series of x' = A x + B [u(s), w(s)] about s = 0, scaled to s = tau.
 
@@ -91,8 +137,11 @@ def series(A, B, x, u, du, ddu, w, dw, tau, terms):
     """
     m_time = u.shape[0]
     dim = x.shape[0]
-    terms[0, :] = x
-    scale = np.max(np.abs(x)) + 1e-300
+    scale = 0.0
+    for r in range(dim):
+        terms[0, r] = x[r]
+        scale = max(scale, abs(x[r]))
+    scale += 1e-300
     small = 0
     for j in range(1, MAX_TERMS):
         prev = terms[j - 1]
@@ -128,15 +177,16 @@ def series(A, B, x, u, du, ddu, w, dw, tau, terms):
     return -1
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A2, i8, f8, A1), cache=True)
 def _eval(terms, nterms, sigma, out):
-    out[:] = terms[nterms - 1]
+    for r in range(out.shape[0]):
+        out[r] = terms[nterms - 1, r]
     for j in range(nterms - 2, -1, -1):
         for r in range(out.shape[0]):
             out[r] = out[r] * sigma + terms[j, r]
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A2, i8, A1, A1), cache=True)
 def _scalar_poly(terms, nterms, weights, coeffs):
     for j in range(nterms):
         acc = 0.0
@@ -145,7 +195,7 @@ def _scalar_poly(terms, nterms, weights, coeffs):
         coeffs[j] = acc
 
 
-@numba.njit(cache=True)
+@numba.njit(f8(A1, i8, f8), cache=True)
 def _horner(coeffs, nterms, sigma):
     acc = coeffs[nterms - 1]
     for j in range(nterms - 2, -1, -1):
@@ -153,7 +203,7 @@ def _horner(coeffs, nterms, sigma):
     return acc
 
 
-@numba.njit(cache=True)
+@numba.njit(b1(i8, f8, A1, A1, i8, f8, f8, f8, f8, f8), cache=True)
 def _triggered(phase, sigma, gv, gs, nterms, st_w0, st_w1, b0, b1, b2):
     """Guard of ``phase`` at sigma: slip -> v has crossed zero; stick -> breakaway (eq. 7)."""
     if phase == 0:
@@ -163,7 +213,7 @@ def _triggered(phase, sigma, gv, gs, nterms, st_w0, st_w1, b0, b1, b2):
     return direction * _horner(gv, nterms, sigma) < 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A1, A1, A1, f8, A1, A1, A1), cache=True)
 def _time_inputs(c0, c1, c2, s, u, du, ddu):
     """Quadratic time input c0 + c1 s + c2 s^2 and its derivatives at s."""
     for i in range(c0.shape[0]):
@@ -172,7 +222,7 @@ def _time_inputs(c0, c1, c2, s, u, du, ddu):
         ddu[i] = 2.0 * c2[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(void(b1, f8, A1, f8, i8, i8, I1, A2, A1), cache=True)
 def _evaluate_w(has_effects, t, x, fn, phase, n, codes, params, w):
     """Effect inputs [dTb, w] at one state (zero without effects).
 
@@ -183,10 +233,11 @@ def _evaluate_w(has_effects, t, x, fn, phase, n, codes, params, w):
         direction = 0.0 if phase == 0 else (1.0 if phase == 1 else -1.0)
         effect_forces(t, x, fn, direction, phase == 0, n, codes, params, w)
     else:
-        w[:] = 0.0
+        for r in range(w.shape[0]):
+            w[r] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A1, i8, f8, f8), cache=True)
 def _lock(x, n, jr, jb):
     """Sticking: r and b share the momentum-weighted common velocity (eq. 14)."""
     common = (jr * x[n + ROTOR] + jb * x[n + CALIPER]) / (jr + jb)
@@ -194,7 +245,61 @@ def _lock(x, n, jr, jb):
     x[n + CALIPER] = common
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A1, i8, A3, A3, A1, A1, i8, A1, A1, A1, i8, i8, b1), cache=True)
+def _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, with_w):
+    """One exact step: y = G [x, u(t_k), u(t_k + h/2), u(t_k + h)] (+ Gw [w_a, dw]).
+
+    G = [Phi | Q0 | Qh | Q1] folds the quadratic input through the three
+    samples into the propagator columns (see ``groanmeter.sim.fast.step_matrices``).
+    """
+    j = 2 * k
+    u0, u1, u2 = td_half[j], td_half[j + 1], td_half[j + 2]
+    f0, f1, f2 = fn_half[j], fn_half[j + 1], fn_half[j + 2]
+    p = phase
+    for r in range(dim):
+        acc = 0.0
+        for c in range(dim):
+            acc += G[p, r, c] * x[c]
+        acc += G[p, r, dim] * u0 + G[p, r, dim + 1] * f0
+        acc += G[p, r, dim + 2] * u1 + G[p, r, dim + 3] * f1
+        acc += G[p, r, dim + 4] * u2 + G[p, r, dim + 5] * f2
+        if with_w:
+            for c in range(mw):
+                acc += Gw[p, r, c] * w_a[c] + Gw[p, r, mw + c] * dw[c]
+        y[r] = acc
+
+
+@numba.njit(b1(i8, A1, A1, f8, f8, A1, A1, f8, i8, f8, f8), cache=True)
+def _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, fn_end, rb_mu_s):
+    if phase == 0:
+        tb_st = 0.0
+        for r in range(y.shape[0]):
+            tb_st += st_row[r] * y[r]
+        tb_st += st_wr * (w_a[1 + ROTOR] + dw[1 + ROTOR] * h)
+        tb_st += st_wb * (w_a[1 + CALIPER] + dw[1 + CALIPER] * h)
+        return abs(tb_st) - rb_mu_s * fn_end > 0.0
+    v = y[n + ROTOR] - y[n + CALIPER]
+    return (v if phase == 1 else -v) < 0.0
+
+
+@numba.njit(void(i8, A1, i8, A3, A3, f8, f8, A1, i8, A2, A2, A2, B1), cache=True)
+def _write(i, x, phase, A, B, td, fn, w, n, theta, omega, accel, sticking):
+    """Sample i: states, and the acceleration x' = A x + B u of the current phase."""
+    dim = 2 * n
+    p = phase
+    for r in range(n):
+        theta[i, r] = x[r]
+        omega[i, r] = x[n + r]
+        acc = B[p, n + r, 0] * td + B[p, n + r, 1] * fn
+        for c in range(dim):
+            acc += A[p, n + r, c] * x[c]
+        for c in range(w.shape[0]):
+            acc += B[p, n + r, 2 + c] * w[c]
+        accel[i, r] = acc
+    sticking[i] = phase == 0
+
+
+@numba.njit(MARCH_SIGNATURE, cache=True)
 def march(
     n,
     h,
@@ -222,34 +327,24 @@ def march(
     ev_time,
     ev_kind,
     ev_dir,
+    terms,
+    vectors,
 ):
     """Advance the model over ``n_steps`` internal steps of ``h`` s, writing every ``out_every``.
 
     Returns (status, number of events). Events: ``ev_time`` (s), ``ev_kind``
-    (1 slip, 0 stick), ``ev_dir`` (+1/-1).
+    (1 slip, 0 stick), ``ev_dir`` (+1/-1). ``terms`` and ``vectors`` are the
+    zeroed scratch of :func:`workspace`.
     """
     dim = 2 * n
     mw = B.shape[2] - 2  # effect inputs: dTb and w
-    x = x0.copy()
+    x, gv, gs, v_row, c0, c1, c2, u, du, ddu, w_a, w_b, dw, y, xp = vectors
+    for r in range(dim):
+        x[r] = x0[r]
     phase = phase0
     n_events = 0
-    terms = np.zeros((MAX_TERMS, dim))
-    gv = np.zeros(MAX_TERMS)
-    gs = np.zeros(MAX_TERMS)
-    v_row = np.zeros(dim)
     v_row[n + ROTOR] = 1.0
     v_row[n + CALIPER] = -1.0
-    c0 = np.zeros(2)
-    c1 = np.zeros(2)
-    c2 = np.zeros(2)
-    u = np.zeros(2)
-    du = np.zeros(2)
-    ddu = np.zeros(2)
-    w_a = np.zeros(mw)
-    w_b = np.zeros(mw)
-    dw = np.zeros(mw)
-    y = np.zeros(dim)
-    xp = np.zeros(dim)
     # Tb_ST weights of the effect inputs (eq. 16 generalized): (Jb w_r - Jr w_b)/(Jr+Jb)
     st_wr = jb / (jr + jb)
     st_wb = -jr / (jr + jb)
@@ -260,17 +355,19 @@ def march(
     for k in range(n_steps):
         t_k = k * h
         # -- try the full step with the exact propagator (predictor: w held at w_a)
-        dw[:] = 0.0
+        for i in range(mw):
+            dw[i] = 0.0
         _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, has_effects)
         if has_effects:  # corrector: w linear from w_a to w at the predicted end
             fn1 = fn_half[2 * k + 2]
             _evaluate_w(has_effects, t_k + h, y, fn1, phase, n, codes, params, w_b)
             for i in range(mw):
                 dw[i] = (w_b[i] - w_a[i]) / h
-            _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, True)
+            _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, has_effects)
         fn_end = fn_half[2 * k + 2]
         if not _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, fn_end, rb_mu_s):
-            x[:] = y
+            for r in range(dim):
+                x[r] = y[r]
         else:
             for i in range(2):
                 src = td_half if i == 0 else fn_half
@@ -287,7 +384,8 @@ def march(
                 if n_here > 0:
                     fn_s = u[1]
                     _evaluate_w(has_effects, t_k + s, x, fn_s, phase, n, codes, params, w_a)
-                dw[:] = 0.0
+                for i in range(mw):
+                    dw[i] = 0.0
                 nterms = series(A[phase], B[phase], x, u, du, ddu, w_a, dw, tau, terms)
                 if nterms < 0:
                     return SERIES_DIVERGED, n_events
@@ -367,65 +465,11 @@ def march(
     return OK, n_events
 
 
-@numba.njit(cache=True)
-def _full_step(x, phase, G, Gw, td_half, fn_half, k, w_a, dw, y, dim, mw, with_w):
-    """One exact step: y = G [x, u(t_k), u(t_k + h/2), u(t_k + h)] (+ Gw [w_a, dw]).
-
-    G = [Phi | Q0 | Qh | Q1] folds the quadratic input through the three
-    samples into the propagator columns (see ``groanmeter.sim.fast.step_matrices``).
-    """
-    j = 2 * k
-    u0, u1, u2 = td_half[j], td_half[j + 1], td_half[j + 2]
-    f0, f1, f2 = fn_half[j], fn_half[j + 1], fn_half[j + 2]
-    p = phase
-    for r in range(dim):
-        acc = 0.0
-        for c in range(dim):
-            acc += G[p, r, c] * x[c]
-        acc += G[p, r, dim] * u0 + G[p, r, dim + 1] * f0
-        acc += G[p, r, dim + 2] * u1 + G[p, r, dim + 3] * f1
-        acc += G[p, r, dim + 4] * u2 + G[p, r, dim + 5] * f2
-        if with_w:
-            for c in range(mw):
-                acc += Gw[p, r, c] * w_a[c] + Gw[p, r, mw + c] * dw[c]
-        y[r] = acc
-
-
-@numba.njit(cache=True)
-def _end_triggered(phase, y, st_row, st_wr, st_wb, w_a, dw, h, n, fn_end, rb_mu_s):
-    if phase == 0:
-        tb_st = 0.0
-        for r in range(y.shape[0]):
-            tb_st += st_row[r] * y[r]
-        tb_st += st_wr * (w_a[1 + ROTOR] + dw[1 + ROTOR] * h)
-        tb_st += st_wb * (w_a[1 + CALIPER] + dw[1 + CALIPER] * h)
-        return abs(tb_st) - rb_mu_s * fn_end > 0.0
-    v = y[n + ROTOR] - y[n + CALIPER]
-    return (v if phase == 1 else -v) < 0.0
-
-
-@numba.njit(cache=True)
-def _write(i, x, phase, A, B, td, fn, w, n, theta, omega, accel, sticking):
-    """Sample i: states, and the acceleration x' = A x + B u of the current phase."""
-    dim = 2 * n
-    p = phase
-    for r in range(n):
-        theta[i, r] = x[r]
-        omega[i, r] = x[n + r]
-        acc = B[p, n + r, 0] * td + B[p, n + r, 1] * fn
-        for c in range(dim):
-            acc += A[p, n + r, c] * x[c]
-        for c in range(w.shape[0]):
-            acc += B[p, n + r, 2 + c] * w[c]
-        accel[i, r] = acc
-    sticking[i] = phase == 0
-
-
 #: Taylor degree of :func:`expm_small` after scaling to ||M||_inf <= 1/2 (error < 1e-22).
 EXPM_DEGREE = 18
 
 
-@numba.njit(cache=True)
+@numba.njit(void(A2, A2, A2), cache=True)
 def _matmul(A, B, out):
     n, m, p = A.shape[0], A.shape[1], B.shape[1]
     for i in range(n):
@@ -436,14 +480,15 @@ def _matmul(A, B, out):
             out[i, j] = acc
 
 
-@numba.njit(cache=True)
-def expm_small(M):
+@numba.njit(void(A2, A3), cache=True)
+def expm_small(M, work):
     """Matrix exponential of a small dense matrix: Taylor series with scaling and squaring.
 
     Plain loops (no BLAS), so dozens of 10-30 square matrices cost tens of
     microseconds even where a multi-threaded BLAS makes ``scipy.linalg.expm``
     take milliseconds. Scales by 2^-s to ||M||_inf <= 1/2, sums the series to
-    degree 18 by Horner's rule, then squares s times.
+    degree 18 by Horner's rule, then squares s times. ``work`` (3, n, n) is
+    scratch; the exponential is left in ``work[2]``.
     """
     n = M.shape[0]
     norm = 0.0
@@ -456,9 +501,12 @@ def expm_small(M):
     while norm > 0.5:
         norm *= 0.5
         s += 1
-    X = M * (0.5**s)
-    E = np.eye(n)
-    T = np.empty((n, n))
+    scale = 0.5**s
+    X, T, E = work[0], work[1], work[2]
+    for i in range(n):
+        for j in range(n):
+            X[i, j] = M[i, j] * scale
+            E[i, j] = 1.0 if i == j else 0.0
     for k in range(EXPM_DEGREE, 0, -1):
         _matmul(X, E, T)
         for i in range(n):
@@ -466,5 +514,6 @@ def expm_small(M):
                 E[i, j] = T[i, j] / k + (1.0 if i == j else 0.0)
     for _ in range(s):
         _matmul(E, E, T)
-        E[:, :] = T
-    return E
+        for i in range(n):
+            for j in range(n):
+                E[i, j] = T[i, j]

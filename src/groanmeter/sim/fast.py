@@ -28,28 +28,75 @@ forces). Built-in effects run compiled through the kernel protocol of
 :class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
 any other effect runs through its Python hooks in the same march, uncompiled
 (measured ~18x slower than a compiled kernel, see docs/design/fast-solver.md).
+
+The kernels are compiled once after installing (:func:`load_kernels` says so
+on the log) and loaded from numba's cache by later processes; that set-up
+time is reported apart from the simulation's (``quality["kernel_setup_s"]``,
+not in ``wall_time_s``).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 import types
 
 import numpy as np
+from numba.core import event
 from scipy.linalg import matrix_balance
 
 from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
-from groanmeter.sim import _kernels
 from groanmeter.sim.result import SimResult, Transition
+
+log = logging.getLogger(__name__)
+
+#: The compiled kernels module (groanmeter.sim._kernels) once :func:`load_kernels` ran.
+_kernels = None
 
 STICK, SLIP_POSITIVE, SLIP_NEGATIVE = 0, 1, 2
 #: Longest internal step (s): below ~8 kHz output, samples are split into substeps.
 MAX_STEP_S = 1.0 / 8000.0
 #: Width of a compiled effect's parameter row.
 KERNEL_PARAM_WIDTH = 4
+
+
+def load_kernels() -> float:
+    """Compile the solver's kernels, or load them from numba's cache; the seconds it took.
+
+    Importing :mod:`groanmeter.sim._kernels` compiles its explicit signatures
+    (first run after installing: says so once on the log) or loads the
+    cached machine code. Returns 0.0 when the kernels are loaded already in
+    this process. Call it before forking workers so none pays for it again.
+    """
+    global _kernels
+    if _kernels is not None:
+        return 0.0
+    started = time.perf_counter()
+    with event.install_listener("numba:compile", _CompileNotice()):
+        from groanmeter.sim import _kernels as module
+    _kernels = module
+    return time.perf_counter() - started
+
+
+class _CompileNotice(event.Listener):
+    """Logs once, when numba starts compiling a kernel (never when the cache has them all)."""
+
+    def __init__(self):
+        self.said = False
+
+    def on_start(self, _event) -> None:
+        if not self.said:
+            self.said = True
+            log.warning(
+                "compiling the fast solver's kernels (once after installing, ~10 s; "
+                "later runs load them from the cache)"
+            )
+
+    def on_end(self, _event) -> None:
+        pass
 
 
 def phase_matrices(system: ModelSystem) -> tuple[np.ndarray, np.ndarray]:
@@ -92,6 +139,7 @@ def propagators(A: np.ndarray, B: np.ndarray, h_s: float, order: int = 3) -> tup
     [[A, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] h
     (balanced, then :func:`groanmeter.sim._kernels.expm_small`, BLAS-free).
     """
+    load_kernels()
     phases, dim, m = B.shape
     size = dim + order * m
     Phi = np.empty_like(A)
@@ -106,7 +154,9 @@ def propagators(A: np.ndarray, B: np.ndarray, h_s: float, order: int = 3) -> tup
         # balance first (T^-1 Z T, powers of 2: exact): the theta and omega rows differ by
         # ~omega^2 h, and squaring the unbalanced matrix accumulates rounding
         balanced, (scale, _) = matrix_balance(Z * h_s, permute=False, separate=True)
-        M = _kernels.expm_small(balanced) * scale[:, None] / scale[None, :]
+        work = np.empty((3, size, size))
+        _kernels.expm_small(np.ascontiguousarray(balanced), work)
+        M = work[2] * scale[:, None] / scale[None, :]
         Phi[k] = M[:dim, :dim]
         for j in range(order):
             E[j, k] = M[:dim, dim + j * m : dim + (j + 1) * m]
@@ -146,6 +196,7 @@ def sticking_torque_row(system: ModelSystem) -> np.ndarray:
 
 def _compiled_effects(system: ModelSystem) -> tuple[np.ndarray, np.ndarray] | None:
     """(codes, parameter rows) when every state-dependent effect has a kernel, else None."""
+    load_kernels()
     effects = system.state_effects
     codes = np.zeros(len(effects), dtype=np.int64)
     params = np.zeros((len(effects), KERNEL_PARAM_WIDTH))
@@ -215,6 +266,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     """
     if substeps < 1 or int(substeps) != substeps:
         raise ModelError(f"{substeps=} must be a whole number >= 1")
+    setup_s = load_kernels()
     start = time.perf_counter()
     n = system.n_dof
     n_out = int(round(system.duration_s * fs_hz))
@@ -251,6 +303,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     ev_kind = np.empty(capacity, dtype=np.int8)
     ev_dir = np.empty(capacity, dtype=np.int8)
     p = system.params
+    terms, vectors = _kernels.workspace(n, B.shape[2] - 2)
     status, n_events = march(
         n,
         h,
@@ -278,6 +331,8 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         ev_time,
         ev_kind,
         ev_dir,
+        terms,
+        vectors,
     )
     if status == _kernels.CHATTER:
         raise ModelError(
@@ -301,6 +356,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         "substeps": int(substeps),
         "effects_path": path if has_effects else "none",
         "input_interp_error_n": _interp_error(fn_half),
+        "kernel_setup_s": setup_s,
     }
     return SimResult(
         system=system,

@@ -390,6 +390,10 @@ def run_sweep(
         for values in itertools.product(*axes)
     ]
     chunk = 1 if jobs == 1 else max(MIN_CHUNK, math.ceil(len(points) / (4 * jobs)))
+    if not isinstance(spec, SweepSpec) or spec.solver == "fast":
+        from groanmeter.sim.fast import load_kernels
+
+        load_kernels()  # here, once: forked workers inherit the compiled kernels
     started = time.perf_counter()
     with make_executor(jobs, n_tasks=math.ceil(len(points) / chunk)) as executor:
         ordered = list(executor.map(_run_point, points, chunksize=chunk, progress=progress))
