@@ -33,8 +33,9 @@ Use (diagnose's candidate fits, for example)::
 pickling; otherwise ``fit_candidate`` and every candidate must be picklable
 (a module-level function, plain data). Local workers are forked where the
 platform allows, so they inherit the parent's imports, registered effects and
-compiled numba kernels: compile (or load) kernels in the parent before the
-first ``map``, and no worker pays for it.
+compiled numba kernels: call :func:`groanmeter.sim.fast.load_kernels` in the
+parent before the first ``map`` (diagnose's baseline fit does it anyway), and
+no worker compiles them again.
 
 The Dask executor connects to an existing ``distributed`` scheduler
 (``tcp://host:port``); its workers must see the same files and have
