@@ -15,11 +15,11 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from groanmeter.compare.measured_force import combined_error, compare_measured_force
 
 from groanmeter.cli.main import cli
 from groanmeter.compare.features import extract_features, lowpassed_force_n
 from groanmeter.compare.fit import FAILED_ERROR, fit_model, fitted_toml
-from groanmeter.compare.measured_force import combined_error, compare_measured_force
 from groanmeter.io import ArrayRecording, Channel
 from groanmeter.io.hdf5 import write_hdf5_recording
 from groanmeter.model.forcing import CaseII

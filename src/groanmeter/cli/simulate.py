@@ -50,6 +50,7 @@ ROWS = (
     ("steady_peak_caliper_g", "steady-orbit caliper peak", "g", "{:.3f}"),
     ("solver", "solver", "", "{}"),
     ("wall_time_s", "wall time", "s", "{:.3f}"),
+    ("kernel_setup_s", "kernel compile/load", "s", "{:.2f}"),
 )
 
 
@@ -138,6 +139,10 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
             f"{wav}: needs a .wav name and a whole-number --fs (got {spec.fs_hz:g} Hz)",
             param_hint="--wav",
         )
+    if plot_path:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(plot_path)  # before the run, not after it
     if spec.substeps != 1 and spec.solver != "fast":
         raise click.BadParameter("--substeps applies to --solver fast only")
     system = spec.system()
@@ -159,6 +164,7 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
         motion=motion,
         solver=result.solver,
         wall_time_s=result.wall_time_s,
+        kernel_setup_s=result.quality.get("kernel_setup_s"),
         fs_hz=result.fs_hz,
         duration_s=system.duration_s,
         quality=result.quality,
@@ -167,7 +173,9 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
     with atomic_outputs(output, wav, wav_sidecar, plot_path) as temps:  # all or none
         h5_tmp, wav_tmp, side_tmp, plot_tmp = temps
         if h5_tmp:
-            result.write_hdf5(h5_tmp)
+            from groanmeter.io.simulation import write_simulation
+
+            write_simulation(h5_tmp, result)
         if wav_tmp:
             from groanmeter.io.soundfile_reader import write_soundfile
 

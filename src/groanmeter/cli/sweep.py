@@ -155,6 +155,10 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
                 f"{name}={float(bad[0])!r} is not a finite number", param_hint="--vary"
             )
     check_outputs([output, data], inputs=model_inputs(model))
+    if output:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(output)  # before the run, not after it
     spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
     check_simulation_size(spec.duration_s, fs_hz)
     total = math.prod(len(v) for v in grid.values())
@@ -182,7 +186,9 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
 
             plot_sweep_map(result, map_tmp)
         if data_tmp:
-            result.write_hdf5(data_tmp)
+            from groanmeter.io.simulation import write_sweep
+
+            write_sweep(data_tmp, result)
     if output:
         log.info("sweep: map written to %s", output)
     if data:

@@ -25,10 +25,11 @@ Grid parameter names (case-sensitive):
 - effect parameters as ``effect.param`` (e.g. ``stribeck.vs``); an effect
   named in the grid but not in the spec is added with its defaults.
 
-Points run in a :class:`concurrent.futures.ProcessPoolExecutor` in chunks
-(several points per task, so the per-task overhead is amortized). Workers
-are forked (they inherit the imports and compiled kernels, and the one-BLAS-
-thread environment the CLI sets); results do not depend on the number of jobs.
+Points run on an executor of :mod:`groanmeter.executors` (serially, or in
+forked local worker processes that inherit the imports, compiled kernels and
+the one-BLAS-thread environment the CLI sets), several points per task so
+the per-task overhead is amortized; Ctrl-C stops the workers at once. Results
+do not depend on the number of jobs.
 """
 
 from __future__ import annotations
@@ -36,21 +37,21 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from groanmeter.effects.registry import parse_effect
 from groanmeter.errors import ModelError
+from groanmeter.executors import make_executor
 from groanmeter.model.forcing import CaseI, CaseII, Constant
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
+from groanmeter.sim.result import TRANSITION_DTYPE
 
 log = logging.getLogger(__name__)
 
@@ -240,6 +241,9 @@ class SweepResult:
     wall_time_s: float
     units: list[str] = field(default_factory=list)
 
+    #: Motion type -> the integer code of :attr:`motion_codes`.
+    MOTION_CODES: ClassVar[dict[str, int]] = MOTION_CODES
+
     def label(self, axis: int) -> str:
         """Axis label: parameter name with its unit."""
         unit = self.units[axis] if axis < len(self.units) else ""
@@ -282,43 +286,18 @@ class SweepResult:
             "points": self.points(),
         }
 
-    def write_hdf5(self, path: str | Path) -> None:
-        """The map as HDF5 (atomically): grid axes, type codes, frequency, transitions.
+    def transition_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every point's transitions in one structured array, and the offsets of each point.
 
-        Datasets: ``axes/<name>``; ``motion_code`` (int8, grid shape; names in the
-        attribute ``motion_codes`` as JSON), ``frequency_hz``,
-        ``stick_phases_per_period``, ``slip_rate_hz``; ``transitions`` (flat structured array
-        time_s, is_slip, direction) with ``transition_offsets`` (C-order point
-        k owns rows offsets[k]:offsets[k+1]). Attribute ``spec`` (JSON).
+        Point k (C order of the grid) owns rows ``offsets[k]:offsets[k + 1]``.
         """
-        import json
-
-        import h5py
-
-        from groanmeter.io.atomic import atomic_path
-
         offsets = np.concatenate([[0], np.cumsum([len(t) for t in self.transitions])])
         flat = (
             np.concatenate(self.transitions)
             if self.transitions
-            else np.zeros(0, dtype=_TRANSITION_DTYPE)
+            else np.zeros(0, dtype=TRANSITION_DTYPE)
         )
-        with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
-            for name, axis in zip(self.names, self.axes, strict=True):
-                h5[f"axes/{name}"] = axis
-            h5["motion_code"] = self.motion_codes
-            h5["frequency_hz"] = self.frequency_hz
-            h5["stick_phases_per_period"] = self.stick_phases_per_period
-            h5["slip_rate_hz"] = self.slip_rate_hz
-            h5["transitions"] = flat.astype(_TRANSITION_DTYPE)
-            h5["transition_offsets"] = offsets
-            h5.attrs["parameters"] = json.dumps(self.names)
-            h5.attrs["motion_codes"] = json.dumps(MOTION_CODES)
-            h5.attrs["spec"] = json.dumps(self.spec)
-            h5.attrs["wall_time_s"] = self.wall_time_s
-
-
-_TRANSITION_DTYPE = np.dtype([("time_s", "f8"), ("is_slip", "i1"), ("direction", "i1")])
+        return flat.astype(TRANSITION_DTYPE), offsets.astype(np.int64)
 
 
 def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000.0) -> PointResult:
@@ -329,10 +308,7 @@ def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000
     result = simulate(system, fs_hz=fs_hz, solver=solver)
     motion = orbit.classify_motion(result)
     frequency = motion["frequency_hz"]
-    transitions = np.array(
-        [(t.time_s, t.kind == "slip", t.direction) for t in result.transitions],
-        dtype=_TRANSITION_DTYPE,
-    )
+    transitions = result.transition_table()
     return PointResult(
         motion=motion["type"],
         frequency_hz=float("nan") if frequency is None else float(frequency),
@@ -343,17 +319,12 @@ def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000
     )
 
 
-def _run_chunk(task) -> list[tuple[int, PointResult]]:
-    """Worker: one chunk of (flat index, overrides) points of one spec."""
-    spec, points = task
-    out = []
-    for flat, overrides in points:
-        if isinstance(spec, SweepSpec):
-            system, solver, fs = spec.build(overrides), spec.solver, spec.fs_hz
-        else:
-            system, solver, fs = spec(overrides), "fast", 8000.0
-        out.append((flat, measure_point(system, solver, fs)))
-    return out
+def _run_point(task: tuple) -> PointResult:
+    """Worker: one grid point ``(spec, overrides)``."""
+    spec, overrides = task
+    if isinstance(spec, SweepSpec):
+        return measure_point(spec.build(overrides), spec.solver, spec.fs_hz)
+    return measure_point(spec(overrides), "fast", 8000.0)
 
 
 def parse_values(text: str) -> np.ndarray:
@@ -395,7 +366,7 @@ def run_sweep(
         Worker processes; default ``os.cpu_count()``. ``1`` runs serially in
         this process.
     progress : callable(done, total), optional
-        Called after each finished chunk with the number of points done.
+        Called after each finished point with the number of points done.
 
     Returns
     -------
@@ -415,13 +386,17 @@ def run_sweep(
     if jobs < 1:
         raise ModelError(f"{jobs=} must be >= 1")
     points = [
-        (flat, dict(zip(names, map(float, values), strict=True)))
-        for flat, values in enumerate(itertools.product(*axes))
+        (spec, dict(zip(names, map(float, values), strict=True)))
+        for values in itertools.product(*axes)
     ]
-    total = len(points)
+    chunk = 1 if jobs == 1 else max(MIN_CHUNK, math.ceil(len(points) / (4 * jobs)))
+    if not isinstance(spec, SweepSpec) or spec.solver == "fast":
+        from groanmeter.sim.fast import load_kernels
+
+        load_kernels()  # here, once: forked workers inherit the compiled kernels
     started = time.perf_counter()
-    results = _execute(spec, points, jobs, progress)
-    ordered = [results[k] for k in range(total)]
+    with make_executor(jobs, n_tasks=math.ceil(len(points) / chunk)) as executor:
+        ordered = list(executor.map(_run_point, points, chunksize=chunk, progress=progress))
     shape = tuple(a.size for a in axes)
     return SweepResult(
         names=names,
@@ -438,28 +413,3 @@ def run_sweep(
         wall_time_s=time.perf_counter() - started,
         units=[spec.parameter_unit(n) for n in names] if isinstance(spec, SweepSpec) else [],
     )
-
-
-def _execute(spec, points, jobs, progress) -> dict[int, PointResult]:
-    """Run the points serially (jobs 1) or in chunks in forked worker processes."""
-    total = len(points)
-    results: dict[int, PointResult] = {}
-    if jobs == 1 or total == 1:
-        for flat, overrides in points:
-            results.update(_run_chunk((spec, [(flat, overrides)])))
-            if progress:
-                progress(len(results), total)
-    else:
-        chunk = max(MIN_CHUNK, math.ceil(total / (4 * jobs)))
-        tasks = [(spec, points[i : i + chunk]) for i in range(0, total, chunk)]
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(tasks)),
-            mp_context=context,
-        ) as pool:
-            for future in as_completed([pool.submit(_run_chunk, task) for task in tasks]):
-                results.update(future.result())
-                if progress:
-                    progress(len(results), total)
-    return results
