@@ -39,8 +39,9 @@ ALLOWED: dict[str, set[str]] = {
     "sim": {"model", "effects", "groanmeter.io.recording"},
     "analysis": {"io"},  # never the model or the simulator
     "plots": {"groanmeter.io.atomic"},  # draws data it is handed; writes atomically
-    "batch": {"analysis", "io", "plots"},
-    "compare": {"analysis", "sim", "model", "effects", "io", "plots"},
+    "htmlreport": {"groanmeter.io.atomic"},  # the one HTML report builder
+    "batch": {"analysis", "io", "plots", "htmlreport"},
+    "compare": {"analysis", "sim", "model", "effects", "io", "plots", "htmlreport"},
     "synth": {"sim", "model", "effects", "io"},
     "cli": {"*"},
     "__main__": {"cli"},
@@ -131,7 +132,6 @@ def test_rooms_import_only_rooms_below_them():
     assert _violations(compare=False) == []
 
 
-@REDESIGN
 def test_compare_modules_import_only_rooms_below_them():
     assert _violations(compare=True) == []
 
@@ -210,7 +210,6 @@ def test_no_import_cycles_between_rooms():
     assert _cycles(_room_graph(with_compare=False)) == []
 
 
-@REDESIGN
 def test_no_import_cycles_with_the_compare_modules():
     assert _cycles(_module_graph(with_compare=True)) == []
     assert _cycles(_room_graph(with_compare=True)) == []
@@ -235,7 +234,6 @@ def test_only_plots_draws_figures():
     assert _matplotlib_users(compare=False) == []
 
 
-@REDESIGN
 def test_compare_draws_its_figures_in_plots():
     assert _matplotlib_users(compare=True) == []
 
@@ -255,6 +253,5 @@ def test_cli_commands_share_only_the_options_modules():
     assert _cli_cross_imports(compare=False) == []
 
 
-@REDESIGN
 def test_compare_commands_share_only_the_options_modules():
     assert _cli_cross_imports(compare=True) == []

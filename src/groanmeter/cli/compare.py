@@ -66,7 +66,7 @@ def command(
     `diagnose -o` runs exactly the fitted model, forcing included, and
     reproduces its E.
     """
-    from groanmeter.compare import comparison as compare
+    from groanmeter import compare
     from groanmeter.compare.report import output_paths, write_comparison
     from groanmeter.compare.simulation import COMPARE_FS_HZ
     from groanmeter.io import open_recording

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import qmc
 
+from groanmeter.compare.comparison import comparison_of
 from groanmeter.compare.discrepancy import Discrepancy, compare_features
 from groanmeter.compare.features import Features
 from groanmeter.compare.optimize import Search
@@ -103,8 +104,6 @@ class FitResult:
     def comparison(self):
         """The optimum as a :class:`~groanmeter.compare.comparison.Comparison` (every
         event accounted for)."""
-        from groanmeter.compare.comparison import comparison_of
-
         return comparison_of(self.measured, self.evaluation)
 
     @property
