@@ -91,13 +91,13 @@ def command(
     ranges vehicles vary, cached for later runs). The output ends with the command
     that reproduces the fitted model's error in `compare`.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     from groanmeter.compare.diagnose import diagnose
     from groanmeter.compare.report import output_paths, write_diagnosis
     from groanmeter.compare.simulation import COMPARE_FS_HZ
     from groanmeter.errors import GroanmeterError
+    from groanmeter.executors import make_executor
     from groanmeter.io import open_recording
+    from groanmeter.sim.fast import load_kernels
 
     if output is not None and not output.lower().endswith(".toml"):
         raise click.BadParameter(
@@ -118,29 +118,18 @@ def command(
         )
     progress = progress_callback("diagnose")
     say = (lambda line: None) if progress is None else progress.say
-    with open_recording(measured) as recording:
-        if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                result = diagnose(
-                    recording,
-                    spec,
-                    fixed=fixed,
-                    channel=channel,
-                    candidates=list(candidates) or None,
-                    map_fn=lambda fn, items: pool.map(fn, items, chunksize=4),
-                    progress=say,
-                    pressure_gain_n_per_bar=pressure_gain_n_per_bar,
-                )
-        else:
-            result = diagnose(
-                recording,
-                spec,
-                fixed=fixed,
-                channel=channel,
-                candidates=list(candidates) or None,
-                progress=say,
-                pressure_gain_n_per_bar=pressure_gain_n_per_bar,
-            )
+    load_kernels()  # before forking: no worker compiles them again
+    with open_recording(measured) as recording, make_executor(jobs) as executor:
+        result = diagnose(
+            recording,
+            spec,
+            fixed=fixed,
+            channel=channel,
+            candidates=list(candidates) or None,
+            map_fn=lambda fn, items: executor.map(fn, items, chunksize=4 if len(items) > 64 else 1),
+            progress=say,
+            pressure_gain_n_per_bar=pressure_gain_n_per_bar,
+        )
     if report is not None:
         write_diagnosis(report, result)
         log.info("wrote %s", ", ".join(str(p) for p in output_paths(report).values()))
