@@ -463,12 +463,26 @@ def test_gate_lists_offending_events_and_unknown_names():
         {"recording": "b.wav", "event_id": 1, "channel": "strut", "sqrt_Q4": None},
     ]
     violations = Gate(["sqrt_Q4 > 0.3"]).check(rows, known_names(rows))
-    assert [(v.recording, v.event_id, v.channel) for v in violations] == [("a.wav", 2, "caliper")]
-    assert violations[0].values == {"sqrt_Q4": 0.35}
-    assert "sqrt_Q4=0.35" in violations[0].line()
+    assert [(v.recording, v.event_id, v.channels) for v in violations] == [
+        ("a.wav", 2, ("caliper",))
+    ]
+    assert violations[0].values == {"caliper": {"sqrt_Q4": 0.35}}
+    assert "caliper sqrt_Q4=0.35" in violations[0].line()
     with pytest.raises(GroanmeterError, match="unknown name"):
         Gate(["sqrt_q4 > 0.3"]).check(rows, known_names(rows))
     assert Gate(["fundamental_hz > 100"]).check([], []) == []
+
+
+def test_gate_reports_an_event_once_whichever_channels_trip():
+    rows = [
+        {"recording": "a.wav", "event_id": 3, "channel": c, "sqrt_Q4": v}
+        for c, v in (("strut", 0.4), ("caliper", 0.6), ("wheel_arch", 0.1))
+    ]
+    (violation,) = Gate(["sqrt_Q4 > 0.3"]).check(rows, known_names(rows))
+    assert violation.event_id == 3 and violation.channels == ("strut", "caliper")
+    assert violation.line() == (
+        "a.wav: event 3: strut sqrt_Q4=0.4; caliper sqrt_Q4=0.6 (fail-if sqrt_Q4 > 0.3)"
+    )
 
 
 # -- statistics -------------------------------------------------------------------------

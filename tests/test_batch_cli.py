@@ -80,10 +80,14 @@ def test_rerun_skips_done_and_gate_exit_code(campaign):
         assert gated.exit_code == EXIT_GATE, gated.output
         violations = json.loads(gated.output)["violations"]
         assert violations and all(v["recording"].endswith("groan-run.wav") for v in violations)
-        assert all(v["values"]["sqrt_Q4"] > 0.3 for v in violations)
+        # one violation per groan (C, F, H), whichever channels it trips on
+        assert [v["event_id"] for v in violations] == [2, 4, 5]
+        assert all(values["sqrt_Q4"] > 0.3 for v in violations for values in v["values"].values())
+        assert all("strut" in v["channels"] for v in violations)
         text = _batch(campaign, "--fail-if", "sqrt_Q4 > 0.3")
         assert text.exit_code == EXIT_GATE
-        assert re.search(r"GATE .*groan-run.wav: event \d+ channel \w+: sqrt_Q4=", text.output)
+        assert re.search(r"GATE .*groan-run.wav: event \d+: \w+ sqrt_Q4=", text.output)
+        assert len(re.findall(r"^GATE ", text.output, flags=re.M)) == 3
     finally:
         (root / "broken.wav.away").rename(data / "day2" / "broken.wav")
 

@@ -175,10 +175,12 @@ def test_default_channels_skip_force_and_velocity():
     assert default_channels(rec) == ["caliper", "rotor"]
     det = detect_events(rec)
     assert {c.name for c in det.channels} == {"caliper", "rotor"}
-    assert {e.channel for e in det.events} == {"caliper", "rotor"}
-    merged = merge_events(det.events)
-    assert len(merged) == 1 and merged[0].channel == "caliper+rotor"
-    assert merged[0].kind == "groan"
+    # one groan seen on both channels is one event with one id and two detections
+    (event,) = det.events
+    assert event.channel == "caliper+rotor" and event.kind == "groan" and event.id == 1
+    assert [d.channel for d in event.detections] == ["caliper", "rotor"]
+    assert [e.id for e in det.events_on("ROTOR")] == [1]
+    assert merge_events(det.events) == det.events  # regrouping the detections is stable
 
 
 def test_detection_round_trip(three_events):
@@ -274,7 +276,7 @@ def test_cli_detect_bad_input(wav_run, tmp_path):
     assert result.exit_code == 1 and "no such file" in result.output
 
 
-def test_cli_detect_hdf5_and_merge(tmp_path):
+def test_cli_detect_hdf5_one_event_over_channels(tmp_path):
     rng = np.random.default_rng(5)
     x = idle_signal(FS, rng)
     add_impulses(x, groan_times(0.2, 0.4, 70.0), 2.0)
@@ -285,11 +287,13 @@ def test_cli_detect_hdf5_and_merge(tmp_path):
     ]
     path = tmp_path / "sim.h5"
     write_hdf5_recording(path, np.column_stack([x, 0.5 * x, np.full(FS, 900.0)]), FS, channels)
-    result = CliRunner().invoke(cli, ["detect", str(path), "--merge", "--json"])
+    result = CliRunner().invoke(cli, ["detect", str(path), "--json"])
     assert result.exit_code == 0, result.output
     payload = json.loads(result.output)
     assert [e["channel"] for e in payload["events"]] == ["caliper+rotor"]
     assert payload["events"][0]["impulse_rate_hz"] == pytest.approx(70.0, rel=0.01)
+    assert [d["channel"] for d in payload["events"][0]["detections"]] == ["caliper", "rotor"]
+    assert {d["id"] for d in payload["events"][0]["detections"]} == {1}
 
 
 def test_groan_filling_most_of_a_silent_record():

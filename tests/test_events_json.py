@@ -41,9 +41,11 @@ def test_spectrum_events_file_uses_detects_ids(custom_events):
     want = _event(payload, 3)
     assert (window["start_s"], window["end_s"]) == (want["start_s"], want["end_s"])
     assert window["channel"] == want["channel"] == "caliper"
-    # without --events event 3 is the default detection's (a different event)
+    # without --events event 3 is the default detection's: the same creak, seen on strut
+    # and caliper, so its window is the union of both detections
     default = json.loads(runner.invoke(cli, args).output)["window"]
-    assert default["start_s"] != want["start_s"]
+    assert default["channel"] == "strut+caliper"
+    assert (default["start_s"], default["end_s"]) != (want["start_s"], want["end_s"])
 
 
 def test_waterfall_events_on_stdin_uses_detects_ids(custom_events):

@@ -252,7 +252,7 @@ def test_pipe_detect_json_into_metrics():
     assert result.exit_code == 0, result.output
     payload = json.loads(result.output)
     assert payload["recording"] == str(GROAN_RUN.resolve())
-    assert payload["band_hz"] == [50.0, 250.0] and payload["merged"] is True
+    assert payload["band_hz"] == [50.0, 250.0]
     assert [e["kind"] for e in payload["events"]] == ["creak", "groan", "creak", "groan", "groan"]
     assert len(payload["metrics"]) == 5 * 4 and len(payload["record"]) == 4
     strut = [r for r in payload["metrics"] if r["channel"] == "strut"]
@@ -262,17 +262,36 @@ def test_pipe_detect_json_into_metrics():
     assert table.exit_code == 0 and "sqrtQ4" in table.output and "creep groan" in table.output
 
 
-def test_metrics_events_file_and_no_merge(tmp_path):
+def test_metrics_events_file_keeps_detects_ids(tmp_path):
     runner = CliRunner()
     events = tmp_path / "events.json"
     events.write_text(runner.invoke(cli, ["detect", str(GROAN_RUN), "--json"]).output)
-    result = runner.invoke(
-        cli, ["metrics", "--events", str(events), "--no-merge", "--event", "7", "--json"]
-    )
+    result = runner.invoke(cli, ["metrics", "--events", str(events), "--event", "4", "--json"])
     assert result.exit_code == 0, result.output
     payload = json.loads(result.output)
-    assert [e["id"] for e in payload["events"]] == [7]
-    assert {r["event"] for r in payload["metrics"]} == {7}
+    assert [e["id"] for e in payload["events"]] == [4]
+    assert {r["event"] for r in payload["metrics"]} == {4}
+    assert {r["detected_on"] for r in payload["metrics"]} == {"strut+caliper"}
+
+
+def test_one_event_numbering_in_every_command():
+    """detect's id N is the same event (same window) in metrics, spectrum and waterfall."""
+    runner = CliRunner()
+    detected = json.loads(runner.invoke(cli, ["detect", str(GROAN_RUN), "--json"]).output)
+    assert [e["id"] for e in detected["events"]] == [1, 2, 3, 4, 5]  # A C B F H, once each
+    want = next(e for e in detected["events"] if e["id"] == 4)
+    assert want["kind"] == "groan" and round(want["start_s"], 2) == 5.0
+    window = (want["start_s"], want["end_s"])
+    args = ["metrics", str(GROAN_RUN), "--event", "4", "--json"]
+    rows = json.loads(runner.invoke(cli, args).output)["metrics"]
+    assert len(rows) == 4  # one event rated on the four channels
+    for r in rows:
+        assert (r["start_s"], r["end_s"]) == pytest.approx(window, abs=1 / FS)
+    for command in ("spectrum", "waterfall"):
+        result = runner.invoke(cli, [command, str(GROAN_RUN), "--event", "4", "--json"])
+        assert result.exit_code == 0, result.output
+        out = json.loads(result.output)["window"]
+        assert (out["start_s"], out["end_s"]) == window, command
 
 
 def test_metrics_reference_table1_and_plot(tmp_path):

@@ -78,14 +78,14 @@ def test_cli_plot_sample(tmp_path):
     assert result.exit_code == 0, result.output
     info = json.loads(result.output)
     assert info["envelope"] is True and info["samples"] == 10 * FS
-    assert info["events"] == list(range(1, 11))
+    assert info["events"] == [1, 2, 3, 4, 5]  # one id per event, shaded on strut and caliper
     assert out.read_bytes()[:8] == PNG
 
 
 def test_cli_plot_with_events_file_and_window(tmp_path):
     runner = CliRunner()
     events = tmp_path / "ev.json"
-    events.write_text(runner.invoke(cli, ["detect", str(GROAN_RUN), "--merge", "--json"]).output)
+    events.write_text(runner.invoke(cli, ["detect", str(GROAN_RUN), "--json"]).output)
     out = tmp_path / "zoom.svg"
     result = runner.invoke(
         cli,

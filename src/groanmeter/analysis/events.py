@@ -46,6 +46,7 @@ carried exactly).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -109,25 +110,38 @@ EVENT_FIELDS = (
 
 @dataclass(frozen=True)
 class Event:
-    """One creak or groan event on one channel.
+    """One creak or groan event: one brake release, seen on one or more channels.
+
+    An event of a :class:`Detection` is the union of the channel detections
+    that overlap in time or come within ``max_gap_s`` of each other
+    (:func:`merge_events`); its ``detections`` are those per-channel events,
+    each carrying the same ``id``. Its kind, impulses, rate and peak are
+    those of its :attr:`lead` detection (the one with the most impulses).
 
     Attributes
     ----------
     id : int
-        1-based number over the whole record, in start order.
+        1-based number of the event over the whole record, in start order;
+        the one id every command (detect, metrics, spectrum, waterfall, plot,
+        compare, batch) uses for it.
     channel : str
-        Channel it was found on (``"strut+caliper"`` after :func:`merge_events`).
+        Channel it was detected on; for an event seen on several channels
+        their names joined by ``+`` in detection order (``"strut+caliper"``).
     start_s, end_s : float
-        Time of the first and last significant spike, s (paper Q3).
+        Time of the first and last significant spike, s (paper Q3); the
+        earliest start and latest end over the channels.
     n_impulses : int
         Stick-slip impulses counted in the event.
     kind : "creak" or "groan"
     impulse_times_s : tuple of float
         Time of each impulse peak, s.
     impulse_rate_hz : float or None
-        1 / median impulse interval (Hz) for groans, None for creaks.
+        Stick-slip repetition rate (Hz) for groans (see :func:`classify`),
+        None for creaks.
     peak_abs : float
-        Largest ``|x|`` in the event, physical units of the channel.
+        Largest ``|x|`` in the event, physical units of the (lead) channel.
+    detections : tuple of Event
+        The per-channel events (empty for a per-channel event itself).
     """
 
     id: int
@@ -139,16 +153,52 @@ class Event:
     impulse_times_s: tuple[float, ...] = field(repr=False)
     impulse_rate_hz: float | None
     peak_abs: float
+    detections: tuple[Event, ...] = field(default=(), repr=False)
 
     @property
     def duration_s(self) -> float:
         """Event length ``end_s - start_s`` in s (the paper's Q3)."""
         return self.end_s - self.start_s
 
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Names of the channels the event was detected on, in detection order."""
+        if self.detections:
+            return tuple(dict.fromkeys(d.channel for d in self.detections))
+        return tuple(self.channel.split("+"))
+
+    @property
+    def lead(self) -> Event:
+        """The detection whose kind, impulses and rate the event carries (itself if none)."""
+        if not self.detections:
+            return self
+        return max(self.detections, key=lambda d: (d.n_impulses, d.peak_abs))
+
+    def on(self, channel: str) -> list[Event]:
+        """The event's detections on ``channel`` (case-insensitive name), in time order.
+
+        An event without per-channel detections (read from an older JSON)
+        is its own detection on each of its channels.
+        """
+        name = channel.lower()
+        return [d for d in self.detections or (self,) if name in d.channel.lower().split("+")]
+
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["impulse_times_s"] = list(self.impulse_times_s)
-        d["duration_s"] = self.duration_s
+        """JSON-able dict: the fields, ``duration_s``, and ``detections`` (nested dicts)."""
+        d = {
+            "id": self.id,
+            "channel": self.channel,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "n_impulses": self.n_impulses,
+            "kind": self.kind,
+            "impulse_times_s": list(self.impulse_times_s),
+            "impulse_rate_hz": self.impulse_rate_hz,
+            "peak_abs": self.peak_abs,
+            "duration_s": self.duration_s,
+        }
+        if self.detections:
+            d["detections"] = [x.to_dict() for x in self.detections]
         return d
 
     @classmethod
@@ -167,6 +217,7 @@ class Event:
                 impulse_times_s=tuple(float(t) for t in d.get("impulse_times_s", ())),
                 impulse_rate_hz=None if rate is None else float(rate),
                 peak_abs=float(d["peak_abs"]),
+                detections=tuple(cls.from_dict(x) for x in d.get("detections", ())),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise GroanmeterError(f"invalid event {d!r}: {exc}") from None
@@ -222,6 +273,8 @@ class Detection:
     Attributes
     ----------
     events : list of Event, in start order
+        One per event (brake release), numbered 1, 2, ... over the record;
+        each holds its per-channel ``detections`` (see :meth:`events_on`).
     channels : list of ChannelDetection
     settings : dict
         The detection parameters used.
@@ -238,7 +291,12 @@ class Detection:
     duration_s: float = float("nan")
 
     def events_on(self, channel: str) -> list[Event]:
-        return [e for e in self.events if e.channel.lower() == channel.lower()]
+        """The detections on ``channel`` (case-insensitive), in time order.
+
+        Each is that channel's view of an event of :attr:`events` (its own
+        window, impulses and kind) and carries the event's ``id``.
+        """
+        return [d for e in self.events for d in e.on(channel)]
 
     def event(self, event_id: int) -> Event:
         for e in self.events:
@@ -261,10 +319,16 @@ class Detection:
     def from_dict(cls, d: Mapping) -> Detection:
         if not isinstance(d, Mapping) or "events" not in d:
             raise GroanmeterError("not a detection: expected a JSON object with 'events'")
+        settings = dict(d.get("settings", {}))
+        events = [Event.from_dict(e) for e in d["events"]]
+        if events and not any(e.detections for e in events):
+            # written before events were numbered once over all channels: one
+            # event per channel detection; group them as detect_events does
+            events = merge_events(events, max_gap_s=float(settings.get("max_gap_s", 0.0)))
         return cls(
-            events=[Event.from_dict(e) for e in d["events"]],
+            events=events,
             channels=[ChannelDetection.from_dict(c) for c in d.get("channels", [])],
-            settings=dict(d.get("settings", {})),
+            settings=settings,
             recording=d.get("recording"),
             sample_rate_hz=float(d.get("sample_rate_hz", float("nan"))),
             duration_s=float(d.get("duration_s", float("nan"))),
@@ -596,20 +660,13 @@ def detect_events(
         for j, det in enumerate(detectors):
             det.feed(first, block[:, j])
 
-    raw_events: list[tuple[int, str, Event]] = []
+    detections: list[Event] = []
     for name, det in zip(names, detectors, strict=True):
         for s, e, peak, impulses, magnitudes in det.finish():
             times = tuple(float(i) / fs for i in impulses)
             kind, rate = classify(times, magnitudes)
-            raw_events.append(
-                (
-                    s,
-                    name,
-                    Event(0, name, s / fs, e / fs, len(times), kind, times, rate, peak),
-                )
-            )
-    raw_events.sort(key=lambda item: (item[0], names.index(item[1])))
-    events = [_renumber(ev, k + 1) for k, (_, _, ev) in enumerate(raw_events)]
+            detections.append(Event(0, name, s / fs, e / fs, len(times), kind, times, rate, peak))
+    events = merge_events(detections, max_gap_s=max_gap_s, channel_order=names)
 
     channel_info = [
         ChannelDetection(
@@ -621,7 +678,7 @@ def detect_events(
             reference_range=refs[j],
             reference_source=ref_sources[j],
             noise_floor=floors[j],
-            n_events=sum(1 for e in events if e.channel == name),
+            n_events=sum(len(e.on(name)) for e in events),
         )
         for j, name in enumerate(names)
     ]
@@ -652,42 +709,59 @@ def detect_events(
     )
 
 
-def _renumber(event: Event, new_id: int) -> Event:
-    return Event(
-        new_id,
-        event.channel,
-        event.start_s,
-        event.end_s,
-        event.n_impulses,
-        event.kind,
-        event.impulse_times_s,
-        event.impulse_rate_hz,
-        event.peak_abs,
-    )
+def _with_id(event: Event, new_id: int, detections: tuple[Event, ...] = ()) -> Event:
+    return dataclasses.replace(event, id=new_id, detections=detections)
 
 
-def merge_events(events: Iterable[Event]) -> list[Event]:
-    """Unite events of different channels that overlap in time.
+def merge_events(
+    events: Iterable[Event],
+    *,
+    max_gap_s: float = 0.0,
+    channel_order: Sequence[str] | None = None,
+) -> list[Event]:
+    """Group per-channel detections into events, one per brake release, numbered 1, 2, ...
 
-    The merged event spans the union of the windows; its channel is the
-    channels joined by ``+``; impulses, kind and rate are those of the member
-    with the most impulses; ``peak_abs`` is that member's (units differ
-    between channels). Merged events are renumbered 1, 2, ... in start order.
+    Detections (of any channels) whose windows overlap or lie at most
+    ``max_gap_s`` apart belong to one event (:func:`detect_events` passes
+    its ``max_gap_s``, the gap that also splits events on one channel, so a
+    creak heard a few ms later by a microphone is the same event). The
+    event spans the union of the windows; its channel is the detection
+    channels joined by ``+``; kind, impulses, rate and ``peak_abs`` are
+    those of the detection with the most impulses (:attr:`Event.lead`;
+    units differ between channels). Every detection gets the event's id.
+    Events that already hold detections are split into them first, so
+    merging again regroups the same detections.
+
+    Parameters
+    ----------
+    events : iterable of Event
+    max_gap_s : float
+        Largest gap between windows of one event, s (0: they must overlap).
+    channel_order : names, optional
+        Order of the channels in the joined name (default: first seen).
     """
-    ordered = sorted(events, key=lambda e: (e.start_s, e.id))
+    flat = [d for e in events for d in (e.detections or (e,))]
+    order = {name: k for k, name in enumerate(channel_order or ())}
+    flat.sort(key=lambda e: (e.start_s, order.get(e.channel, len(order)), e.channel))
     groups: list[list[Event]] = []
-    for ev in ordered:
-        if groups and ev.start_s <= max(g.end_s for g in groups[-1]):
+    group_end = -math.inf
+    for ev in flat:
+        if groups and ev.start_s - group_end <= max_gap_s:
             groups[-1].append(ev)
+            group_end = max(group_end, ev.end_s)
         else:
             groups.append([ev])
+            group_end = ev.end_s
     merged = []
-    for k, group in enumerate(groups):
-        lead = max(group, key=lambda e: (e.n_impulses, e.peak_abs))
-        channels = list(dict.fromkeys(e.channel for e in group))
+    for k, group in enumerate(groups, start=1):
+        members = tuple(_with_id(d, k) for d in group)
+        channels = sorted(
+            dict.fromkeys(d.channel for d in group), key=lambda c: order.get(c, len(order))
+        )
+        lead = max(members, key=lambda e: (e.n_impulses, e.peak_abs))
         merged.append(
             Event(
-                k + 1,
+                k,
                 "+".join(channels),
                 min(e.start_s for e in group),
                 max(e.end_s for e in group),
@@ -696,6 +770,7 @@ def merge_events(events: Iterable[Event]) -> list[Event]:
                 lead.impulse_times_s,
                 lead.impulse_rate_hz,
                 lead.peak_abs,
+                members,
             )
         )
     return merged

@@ -268,13 +268,16 @@ def analysis_window(
 class Window:
     """An analysis window in a recording: [start_s, end_s) and how it was chosen.
 
-    ``channel`` is the channel an event was detected on (None otherwise).
+    For an event, ``channel`` is the channel(s) it was detected on (``+``
+    joined) and ``lead_channel`` the one whose impulses it carries
+    (:attr:`groanmeter.analysis.events.Event.lead`); both None otherwise.
     """
 
     start_s: float
     end_s: float
     source: str
     channel: str | None = None
+    lead_channel: str | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -282,6 +285,7 @@ class Window:
             "end_s": self.end_s,
             "source": self.source,
             "channel": self.channel,
+            "lead_channel": self.lead_channel,
         }
 
 
@@ -329,7 +333,11 @@ def select_window(
         except GroanmeterError as exc:
             raise GroanmeterError(f"{recording.label}: {exc}") from None
         return Window(
-            float(ev.start_s), float(ev.end_s), f"event {ev.id} ({ev.channel})", ev.channel
+            float(ev.start_s),
+            float(ev.end_s),
+            f"event {ev.id} ({ev.channel})",
+            ev.channel,
+            ev.lead.channel,
         )
     span = recording.duration_s if default_s is None else default_s
     start, end = analysis_window(recording, start_s, end_s, span)

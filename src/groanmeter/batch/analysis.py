@@ -3,7 +3,8 @@
 :func:`analyze_recording` runs on a worker and turns the analysis library's
 results into store-ready tables (``job.RecordingResult``):
 
-- ``events``: one row per detected event (:func:`groanmeter.analysis.events.detect_events`);
+- ``events``: one row per detected event, whichever channels saw it, with its one id
+  (:func:`groanmeter.analysis.events.detect_events`; ``channel`` names the channels);
   impulse times as the ragged arrays ``events_impulse_times_s`` (flat) and
   ``events_impulse_offsets`` (row i spans offsets[i]:offsets[i + 1]);
 - ``metrics``: Q1, Q2, Q3, Q4, sqrt_Q4 (and levels) per event and channel

@@ -11,8 +11,10 @@ Grammar (keywords case-insensitive)::
 Names are metric columns of an event row (:func:`groanmeter.batch.stats.event_rows`):
 ``Q1, Q2, Q3, Q4, sqrt_Q4, duration_s, n_impulses, impulse_rate_hz, kind,
 peak_abs, fundamental_hz, n_discernible, area_50_250`` ... and ``channel``.
-An expression is evaluated on every event row (one per event and channel);
-a row *offends* when it is true. A comparison with a missing value (None,
+An expression is evaluated on every event row (one per event and rated
+channel); a row *offends* when it is true, and an event violates the gate
+once per condition, listing the channels whose rows offend (one line per
+event, whichever channels saw it). A comparison with a missing value (None,
 e.g. ``fundamental_hz`` of a creak) is false. An unknown name is an error
 that lists the known ones.
 """
@@ -257,39 +259,41 @@ class Condition:
 
 @dataclass(frozen=True)
 class Violation:
-    """An event row that trips a condition.
+    """An event that trips a condition on one or more of its rated channels.
 
     Attributes
     ----------
     condition : str
     recording : str
     event_id : int
-    channel : str
+        The event's id (the one id of ``groanmeter detect``).
+    channels : tuple of str
+        The rated channels whose rows trip the condition, in row order.
     values : dict
-        The values of the names the condition reads.
+        Per offending channel, the values of the names the condition reads.
     """
 
     condition: str
     recording: str
     event_id: int
-    channel: str
-    values: dict
+    channels: tuple[str, ...]
+    values: dict[str, dict]
 
     def to_dict(self) -> dict:
         return {
             "condition": self.condition,
             "recording": self.recording,
             "event_id": self.event_id,
-            "channel": self.channel,
-            "values": dict(self.values),
+            "channels": list(self.channels),
+            "values": {c: dict(v) for c, v in self.values.items()},
         }
 
     def line(self) -> str:
-        shown = ", ".join(f"{k}={_fmt(v)}" for k, v in self.values.items())
-        return (
-            f"{self.recording}: event {self.event_id} channel {self.channel}: "
-            f"{shown} (fail-if {self.condition})"
+        shown = "; ".join(
+            f"{channel} " + ", ".join(f"{k}={_fmt(v)}" for k, v in values.items())
+            for channel, values in self.values.items()
         )
+        return f"{self.recording}: event {self.event_id}: {shown} (fail-if {self.condition})"
 
 
 def _fmt(value: object) -> str:
@@ -306,21 +310,30 @@ class Gate:
         return bool(self.conditions)
 
     def check(self, rows: Sequence[dict], known_names: Iterable[str]) -> list[Violation]:
-        """Violations over ``rows`` (each with ``recording``, ``event_id``, ``channel``)."""
+        """Violations over ``rows`` (each with ``recording``, ``event_id``, ``channel``).
+
+        One violation per condition and event, in row order.
+        """
         known = set(known_names) | set(STANDARD_NAMES)
         for condition in self.conditions:
             condition.check_names(known)
         violations = []
         for condition in self.conditions:
+            offending: dict[tuple[str, object], dict[str, dict]] = {}
             for row in rows:
                 if condition(row):
-                    violations.append(
-                        Violation(
-                            condition=condition.text,
-                            recording=str(row.get("recording", "")),
-                            event_id=row.get("event_id"),
-                            channel=str(row.get("channel", "")),
-                            values={n: row.get(n) for n in condition.names},
-                        )
-                    )
+                    key = (str(row.get("recording", "")), row.get("event_id"))
+                    offending.setdefault(key, {})[str(row.get("channel", ""))] = {
+                        n: row.get(n) for n in condition.names
+                    }
+            violations += [
+                Violation(
+                    condition=condition.text,
+                    recording=recording,
+                    event_id=event_id,
+                    channels=tuple(values),
+                    values=values,
+                )
+                for (recording, event_id), values in offending.items()
+            ]
         return violations

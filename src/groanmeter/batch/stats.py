@@ -2,13 +2,15 @@
 
 Definitions (``docs/design/batch.md``):
 
-- **Event row**: one detected event rated on one channel (the metrics row
-  joined with its event and spectrum rows). ``--fail-if`` and the
-  distributions read these.
+- **Event**: one detected event with its one id (``groanmeter detect``'s):
+  detections of different channels that overlap in time are one event
+  (:func:`groanmeter.analysis.events.merge_events`), stored once.
+- **Event row**: one event rated on one channel (the metrics row joined with
+  its event and spectrum rows). ``--fail-if`` and the distributions read
+  these; ``event_channel`` names the channel(s) it was detected on.
 - **Brake release**: the recordings carry no release marker, so a release is
-  taken to be one *detected event window*: events of different channels that
-  overlap in time are one release (:func:`groanmeter.analysis.events.merge_events`).
-  A release is a *groan release* when any of its events is a groan. Silent
+  taken to be one *detected event*. A release is a *groan release* when its
+  event is a groan (its kind is that of the channel with most impulses). Silent
   releases are not detected, so the release occurrence counts only audible
   releases unless ``releases_per_recording`` (the test procedure's count,
   e.g. ~15 per 60 s test in the paper) is given; SAE J2521 counts occurrence
@@ -17,12 +19,11 @@ Definitions (``docs/design/batch.md``):
   event, and fraction of brake releases that are groan releases.
 - **Severity**: a Q metric (default ``sqrt_Q4``, g s^0.5 for acceleration)
   of each event detected on one channel, rated on that channel (default the
-  channel with the most such events). Every event is rated on all channels
-  and a release is usually detected on several, so only the events detected
-  on the severity channel enter the history and distributions: each release
-  seen there counts once.
-- **Events** in the totals are detections per channel (one release seen on
-  strut and caliper is two events); releases count it once.
+  channel with the most such events). Every event is rated on all channels,
+  so only the events detected on the severity channel enter the history and
+  distributions: each event seen there counts once.
+- **Events** in the totals count each event once, however many channels
+  detected it.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def event_rows(campaign: Campaign) -> list[dict]:
     """One row per event and rated channel, with event, metric and spectrum fields.
 
     Keys: ``recording``, ``recording_index``, ``event_id``, ``channel`` (the
-    rated channel), ``event_channel`` (where it was detected), the metrics
+    rated channel), ``event_channel`` (where it was detected, ``+`` joined
+    for several channels), the metrics
     (Q1...), the event fields (``kind``, ``duration_s``, ``n_impulses`` ...)
     and the spectrum fields (``fundamental_hz``, ``n_discernible``, ...).
     An event without metric rows gives one row on its detection channel.
@@ -92,8 +94,14 @@ def known_names(rows: Sequence[dict]) -> list[str]:
     return list(names)
 
 
+def detected_on(row: dict, channel: str | None) -> bool:
+    """True when the event of ``row`` was detected on ``channel``."""
+    return channel is not None and channel in str(row.get("event_channel") or "").split("+")
+
+
 def releases(rec: StoredRecording) -> list[Event]:
-    """Brake releases of one recording: overlapping events of all channels merged."""
+    """Brake releases of one recording: its events (a store written before events
+    were numbered once over all channels holds one per channel: those are grouped)."""
     return merge_events(Event.from_dict(e) for e in rec.table("events"))
 
 
@@ -119,9 +127,7 @@ def distribution(values: Sequence[float]) -> dict:
 def severity_channel(rows: Sequence[dict], metric: str) -> str | None:
     """The channel with most events detected and rated on it (ties: first in name order)."""
     counts = Counter(
-        r["channel"]
-        for r in rows
-        if r.get(metric) is not None and r["channel"] == r.get("event_channel")
+        r["channel"] for r in rows if r.get(metric) is not None and detected_on(r, r["channel"])
     )
     if not counts:
         return None
@@ -182,21 +188,17 @@ def campaign_stats(
         channel = matches[0] if matches else channel
     else:
         channel = severity_channel(rows, metric)
-    # Each event is rated on every channel, and a release is usually detected on
-    # several channels: rating only the events detected on the severity channel
-    # counts every release seen there once.
+    # Each event is rated on every channel: rating only the events detected on the
+    # severity channel, on that channel, counts every event seen there once.
     rated = [
         r
         for r in rows
-        if r["channel"] == channel
-        and r.get("event_channel") == channel
-        and r.get(metric) is not None
+        if r["channel"] == channel and detected_on(r, channel) and r.get(metric) is not None
     ]
 
     per_recording, history = [], []
     n_releases = n_groan_releases = 0
     for rec in campaign.recordings:
-        events = rec.table("events")
         rec_releases = releases(rec) if rec.status == "ok" else []
         groan_releases = sum(r.kind == "groan" for r in rec_releases)
         n_releases += len(rec_releases)
@@ -214,12 +216,12 @@ def campaign_stats(
                 "recording": rec.path,
                 "status": rec.status,
                 "error": rec.error,
-                "n_events": len(events),
-                "n_groan": sum(e.get("kind") == "groan" for e in events),
-                "n_creak": sum(e.get("kind") == "creak" for e in events),
+                "n_events": len(rec_releases),
+                "n_groan": groan_releases,
+                "n_creak": sum(e.kind == "creak" for e in rec_releases),
                 "n_releases": len(rec_releases),
                 "n_groan_releases": groan_releases,
-                "has_groan": any(e.get("kind") == "groan" for e in events),
+                "has_groan": groan_releases > 0,
                 f"max_{metric}": max(severities) if severities else None,
                 "median_fundamental_hz": float(np.median(rates)) if rates else None,
             }

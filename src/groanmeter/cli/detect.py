@@ -95,33 +95,50 @@ def format_table(detection: ev.Detection, label: str) -> str:
             )
         return "\n".join(lines)
     units = {c.name: c.unit for c in detection.channels}
-    width = max(12, *(len(e.channel) for e in detection.events))
+    width = max(12, *(len(e.channel) + 2 for e in detection.events))
     lines += [
         "",
         f"{'id':>3}  {'channel':<{width}} {'kind':<5} {'start s':>8} {'end s':>8} {'dur s':>7} "
         f"{'impulses':>8} {'rate Hz':>8} {'peak':>9}",
     ]
-    for e in detection.events:
+
+    def row(head: str, e: ev.Event, channel: str) -> str:
         rate = "-" if e.impulse_rate_hz is None else f"{e.impulse_rate_hz:.2f}"
-        peak = f"{e.peak_abs:.4g} {units.get(e.channel, '')}".strip()
-        lines.append(
-            f"{e.id:>3}  {e.channel:<{width}} {e.kind:<5} {e.start_s:>8.4f} {e.end_s:>8.4f} "
+        peak = f"{e.peak_abs:.4g} {units.get(e.lead.channel, '')}".strip()
+        return (
+            f"{head:>3}  {channel:<{width}} {e.kind:<5} {e.start_s:>8.4f} {e.end_s:>8.4f} "
             f"{e.duration_s:>7.4f} {e.n_impulses:>8} {rate:>8} {peak:>9}"
         )
+
+    for e in detection.events:
+        lines.append(row(str(e.id), e, e.channel))
+        if len(e.detections) > 1:  # each channel's own window and impulses
+            lines += [row("", d, "  " + d.channel) for d in e.detections]
+    if any(len(e.detections) > 1 for e in detection.events):
+        lines += [
+            "",
+            "An event seen on several channels is one id; its indented lines are each "
+            "channel's detection (the event carries the one with the most impulses).",
+        ]
     return "\n".join(lines)
 
 
 def write_events_csv(path: Path, detection: ev.Detection) -> None:
-    """One row per event (columns :data:`EVENT_COLUMNS`), written atomically."""
+    """One row per event and channel it was detected on (columns :data:`EVENT_COLUMNS`).
+
+    Rows of one event share its ``id``; each holds that channel's detection.
+    Written atomically.
+    """
     units = {c.name: c.unit for c in detection.channels}
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(EVENT_COLUMNS)
             for e in detection.events:
-                d = e.to_dict()
-                d["unit"] = units.get(e.channel, "")
-                writer.writerow(["" if d[k] is None else d[k] for k in EVENT_COLUMNS])
+                for d in e.detections or (e,):
+                    row = d.to_dict()
+                    row["unit"] = units.get(d.lead.channel, "")
+                    writer.writerow(["" if row[k] is None else row[k] for k in EVENT_COLUMNS])
 
 
 @click.command(name="detect")
@@ -182,9 +199,6 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     "stick-slip cycle; keep below the cycle period).",
 )
 @band_option
-@click.option(
-    "--merge", is_flag=True, help="Unite events of different channels that overlap in time."
-)
 @json_option
 @click.option(
     "--csv",
@@ -201,7 +215,6 @@ def command(
     max_gap_s: float,
     impulse_spacing_s: float,
     band: tuple[float, float] | None,
-    merge: bool,
     as_json: bool,
     csv_path: Path | None,
 ) -> None:
@@ -240,9 +253,6 @@ def command(
             impulse_spacing_s=impulse_spacing_s,
             band_hz=band,
         )
-    if merge:
-        detection.events = ev.merge_events(detection.events)
-        detection.settings["merged"] = True
     if csv_path is not None:
         write_events_csv(csv_path, detection)
         log.info("wrote %s", csv_path)

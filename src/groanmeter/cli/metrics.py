@@ -146,8 +146,8 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     multiple=True,
     type=int,
     metavar="N",
-    help="Only event N, numbered as in this command's table (merged events, or detect's "
-    "ids with --no-merge); repeat for several.",
+    help="Only event N (the id detect prints; an event seen on several channels is one "
+    "id); repeat for several.",
 )
 @click.option(
     "--channel",
@@ -156,14 +156,6 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     metavar="NAME|INDEX",
     help="Channel to measure; repeat for several. Default: every acceleration and "
     "sound_pressure channel.",
-)
-@click.option(
-    "--merge/--no-merge",
-    default=True,
-    show_default=True,
-    help="Unite events of different channels that overlap in time (one strut and one "
-    "caliper event of the same groan become one event, renumbered 1, 2, ...; --event "
-    "refers to these numbers). --no-merge keeps detect's per-channel events and ids.",
 )
 @click.option(
     "--reference",
@@ -200,7 +192,6 @@ def command(
     band: tuple[float, float] | None,
     event_ids: tuple[int, ...],
     channels: tuple[str, ...],
-    merge: bool,
     reference_path: Path | None,
     reference_window: tuple[float, float] | None,
     as_json: bool,
@@ -253,7 +244,7 @@ def command(
             detection = ev.detect_events(rec)
         else:
             check_detection_recording(detection, rec)
-        events = ev.merge_events(detection.events) if merge else list(detection.events)
+        events = list(detection.events)
         if event_ids:
             known = {e.id: e for e in events}
             missing = [i for i in event_ids if i not in known]
@@ -299,7 +290,6 @@ def command(
         payload = {
             "recording": label,
             "band_hz": None if band is None else list(band),
-            "merged": merge,
             "events": [e.to_dict() for e in events],
             "metrics": rows,
             "record": record_rows,
@@ -308,8 +298,7 @@ def command(
             payload["table1"] = {"event": target.id, "reference": ref_label, "rows": table}
         echo_json(payload)
         return
-    merged = f" (detect's {len(detection.events)} per-channel events merged)" if merge else ""
-    click.echo(f"{label}: {len(events)} events{merged}")
+    click.echo(f"{label}: {len(events)} events")
     click.echo(format_metrics(rows, record_rows, band))
     if table is not None:
         click.echo("")

@@ -18,8 +18,8 @@ log = logging.getLogger(__name__)
     "--channel",
     default=None,
     metavar="NAME|INDEX",
-    help="Channel by name (case-insensitive) or index. Default: the event's channel "
-    "with --event, else the first channel.",
+    help="Channel by name (case-insensitive) or index. Default: with --event the "
+    "channel with the event's most impulses, else the first channel.",
 )
 @window_options
 @click.option(
@@ -119,8 +119,8 @@ def command(
             default_s=None,
             detection=window_detection(events_source, rec),
         )
-        # a merged event ("strut+caliper") is drawn on its first channel
-        key = channel if channel is not None else (window.channel or "").split("+")[0] or 0
+        # an event seen on several channels is drawn on its lead channel
+        key = channel if channel is not None else window.lead_channel or 0
         try:
             wf = recording_waterfall(
                 rec,

@@ -101,8 +101,9 @@ def plot_time_history(
     start_s, end_s : float, optional
         Time range in s (default: the whole record).
     events : iterable of Event
-        Shaded over [start_s, end_s] and labelled ``id kind`` on the subplot
-        of the channel they were found on (merged events on each member).
+        Each detection of an event is shaded over its own [start_s, end_s]
+        on the subplot of its channel and labelled with the event's id and
+        the detection's kind.
     band_hz : (lo, hi), optional
         Zero-phase band-pass in Hz before plotting.
     width_px : int
@@ -170,21 +171,21 @@ def plot_time_history(
         pad = 0.08 * (y1 - y0) or max(abs(y1), 1.0) * 0.1
         y0, y1 = y0 - pad, y1 + pad
         for e in event_list:
-            members = [m.lower() for m in e.channel.split("+")]
-            if name.lower() not in members:
-                continue
-            color = "C3" if e.kind == "groan" else "C2"
-            ax.axvspan(max(e.start_s, t0), min(e.end_s, t1), color=color, alpha=0.2, lw=0)
-            ax.text(
-                max(e.start_s, t0),
-                y1 - 0.05 * (y1 - y0),
-                f"{e.id} {e.kind}",
-                fontsize=7,
-                color=color,
-                va="top",
-                ha="left",
-            )
-            drawn.append(e.id)
+            for d in e.on(name):  # this channel's detection of the event, with the event's id
+                if d.end_s < t0 or d.start_s > t1:
+                    continue
+                color = "C3" if d.kind == "groan" else "C2"
+                ax.axvspan(max(d.start_s, t0), min(d.end_s, t1), color=color, alpha=0.2, lw=0)
+                ax.text(
+                    max(d.start_s, t0),
+                    y1 - 0.05 * (y1 - y0),
+                    f"{e.id} {d.kind}",
+                    fontsize=7,
+                    color=color,
+                    va="top",
+                    ha="left",
+                )
+                drawn.append(e.id)
         ax.set_ylim(y0, y1)
         ax.set_xlim(t0, t1)
         ax.set_ylabel(f"{name} ({ch.unit or 'raw'})")
