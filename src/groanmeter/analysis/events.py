@@ -29,14 +29,27 @@ Detection, per channel (:func:`detect_events`):
 3. **Impulses** (one per stick-slip cycle). Candidates are the local extrema
    beyond the cutoff with the polarity of the event's largest spike. In time
    order a candidate closer than ``impulse_spacing_s`` (default 6 ms) to the
-   last impulse replaces it when larger; a later one is a new impulse when it
-   reaches ``impulse_ratio`` (default 0.7) of the last impulse's magnitude,
-   otherwise it is part of that impulse's decay.
-4. **Kind.** ``groan``: at least 3 impulses at a steady rate (median absolute
-   deviation of the impulse intervals at most :data:`STEADY_TOLERANCE` = 25 %
-   of their median) that are not a free decay (each smaller than the last);
-   otherwise ``creak``. A groan's ``impulse_rate_hz`` is
-   1 / median interval.
+   last impulse replaces it when larger; a later one that follows a quiet
+   gap (no candidate for ``impulse_spacing_s``) is a new impulse when it
+   reaches ``impulse_ratio`` (default 0.7) of the previous such onset, so a
+   breakaway slip larger than the rest does not hide them; a later one
+   while the signal still rings is a new impulse when it reaches
+   ``impulse_ratio`` of the last impulse, otherwise it is that impulse's
+   decay (:func:`find_impulses`).
+4. **Kind** by the stick-slip train (:func:`classify`): the train's
+   fundamental period P is the best-scoring cycle length over the impulse
+   times, a cycle being allowed one extra impulse of the same polarity (the
+   model's caliper shows a re-stick jump in some cycles, lags 11 + 19.5 ms
+   in a 30.5 ms cycle); ``groan`` when the event holds a run of at least
+   :data:`GROAN_SUSTAINED_CYCLES` consecutive cycles at P (within
+   :data:`PERIOD_TOLERANCE`), or shorter runs of at least
+   :data:`GROAN_MIN_CYCLES` cycles covering :data:`GROAN_MIN_COVERAGE` of
+   its impulse span, and its impulses are not a free decay (each smaller
+   than the last); otherwise ``creak`` (one or two impulses and a decay).
+   A groan's ``impulse_rate_hz`` is 1 / P, the stick-slip fundamental.
+5. **One event over channels.** Detections of different channels that
+   overlap or come within ``max_gap_s`` of each other are one event with one
+   id (:func:`merge_events`), holding each channel's detection.
 
 Everything is computed block by block (``Recording.blocks``) in two passes
 (statistics, then spikes), so a 1 h record is never loaded whole; the result
@@ -85,11 +98,24 @@ FLOOR_PERCENTILE = 5.0
 #: The automatic cutoff is at least FLOOR_FACTOR x the background half-range.
 FLOOR_FACTOR = 3.0
 
-#: Max relative median absolute deviation of impulse intervals for a steady groan.
-STEADY_TOLERANCE = 0.25
+#: Relative tolerance of one stick-slip cycle about the train's period.
+PERIOD_TOLERANCE = 0.12
 
-#: Minimum number of impulses of a groan.
-GROAN_MIN_IMPULSES = 3
+#: Minimum number of consecutive cycles (3 impulses) of a groan's train.
+GROAN_MIN_CYCLES = 2
+
+#: Minimum share of the impulse span that the periodic runs cover for a groan.
+GROAN_MIN_COVERAGE = 0.6
+
+#: A run of this many consecutive cycles is a sustained train (a groan) on its own.
+GROAN_SUSTAINED_CYCLES = 8
+
+#: Longest stick-slip period searched, s (a longer one is split by max_gap_s anyway).
+MAX_PERIOD_S = 0.15
+
+#: Near-best periods: the shortest period scoring at least this share of the best
+#: is the fundamental (2 P, 3 P score almost as well as P).
+PERIOD_SCORE_SHARE = 0.8
 
 Kind = Literal["creak", "groan"]
 
@@ -116,7 +142,8 @@ class Event:
     that overlap in time or come within ``max_gap_s`` of each other
     (:func:`merge_events`); its ``detections`` are those per-channel events,
     each carrying the same ``id``. Its kind, impulses, rate and peak are
-    those of its :attr:`lead` detection (the one with the most impulses).
+    those of its :attr:`lead` detection (a groan before a creak, then the
+    one with the most impulses).
 
     Attributes
     ----------
@@ -172,7 +199,7 @@ class Event:
         """The detection whose kind, impulses and rate the event carries (itself if none)."""
         if not self.detections:
             return self
-        return max(self.detections, key=lambda d: (d.n_impulses, d.peak_abs))
+        return max(self.detections, key=_lead_key)
 
     def on(self, channel: str) -> list[Event]:
         """The event's detections on ``channel`` (case-insensitive name), in time order.
@@ -485,11 +512,25 @@ def find_impulses(
         Samples within which an extremum belongs to the last impulse.
     ratio : float
         Fraction of the last impulse's magnitude a later extremum must reach to
-        be a new impulse (a smaller one is that impulse's decay).
+        be a new impulse while the signal still rings beyond the cutoff (a
+        smaller one is that impulse's decay).
 
     Returns
     -------
     (m,) int array of impulse peak indices.
+
+    Notes
+    -----
+    An extremum within ``spacing`` of the last impulse is part of it (the
+    larger one wins). A later one that follows a quiet gap (no extremum of
+    that polarity beyond the cutoff for ``spacing`` samples: a new onset) is
+    a new impulse when it reaches ``ratio`` of the previous onset, so a
+    stick-slip train whose first slip is the largest (a breakaway at 1.6 g,
+    then slips of 0.9 g) keeps its slips, while a smaller onset between two
+    slips (a re-stick jump at half the slip's size) is not counted. A later
+    extremum while the signal still rings beyond the cutoff is a new
+    impulse when it reaches ``ratio`` of the last impulse, otherwise it is
+    that impulse's decay.
     """
     if index.size == 0:
         return np.zeros(0, dtype=np.int64)
@@ -498,41 +539,138 @@ def find_impulses(
     idx, mag = index[mask], np.abs(value[mask])
     out_idx: list[int] = [int(idx[0])]
     out_mag: list[float] = [float(mag[0])]
+    previous, onset = int(idx[0]), float(mag[0])
     for i, m in zip(idx[1:].tolist(), mag[1:].tolist(), strict=True):
         if i - out_idx[-1] < spacing:
             if m > out_mag[-1]:
                 out_idx[-1], out_mag[-1] = i, m
+                onset = max(onset, m)
+        elif i - previous >= spacing:
+            if m >= ratio * onset:
+                out_idx.append(i)
+                out_mag.append(m)
+            onset = m
         elif m >= ratio * out_mag[-1]:
             out_idx.append(i)
             out_mag.append(m)
+        previous = i
     return np.asarray(out_idx, dtype=np.int64)
+
+
+def train_period(
+    impulse_times_s: Sequence[float], *, tolerance: float = PERIOD_TOLERANCE
+) -> tuple[float | None, np.ndarray]:
+    """Fundamental period of an impulse train and the cycles that follow it.
+
+    A *cycle* of period P from impulse i ends at a later impulse j within
+    ``tolerance`` * P of t_i + P with at most one impulse between them (a
+    second impulse of the same polarity in some cycles: a caliper orbit that
+    bounces, lags 11 + 19.5 ms in a 30.5 ms cycle). Candidate periods run
+    over a geometric grid (2 % steps) from the shortest impulse interval to
+    :data:`MAX_PERIOD_S`; the score of P is the number of impulses that
+    start a cycle. 2 P scores about as well as P (it skips one impulse), 3 P
+    and longer cannot, so the fundamental is the best period of the first
+    score peak that reaches :data:`PERIOD_SCORE_SHARE` of the best score,
+    refined to the median length of its cycles.
+
+    Returns
+    -------
+    period_s : float or None
+        None for fewer than 2 impulses or no cycle.
+    successor : (n,) int array
+        For each impulse the end of its cycle (the impulse closest to t_i + P
+        among those allowed), -1 if none.
+    """
+    t = np.asarray(impulse_times_s, dtype=float)
+    n = t.size
+    rows = np.arange(n)
+    shortest = float(np.min(np.diff(t))) if n >= 2 else 0.0
+    if n < 2 or not 0 < shortest <= MAX_PERIOD_S:
+        return None, np.full(n, -1, dtype=np.int64)
+
+    def cycles(period: float) -> np.ndarray:
+        lo = np.searchsorted(t, t + (1 - tolerance) * period, side="left")
+        hi = np.minimum(np.searchsorted(t, t + (1 + tolerance) * period, side="right"), rows + 3)
+        successor = np.full(n, -1, dtype=np.int64)
+        for i in np.flatnonzero(hi > lo):
+            cands = np.arange(lo[i], hi[i])
+            successor[i] = cands[np.argmin(np.abs(t[cands] - t[i] - period))]
+        return successor
+
+    def score(period: float) -> int:
+        lo = np.searchsorted(t, t + (1 - tolerance) * period, side="left")
+        hi = np.minimum(np.searchsorted(t, t + (1 + tolerance) * period, side="right"), rows + 3)
+        return int(np.count_nonzero(hi > lo))
+
+    steps = int(np.log(MAX_PERIOD_S / shortest) / np.log(1.02)) + 1
+    grid = shortest * 1.02 ** np.arange(steps)
+    scores = np.array([score(p) for p in grid])
+    if scores.max() == 0:
+        return None, np.full(n, -1, dtype=np.int64)
+    first = int(np.flatnonzero(scores >= PERIOD_SCORE_SHARE * scores.max())[0])
+    peak = np.flatnonzero(grid <= grid[first] * (1 + 2 * tolerance))[first:]
+    period = float(grid[peak[np.argmax(scores[peak])]])
+    for _ in range(3):  # centre the period on its cycles
+        successor = cycles(period)
+        has = successor >= 0
+        period = float(np.median(t[successor[has]] - t[has]))
+    return period, cycles(period)
+
+
+def _longest_chain(linked: np.ndarray) -> tuple[int, np.ndarray]:
+    """Longest run of cycles i -> linked[i] -> ... and the impulses on runs of >= 2 cycles."""
+    n = linked.size
+    length = np.zeros(n, dtype=np.int64)  # cycles of the chain starting at i
+    for i in range(n - 1, -1, -1):
+        j = linked[i]
+        length[i] = 0 if j < 0 else 1 + length[j]
+    on_chain = np.zeros(n, dtype=bool)
+    for i in np.flatnonzero(length >= GROAN_MIN_CYCLES):
+        j = i
+        while j >= 0 and not on_chain[j]:
+            on_chain[j] = True
+            j = linked[j]
+    return int(length.max(initial=0)), on_chain
 
 
 def classify(
     impulse_times_s: Sequence[float], magnitudes: Sequence[float] | None = None
 ) -> tuple[Kind, float | None]:
-    """Kind and repetition rate (Hz) of an event from its impulse times (s).
+    """Kind and stick-slip rate (Hz) of an event from its impulse times (s).
 
-    ``groan`` when there are at least :data:`GROAN_MIN_IMPULSES` impulses, the
-    median absolute deviation of their intervals is at most
-    :data:`STEADY_TOLERANCE` of the median interval, and (when the impulse
-    ``magnitudes`` are given) they are not a free decay, i.e. not every
-    impulse smaller than the one before (a slowly ringing creak); the rate is
-    then 1 / median interval. Otherwise ``creak`` with rate None.
+    The train's fundamental period P comes from :func:`train_period`. The
+    event is a ``groan`` when its impulses hold a sustained train at P: a
+    run of at least :data:`GROAN_SUSTAINED_CYCLES` consecutive cycles (each
+    within :data:`PERIOD_TOLERANCE` of P; a cycle may hold a second
+    impulse), or runs of at least :data:`GROAN_MIN_CYCLES` cycles covering
+    at least :data:`GROAN_MIN_COVERAGE` of the time from the first to the
+    last impulse (a short groan), and, when the impulse
+    ``magnitudes`` are given, the impulses are not a free decay (each smaller
+    than the one before: a slowly ringing creak). The rate is then 1 / P.
+    Otherwise ``creak`` (one or two impulses and a decay, paper events A, B,
+    E, G) with rate None.
     """
     t = np.asarray(impulse_times_s, dtype=float)
-    if t.size < GROAN_MIN_IMPULSES:
+    if t.size < GROAN_MIN_CYCLES + 1:
         return "creak", None
     if magnitudes is not None and np.all(np.diff(np.asarray(magnitudes, dtype=float)) < 0):
         return "creak", None
-    intervals = np.diff(t)
-    median = float(np.median(intervals))
-    if median <= 0:
+    period, linked = train_period(t)
+    if period is None:
         return "creak", None
-    spread = float(np.median(np.abs(intervals - median)))
-    if spread > STEADY_TOLERANCE * median:
+    longest, on_chain = _longest_chain(linked)
+    if longest < GROAN_MIN_CYCLES:
         return "creak", None
-    return "groan", 1.0 / median
+    if longest >= GROAN_SUSTAINED_CYCLES:
+        return "groan", 1.0 / period
+    covered = np.zeros(t.size - 1, dtype=bool)  # impulse intervals inside a run's cycles
+    for i in np.flatnonzero(on_chain & (linked >= 0)):
+        if on_chain[linked[i]]:
+            covered[i : linked[i]] = True
+    span = t[-1] - t[0]
+    if span <= 0 or np.sum(np.diff(t)[covered]) < GROAN_MIN_COVERAGE * span:
+        return "creak", None
+    return "groan", 1.0 / period
 
 
 # -- the detector -------------------------------------------------------------
@@ -709,6 +847,11 @@ def detect_events(
     )
 
 
+def _lead_key(event: Event) -> tuple:
+    """Order of detections for the lead of an event: groans first, then most impulses."""
+    return (event.kind == "groan", event.n_impulses, event.peak_abs)
+
+
 def _with_id(event: Event, new_id: int, detections: tuple[Event, ...] = ()) -> Event:
     return dataclasses.replace(event, id=new_id, detections=detections)
 
@@ -727,8 +870,9 @@ def merge_events(
     creak heard a few ms later by a microphone is the same event). The
     event spans the union of the windows; its channel is the detection
     channels joined by ``+``; kind, impulses, rate and ``peak_abs`` are
-    those of the detection with the most impulses (:attr:`Event.lead`;
-    units differ between channels). Every detection gets the event's id.
+    those of its lead detection (:attr:`Event.lead`: a groan before a creak,
+    then the most impulses; units differ between channels). Every detection
+    gets the event's id.
     Events that already hold detections are split into them first, so
     merging again regroups the same detections.
 
@@ -758,7 +902,7 @@ def merge_events(
         channels = sorted(
             dict.fromkeys(d.channel for d in group), key=lambda c: order.get(c, len(order))
         )
-        lead = max(members, key=lambda e: (e.n_impulses, e.peak_abs))
+        lead = max(members, key=_lead_key)
         merged.append(
             Event(
                 k,

@@ -118,7 +118,7 @@ def format_table(detection: ev.Detection, label: str) -> str:
         lines += [
             "",
             "An event seen on several channels is one id; its indented lines are each "
-            "channel's detection (the event carries the one with the most impulses).",
+            "channel's detection (the event carries its lead: a groan, most impulses).",
         ]
     return "\n".join(lines)
 
@@ -228,8 +228,13 @@ def command(
     so an engine-idle record gives no events). Spikes closer than --max-gap
     form one event, from its first to its last spike (the paper's Q3).
     Impulses are the extrema of one polarity, one per stick-slip cycle; a
-    groan has 3 or more at a steady rate (intervals within 25 %) that are not
-    a free decay (each smaller than the last); anything else is a creak.
+    groan is a sustained train of them at a stable period (8 or more
+    consecutive cycles, or runs of 2 or more covering 60 % of the event; a
+    cycle may hold a second impulse) that is not a free decay (each smaller
+    than the last), and its rate is the train's fundamental; anything else
+    (one or two impulses and a decay) is a creak. An event seen on several
+    channels is one event with one id (the id every command uses); the
+    table lists each channel's detection under it.
 
     Microphones are dominated by engine idle below 50 Hz: use --band 50-250
     to detect on them.

@@ -19,7 +19,7 @@ log = logging.getLogger(__name__)
     default=None,
     metavar="NAME|INDEX",
     help="Channel by name (case-insensitive) or index. Default: with --event the "
-    "channel with the event's most impulses, else the first channel.",
+    "event's lead channel (a groan detection, most impulses), else the first channel.",
 )
 @window_options
 @click.option(
