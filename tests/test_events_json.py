@@ -19,8 +19,8 @@ GROAN_RUN = Path(__file__).resolve().parent.parent / "data-samples" / "groan-run
 
 @pytest.fixture(scope="module")
 def custom_events(tmp_path_factory) -> tuple[Path, dict]:
-    """detect with a strut cutoff no sample reaches: only caliper events, renumbered."""
-    result = CliRunner().invoke(cli, ["detect", str(GROAN_RUN), "--cutoff", "strut=100", "--json"])
+    """detect on the caliper only: its own windows under the event ids."""
+    result = CliRunner().invoke(cli, ["detect", str(GROAN_RUN), "--channel", "caliper", "--json"])
     assert result.exit_code == 0, result.output
     path = tmp_path_factory.mktemp("events") / "ev.json"
     path.write_text(result.output)
@@ -41,10 +41,10 @@ def test_spectrum_events_file_uses_detects_ids(custom_events):
     want = _event(payload, 3)
     assert (window["start_s"], window["end_s"]) == (want["start_s"], want["end_s"])
     assert window["channel"] == want["channel"] == "caliper"
-    # without --events event 3 is the default detection's: the same creak, seen on strut
-    # and caliper, so its window is the union of both detections
+    # without --events event 3 is the default detection's: the same creak, seen on more
+    # channels, so its window is the union of their detections
     default = json.loads(runner.invoke(cli, args).output)["window"]
-    assert default["channel"] == "strut+caliper"
+    assert default["channel"].startswith("strut+caliper")
     assert (default["start_s"], default["end_s"]) != (want["start_s"], want["end_s"])
 
 

@@ -271,7 +271,7 @@ def test_metrics_events_file_keeps_detects_ids(tmp_path):
     payload = json.loads(result.output)
     assert [e["id"] for e in payload["events"]] == [4]
     assert {r["event"] for r in payload["metrics"]} == {4}
-    assert {r["detected_on"] for r in payload["metrics"]} == {"strut+caliper"}
+    assert {r["detected_on"] for r in payload["metrics"]} == {"strut+caliper+driver_ear"}
 
 
 def test_one_event_numbering_in_every_command():

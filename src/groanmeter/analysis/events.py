@@ -16,12 +16,17 @@ Detection, per channel (:func:`detect_events`):
    :data:`REFERENCE_RANK`-th largest window peak-to-peak range (a robust
    maximum: 0.25 s worth of windows must reach it), which for a record with
    groan is the steady-groan peak-to-peak. The automatic cutoff is guarded by
-   the noise floor: it is never below ``floor_factor`` (:data:`FLOOR_FACTOR`,
-   3) times the background half-range, the 5th percentile of the window
-   peak-to-peak ranges divided by 2. A record without groan (engine idle and
-   noise only) therefore gives no events; the guard assumes groan fills less
-   than 95 % of the record (a simulation that stick-slips from start to end
-   needs a given cutoff or reference range).
+   the record's own background (:func:`noise_guard`): the largest |x| of
+   each window is collected too, the background windows are found from the
+   quietest ones up (so groan may fill up to 90 % of the record), the upper
+   tail of their peaks is fitted (exponential above its 90th percentile) and
+   the guard is the level the background alone exceeds less than once per
+   :data:`FALSE_ALARM_INTERVAL_S` (10 h) of record; the cutoff is never
+   below it. A record without groan (engine idle, white, pink or brown
+   noise, an idling car's microphone) therefore gives no events (measured:
+   none in 2 h of each at 4 kHz, nor at 16 and 48 kHz); a record that groans
+   from start to end looks like background (give ``cutoff`` or
+   ``reference_range`` for it).
 2. **Spikes and events.** Samples with ``|x| > cutoff`` are spikes; spikes
    less than ``max_gap_s`` (default 0.15 s, about 11 stick-slip cycles at
    76 Hz) apart belong to one event. Start and end are the first and last
@@ -92,11 +97,22 @@ WINDOW_S = 0.05
 #: The reference range is the k-th largest window range, k = 0.25 s / WINDOW_S.
 REFERENCE_RANK = 5
 
-#: Percentile of window ranges taken as the background (noise floor).
-FLOOR_PERCENTILE = 5.0
+#: Record time per expected false alarm of the noise guard, s (1 per 10 h: far below 1 per
+#: 10 min, so a 10 min noise record gives an event with probability below 2 %).
+FALSE_ALARM_INTERVAL_S = 36000.0
 
-#: The automatic cutoff is at least FLOOR_FACTOR x the background half-range.
-FLOOR_FACTOR = 3.0
+#: The background starts with windows up to this many spreads (q10 - q02 of the window
+#: peaks) above the quietest tenth.
+BACKGROUND_SPREADS = 10.0
+
+#: Smallest spread of the quietest windows, relative to q10 (quantized, narrow backgrounds).
+MIN_SPREAD = 0.01
+
+#: Share of the background windows, the largest, whose peaks give the tail's scale.
+TAIL_FRACTION = 0.1
+
+#: Fewest windows in the tail fit (short records).
+TAIL_MIN_WINDOWS = 5
 
 #: Relative tolerance of one stick-slip cycle about the train's period.
 PERIOD_TOLERANCE = 0.12
@@ -267,9 +283,16 @@ class ChannelDetection:
     reference_source : str or None
         ``"given"`` or ``"automatic"``.
     noise_floor : float or None
-        Background half-range (unit): 5th percentile of 50 ms window
-        peak-to-peak ranges / 2; None when no statistics pass was needed.
+        Typical background peak (unit): the median largest |x| of the
+        background's 50 ms windows (:func:`noise_guard`); None when no
+        statistics pass was needed.
+    noise_cutoff : float or None
+        The noise guard (unit): the background alone exceeds it less than
+        once per ``false_alarm_interval_s``; None without statistics.
+    background_fraction : float or None
+        Share of the 50 ms windows the guard took as background.
     n_events : int
+        Detections on this channel.
     """
 
     name: str
@@ -281,14 +304,20 @@ class ChannelDetection:
     reference_source: str | None
     noise_floor: float | None
     n_events: int
+    noise_cutoff: float | None = None
+    background_fraction: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: Mapping) -> ChannelDetection:
+        optional = ("noise_cutoff", "background_fraction")
         try:
-            return cls(**{k: d[k] for k in cls.__dataclass_fields__})
+            return cls(
+                **{k: d[k] for k in cls.__dataclass_fields__ if k not in optional},
+                **{k: d.get(k) for k in optional},
+            )
         except (KeyError, TypeError) as exc:
             raise GroanmeterError(f"invalid channel detection {d!r}: {exc}") from None
 
@@ -394,31 +423,126 @@ def _blocks(
 
 
 class _WindowStats:
-    """Peak-to-peak range of consecutive fixed windows, fed block by block."""
+    """Peak-to-peak range and largest |x| of consecutive fixed windows, fed block by block."""
 
     def __init__(self, n_channels: int, window: int):
         self.window = window
         self.carry = np.zeros((0, n_channels))
         self.ranges: list[np.ndarray] = []
+        self.peaks: list[np.ndarray] = []
 
     def feed(self, block: np.ndarray) -> None:
         data = np.concatenate([self.carry, block]) if len(self.carry) else block
         n_full = len(data) // self.window
         if n_full:
             win = data[: n_full * self.window].reshape(n_full, self.window, -1)
-            self.ranges.append(win.max(axis=1) - win.min(axis=1))
+            hi, lo = win.max(axis=1), win.min(axis=1)
+            self.ranges.append(hi - lo)
+            self.peaks.append(np.maximum(hi, -lo))
         self.carry = data[n_full * self.window :]
 
-    def finish(self) -> np.ndarray:
-        """(n_windows, n_channels) ranges of the full windows.
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n_windows, n_channels) ranges and peaks |x| of the full windows.
 
-        A partial last window is left out (its range is biased low), unless the
-        record is shorter than one window; then it is the only window.
+        A partial last window is left out (its statistics are biased low),
+        unless the record is shorter than one window; then it is the only window.
         """
         if not self.ranges:
             tail = self.carry if len(self.carry) else np.zeros((1, self.carry.shape[1]))
-            self.ranges.append((tail.max(axis=0) - tail.min(axis=0))[None, :])
-        return np.concatenate(self.ranges)
+            hi, lo = tail.max(axis=0), tail.min(axis=0)
+            self.ranges.append((hi - lo)[None, :])
+            self.peaks.append(np.maximum(hi, -lo)[None, :])
+        return np.concatenate(self.ranges), np.concatenate(self.peaks)
+
+
+@dataclass(frozen=True)
+class NoiseGuard:
+    """The cutoff that the background alone exceeds less than once per ``interval_s``.
+
+    Attributes
+    ----------
+    cutoff : float
+        Level (channel unit) that a background window's peak exceeds with
+        probability ``window_s / interval_s`` under the fitted tail.
+    typical_peak : float
+        Median largest |x| of the background's windows (unit).
+    tail_scale : float
+        Mean excess of the background's largest window peaks over their
+        90th percentile (unit): the scale of the exponential tail.
+    background_fraction : float
+        Share of the windows taken as background.
+    """
+
+    cutoff: float
+    typical_peak: float
+    tail_scale: float
+    background_fraction: float
+
+
+def noise_guard(
+    window_peaks: np.ndarray,
+    window_s: float,
+    *,
+    interval_s: float = FALSE_ALARM_INTERVAL_S,
+) -> NoiseGuard:
+    """Cutoff from a record's own background: below one false alarm per ``interval_s``.
+
+    The largest |x| of the background's windows (noise, engine idle) has an
+    upper tail of extreme-value type; above its 90th percentile u0 it is
+    modelled as exponential (peaks over threshold, the generalized Pareto
+    law of the Gumbel domain) with the mean excess sigma as scale:
+    P(peak > u) = 0.1 exp(-(u - u0) / sigma). The cutoff is the level with
+    P = p = window_s / interval_s, u0 + sigma ln(0.1 / p), so the expected
+    number of background windows above it (hence of false events, which
+    group neighbouring windows) is at most one per ``interval_s`` of record,
+    whatever its length. The tail is fitted where it is, in the largest tenth
+    of the background windows, so a background whose peaks are not one
+    smooth population (idle firing peaks that fall once or twice into a
+    window) is still covered; Gaussian noise and periodic idle have lighter
+    tails than exponential, so their rate is lower still.
+
+    The background windows are found from below, so groan may fill up to 90 %
+    of the record: the quietest windows set the level q10 (10th percentile
+    of the peaks) and spread s = q10 - q02 (at least 1 % of q10); windows up
+    to q10 + :data:`BACKGROUND_SPREADS` s start the background (most of a
+    stationary background, while groan stands far above), then every window
+    whose peak is below the level that one of the record's n windows is
+    expected to exceed under the fitted tail (u0 + sigma ln(0.1 n)) joins,
+    until the set stops growing; the event windows and their decays above it
+    do not lengthen the tail. The background is assumed stationary: a level that steps up
+    for part of the record stands out of it.
+
+    Parameters
+    ----------
+    window_peaks : (n,) array
+        Largest |x| of each window, channel unit.
+    window_s : float
+        Window length, s.
+    interval_s : float
+        Record time per expected false alarm, s (default 600 s: below one per 10 min).
+    """
+    peaks = np.sort(np.asarray(window_peaks, dtype=float))
+    n = peaks.size
+    p_exceed = window_s / interval_s
+    q02, q10 = (float(q) for q in np.quantile(peaks, [0.02, 0.10]))
+    fence = q10 + BACKGROUND_SPREADS * max(q10 - q02, MIN_SPREAD * q10)
+    k = min(n, max(TAIL_MIN_WINDOWS, int(np.searchsorted(peaks, fence, side="right"))))
+    while True:
+        background = peaks[:k]
+        n_tail = min(k, max(TAIL_MIN_WINDOWS, math.ceil(TAIL_FRACTION * k)))
+        u0 = float(background[k - n_tail])
+        tail = background[k - n_tail :]
+        scale = float(np.mean(tail - u0)) * n_tail / max(n_tail - 1, 1)
+        share = n_tail / k
+        cutoff = u0 + scale * max(math.log(share / p_exceed), 0.0)
+        # background windows reach about the level one of the n exceeds; above it
+        # lie events and their decays, which must not lengthen the tail
+        highest = u0 + scale * max(math.log(share * n), 0.0)
+        k_new = max(k, int(np.searchsorted(peaks, highest, side="right")))
+        if k_new == k:
+            break
+        k = k_new
+    return NoiseGuard(float(cutoff), float(np.median(peaks[:k])), scale, k / n)
 
 
 class _ChannelDetector:
@@ -684,7 +808,7 @@ def detect_events(
     max_gap_s: float = MAX_GAP_S,
     impulse_spacing_s: float = IMPULSE_SPACING_S,
     impulse_ratio: float = IMPULSE_RATIO,
-    floor_factor: float = FLOOR_FACTOR,
+    false_alarm_interval_s: float = FALSE_ALARM_INTERVAL_S,
     band_hz: tuple[float, float] | None = None,
     block_samples: int = DEFAULT_BLOCK_SAMPLES,
 ) -> Detection:
@@ -709,8 +833,10 @@ def detect_events(
     impulse_ratio : float
         A later extremum reaching this fraction of the last impulse is a new
         impulse (0.7).
-    floor_factor : float
-        The automatic cutoff is at least this times the background half-range (3).
+    false_alarm_interval_s : float
+        The automatic cutoff is at least the noise guard's (:func:`noise_guard`):
+        the background alone exceeds it less than once per this many seconds
+        of record (600 s).
     band_hz : (lo, hi), optional
         Zero-phase band-pass (Hz) before detection, e.g. (50, 250) for
         microphones, whose raw signal is dominated by engine idle.
@@ -728,6 +854,8 @@ def detect_events(
             raise GroanmeterError(f"{name}={value!r} must be > 0 s")
     if not 0 < impulse_ratio <= 1:
         raise GroanmeterError(f"{impulse_ratio=} must be in (0, 1]")
+    if not false_alarm_interval_s > 0:
+        raise GroanmeterError(f"{false_alarm_interval_s=} must be > 0 s")
     if block_samples < 1:
         raise GroanmeterError(f"{block_samples=} must be >= 1")
     if channels is None or len(channels) == 0:
@@ -744,17 +872,17 @@ def detect_events(
     given_ref = [_per_channel(reference_range, n, "reference range") for n in names]
 
     # pass 1: window statistics (skipped when every cutoff is given)
-    floors: list[float | None] = [None] * len(names)
+    guards: list[NoiseGuard | None] = [None] * len(names)
     auto_ref: list[float | None] = [None] * len(names)
     if any(c is None for c in given_cutoff):
         window = max(2, round(WINDOW_S * fs))
         stats = _WindowStats(len(names), window)
         for _, block in _blocks(recording, names, band_hz, block_samples):
             stats.feed(block)
-        ranges = stats.finish()
+        ranges, peaks = stats.finish()
         rank = min(REFERENCE_RANK, len(ranges))
         for j in range(len(names)):
-            floors[j] = float(np.percentile(ranges[:, j], FLOOR_PERCENTILE)) / 2.0
+            guards[j] = noise_guard(peaks[:, j], window / fs, interval_s=false_alarm_interval_s)
             auto_ref[j] = float(np.sort(ranges[:, j])[-rank])
 
     cutoffs, sources, refs, ref_sources = [], [], [], []
@@ -772,7 +900,7 @@ def detect_events(
             ref_sources.append("given")
             continue
         from_ref = cutoff_fraction * auto_ref[j]
-        guard = floor_factor * floors[j]
+        guard = guards[j].cutoff
         refs.append(auto_ref[j])
         ref_sources.append("automatic")
         if guard > from_ref:
@@ -815,7 +943,9 @@ def detect_events(
             cutoff_source=sources[j],
             reference_range=refs[j],
             reference_source=ref_sources[j],
-            noise_floor=floors[j],
+            noise_floor=None if guards[j] is None else guards[j].typical_peak,
+            noise_cutoff=None if guards[j] is None else guards[j].cutoff,
+            background_fraction=None if guards[j] is None else guards[j].background_fraction,
             n_events=sum(len(e.on(name)) for e in events),
         )
         for j, name in enumerate(names)
@@ -829,8 +959,8 @@ def detect_events(
         "max_gap_s": max_gap_s,
         "impulse_spacing_s": impulse_spacing_s,
         "impulse_ratio": impulse_ratio,
-        "floor_factor": floor_factor,
-        "floor_percentile": FLOOR_PERCENTILE,
+        "false_alarm_interval_s": false_alarm_interval_s,
+        "background_spreads": BACKGROUND_SPREADS,
         "window_s": WINDOW_S,
         "reference_rank": REFERENCE_RANK,
         "band_hz": None if band_hz is None else list(band_hz),

@@ -56,6 +56,13 @@ def _positive(ctx, param, value):
     return value
 
 
+def _duration_text(seconds: float) -> str:
+    """``36000`` -> ``"10 h"``, ``600`` -> ``"10 min"``, ``30`` -> ``"30 s"``."""
+    if seconds >= 3600:
+        return f"{seconds / 3600:g} h"
+    return f"{seconds / 60:g} min" if seconds >= 60 else f"{seconds:g} s"
+
+
 def format_table(detection: ev.Detection, label: str) -> str:
     """The human-readable report: channel settings, then one line per event."""
     kinds = [e.kind for e in detection.events]
@@ -63,22 +70,30 @@ def format_table(detection: ev.Detection, label: str) -> str:
         f"{label}: {detection.sample_rate_hz:g} Hz, {detection.duration_s:.3f} s; "
         f"{len(kinds)} events ({kinds.count('groan')} groan, {kinds.count('creak')} creak)",
         "",
-        f"{'channel':<12} {'unit':<4} {'cutoff':>9} {'ref p-p':>9} {'floor':>9} "
-        f"{'events':>6}  cutoff from",
+        f"{'channel':<12} {'unit':<4} {'cutoff':>9} {'ref p-p':>9} {'noise pk':>9} "
+        f"{'guard':>9} {'events':>6}  cutoff from",
     ]
     fraction = detection.settings.get("cutoff_fraction", ev.CUTOFF_FRACTION)
+    interval_s = detection.settings.get("false_alarm_interval_s", ev.FALSE_ALARM_INTERVAL_S)
+    interval = _duration_text(interval_s)
     for c in detection.channels:
         ref = "-" if c.reference_range is None else f"{c.reference_range:.4g}"
         floor = "-" if c.noise_floor is None else f"{c.noise_floor:.4g}"
+        guard = "-" if c.noise_cutoff is None else f"{c.noise_cutoff:.4g}"
         source = c.cutoff_source
         if source.startswith("fraction"):
             source = f"{fraction:.3g} x {source.removeprefix('fraction of ')}"
         elif source == "noise-floor guard":
-            factor = detection.settings.get("floor_factor", ev.FLOOR_FACTOR)
-            source = f"noise-floor guard ({factor:g} x floor)"
+            source = f"noise guard (< 1 false alarm per {interval})"
         lines.append(
-            f"{c.name:<12} {c.unit:<4} {c.cutoff:>9.4g} {ref:>9} {floor:>9} "
+            f"{c.name:<12} {c.unit:<4} {c.cutoff:>9.4g} {ref:>9} {floor:>9} {guard:>9} "
             f"{c.n_events:>6}  {source}"
+        )
+    if any(c.noise_cutoff is not None for c in detection.channels):
+        lines.append(
+            "noise pk: typical largest |x| of a 50 ms background window; guard: the level "
+            f"the background alone exceeds less than once per {interval} (fitted to this "
+            "record's quiet windows)"
         )
     if not detection.events:
         lines += ["", "no events"]
@@ -86,9 +101,10 @@ def format_table(detection: ev.Detection, label: str) -> str:
         if guarded:
             c = guarded[0]
             lines.append(
-                "The noise-floor guard set the cutoff: either the record holds no groan "
-                "(e.g. engine idle), or it groans from start to end and has no quiet part "
-                "to measure the background by. For the latter, give the cutoff, e.g. "
+                "The noise guard set the cutoff: nothing in the record stands out of its "
+                "own background. Either it holds no groan (e.g. engine idle, noise), or "
+                "it groans from start to end and has no quiet part to measure the "
+                "background by. For the latter, give the cutoff, e.g. "
                 f"--cutoff {fraction * c.reference_range:.3g} ({fraction:.3g} x the "
                 f"{c.reference_range:.4g} {c.unit} reference range of {c.name!r}), "
                 "or --reference-range."
@@ -174,8 +190,9 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     metavar="P2P|NAME=P2P",
     help="Reference (steady-groan) peak-to-peak range in physical units, e.g. "
     "strut=2.038 caliper=3.801 (paper Table 1). Default: found per channel as the "
-    "robust maximum of 50 ms window ranges, with the cutoff kept at least "
-    f"{ev.FLOOR_FACTOR:g} x the background half-range.",
+    "robust maximum of 50 ms window ranges, with the cutoff kept at or above the "
+    "noise guard (the level this record's background exceeds less than once per "
+    f"{ev.FALSE_ALARM_INTERVAL_S / 3600:g} h).",
 )
 @click.option(
     "--max-gap",
@@ -224,8 +241,10 @@ def command(
     --cutoff, or --cutoff-fraction (0.125) times the reference peak-to-peak
     range (--reference-range, or found automatically: the 5th largest 50 ms
     window range, i.e. a range held for 0.25 s, never giving a cutoff below
-    3 x the background half-range, the 5th percentile of window ranges / 2,
-    so an engine-idle record gives no events). Spikes closer than --max-gap
+    the noise guard: an extreme-value law fitted to the peaks of the
+    record's quiet 50 ms windows gives the level its background alone
+    exceeds less than once per 10 h, so engine idle and noise give no
+    events). Spikes closer than --max-gap
     form one event, from its first to its last spike (the paper's Q3).
     Impulses are the extrema of one polarity, one per stick-slip cycle; a
     groan is a sustained train of them at a stable period (8 or more
