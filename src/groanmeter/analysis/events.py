@@ -51,7 +51,8 @@ Detection, per channel (:func:`detect_events`):
    :data:`GROAN_MIN_CYCLES` cycles covering :data:`GROAN_MIN_COVERAGE` of
    its impulse span, and its impulses are not a free decay (each smaller
    than the last); otherwise ``creak`` (one or two impulses and a decay).
-   A groan's ``impulse_rate_hz`` is 1 / P, the stick-slip fundamental.
+   A groan's ``impulse_rate_hz`` is the stick-slip fundamental, 1 / P fitted
+   over its longest run of cycles.
 5. **One event over channels.** Detections of different channels that
    overlap or come within ``max_gap_s`` of each other are one event with one
    id (:func:`merge_events`), holding each channel's detection.
@@ -741,20 +742,27 @@ def train_period(
     return period, cycles(period)
 
 
-def _longest_chain(linked: np.ndarray) -> tuple[int, np.ndarray]:
-    """Longest run of cycles i -> linked[i] -> ... and the impulses on runs of >= 2 cycles."""
-    n = linked.size
-    length = np.zeros(n, dtype=np.int64)  # cycles of the chain starting at i
+def _runs(successor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The longest run of cycles i -> successor[i] -> ... and the impulses on runs of
+    >= :data:`GROAN_MIN_CYCLES` cycles.
+
+    Returns the indices of the longest run (in time order) and a boolean mask.
+    """
+    n = successor.size
+    length = np.zeros(n, dtype=np.int64)  # cycles of the run starting at i
     for i in range(n - 1, -1, -1):
-        j = linked[i]
+        j = successor[i]
         length[i] = 0 if j < 0 else 1 + length[j]
-    on_chain = np.zeros(n, dtype=bool)
+    on_run = np.zeros(n, dtype=bool)
     for i in np.flatnonzero(length >= GROAN_MIN_CYCLES):
         j = i
-        while j >= 0 and not on_chain[j]:
-            on_chain[j] = True
-            j = linked[j]
-    return int(length.max(initial=0)), on_chain
+        while j >= 0 and not on_run[j]:
+            on_run[j] = True
+            j = successor[j]
+    longest = [int(np.argmax(length))] if n else []
+    while longest and successor[longest[-1]] >= 0:
+        longest.append(int(successor[longest[-1]]))
+    return np.asarray(longest, dtype=np.int64), on_run
 
 
 def classify(
@@ -770,7 +778,9 @@ def classify(
     at least :data:`GROAN_MIN_COVERAGE` of the time from the first to the
     last impulse (a short groan), and, when the impulse
     ``magnitudes`` are given, the impulses are not a free decay (each smaller
-    than the one before: a slowly ringing creak). The rate is then 1 / P.
+    than the one before: a slowly ringing creak). The rate is then 1 / the
+    period of the longest run (least-squares slope of its impulse times on
+    the cycle number, so that the jitter of single impulses averages out).
     Otherwise ``creak`` (one or two impulses and a decay, paper events A, B,
     E, G) with rate None.
     """
@@ -782,10 +792,14 @@ def classify(
     period, linked = train_period(t)
     if period is None:
         return "creak", None
-    longest, on_chain = _longest_chain(linked)
-    if longest < GROAN_MIN_CYCLES:
+    run, on_chain = _runs(linked)
+    cycles = run.size - 1
+    if cycles < GROAN_MIN_CYCLES:
         return "creak", None
-    if longest >= GROAN_SUSTAINED_CYCLES:
+    # the period over the longest run: least squares of time on cycle number, so that
+    # the jitter of single impulse times averages out
+    period = float(np.polyfit(np.arange(run.size), t[run], 1)[0])
+    if cycles >= GROAN_SUSTAINED_CYCLES:
         return "groan", 1.0 / period
     covered = np.zeros(t.size - 1, dtype=bool)  # impulse intervals inside a run's cycles
     for i in np.flatnonzero(on_chain & (linked >= 0)):

@@ -85,6 +85,15 @@ def fft_length(fs_hz: float, resolution_hz: float | None = None, n_samples: int 
     return int(sp_fft.next_fast_len(needed, real=True))
 
 
+def hann_resolution_hz(fs_hz: float, n_samples: int) -> float:
+    """Equivalent noise bandwidth of an N-point symmetric Hann window, Hz.
+
+    N sum(w^2) / (sum w)^2 = 1.5 N / (N - 1) bins of fs / N: 1.5 fs / (N - 1),
+    about 1.5 / T for a record of T s. Lines closer than this are not resolved.
+    """
+    return 1.5 * fs_hz / max(int(n_samples) - 1, 1)
+
+
 @dataclass(frozen=True)
 class Spectrum:
     """A one-sided Hann-windowed narrowband spectrum of one record.
@@ -136,6 +145,16 @@ class Spectrum:
     def record_s(self) -> float:
         """Record length T, s."""
         return self.n_samples / self.fs_hz
+
+    @property
+    def resolution_hz(self) -> float:
+        """Frequency resolution, Hz: the Hann window's noise bandwidth 1.5 fs / (N - 1).
+
+        About 1.5 / T, whatever the zero-padding: ``df_hz`` is only the
+        spacing of the interpolated bins (0.183 Hz on a 0.1 s record, whose
+        resolution is 15 Hz).
+        """
+        return hann_resolution_hz(self.fs_hz, self.n_samples)
 
     @property
     def is_sound_pressure(self) -> bool:
@@ -221,6 +240,17 @@ def recording_spectrum(
     T = 1 s), clipped to the record, so a long file is never read whole.
     """
     start_s, end_s = analysis_window(recording, start_s, end_s)
+    return _window_spectrum(recording, channel, start_s, end_s, resolution_hz)[1]
+
+
+def _window_spectrum(
+    recording: Recording,
+    channel: str | int,
+    start_s: float,
+    end_s: float,
+    resolution_hz: float | None,
+) -> tuple[np.ndarray, Spectrum]:
+    """The samples of one channel over ``[start_s, end_s)`` and their narrowband spectrum."""
     ch = recording.channel(channel)
     first = recording.seconds_to_index(start_s)
     last = recording.seconds_to_index(end_s)
@@ -229,7 +259,7 @@ def recording_spectrum(
             f"{recording.label}: window {start_s:g}-{end_s:g} s holds fewer than 2 samples"
         )
     x = recording.read(channel, first, last)
-    return narrowband(
+    spec = narrowband(
         x,
         recording.sample_rate_hz,
         resolution_hz=resolution_hz,
@@ -238,6 +268,7 @@ def recording_spectrum(
         channel=ch.name,
         start_s=first / recording.sample_rate_hz,
     )
+    return x, spec
 
 
 def analysis_window(
@@ -269,8 +300,9 @@ class Window:
     """An analysis window in a recording: [start_s, end_s) and how it was chosen.
 
     For an event, ``channel`` is the channel(s) it was detected on (``+``
-    joined) and ``lead_channel`` the one whose impulses it carries
-    (:attr:`groanmeter.analysis.events.Event.lead`); both None otherwise.
+    joined), ``lead_channel`` the one whose impulses it carries
+    (:attr:`groanmeter.analysis.events.Event.lead`) and ``rate_hz`` its
+    impulse rate (groans); all None otherwise.
     """
 
     start_s: float
@@ -278,6 +310,7 @@ class Window:
     source: str
     channel: str | None = None
     lead_channel: str | None = None
+    rate_hz: float | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -286,6 +319,7 @@ class Window:
             "source": self.source,
             "channel": self.channel,
             "lead_channel": self.lead_channel,
+            "rate_hz": self.rate_hz,
         }
 
 
@@ -338,6 +372,7 @@ def select_window(
             f"event {ev.id} ({ev.channel})",
             ev.channel,
             ev.lead.channel,
+            ev.impulse_rate_hz,
         )
     span = recording.duration_s if default_s is None else default_s
     start, end = analysis_window(recording, start_s, end_s, span)
@@ -565,6 +600,7 @@ def find_orders(
     n_score: int = 6,
     floor_hz: float = 20.0,
     subharmonic_min_hz: float = 20.0,
+    fundamental_hz: float | None = None,
 ) -> Orders:
     """The stick-slip fundamental f0 and the amplitudes of its orders 1..N.
 
@@ -598,6 +634,10 @@ def find_orders(
         Width of the running-median floor, Hz.
     subharmonic_min_hz : float
         Lowest f0 the subharmonic check may descend to, Hz.
+    fundamental_hz : float, optional
+        A known f0 (Hz), e.g. the impulse train's rate
+        (:func:`stick_slip_orders`): no search, the orders are measured at
+        k f0 and ``method`` is ``"given"``.
 
     Returns
     -------
@@ -623,12 +663,26 @@ def find_orders(
     log_p = log_a - log_floor
     unit = spectrum.unit
 
-    candidates = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1)
-    if candidates.size == 0 or candidates[-1] * n_score >= n_bins:
-        return Orders(None, [], (lo, hi), "", unit)
+    if fundamental_hz is not None:
+        if not fundamental_hz > 0:
+            raise ValueError(f"{fundamental_hz=} must be > 0 Hz")
+        f_top = n_orders * float(fundamental_hz) * 1.05 + floor_hz
+        n_bins = min(spectrum.amplitude.size, int(f_top / df) + 2)
+        amp = spectrum.amplitude[:n_bins]
+        log_a = np.log(np.maximum(amp, tiny))
+        log_floor = np.log(
+            np.maximum(ndimage.median_filter(amp, size=floor_bins, mode="nearest"), tiny)
+        )
+        log_p = log_a - log_floor
+        candidates = np.zeros(0, dtype=int)
+    else:
+        candidates = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1)
+        if candidates.size == 0 or candidates[-1] * n_score >= n_bins:
+            return Orders(None, [], (lo, hi), "", unit)
     score = np.zeros(candidates.size)
     # Slot widths scale with k f0: score the candidates in sub-ranges of <= 20 %.
-    group_of = np.floor(np.log(candidates / candidates[0]) / np.log(1.2)).astype(int)
+    first_bin = candidates[:1].max(initial=1)  # (no candidates for a given f0)
+    group_of = np.floor(np.log(candidates / first_bin) / np.log(1.2)).astype(int)
     for group in np.unique(group_of):
         sel = group_of == group
         f_mid = float(np.mean(candidates[sel])) * df
@@ -638,7 +692,7 @@ def find_orders(
             i0, i1 = max(centres[0] - half, 0), min(centres[-1] + half + 1, n_bins)
             slot_max = ndimage.maximum_filter1d(log_p[i0:i1], size=2 * half + 1, mode="nearest")
             score[sel] += np.maximum(slot_max[centres - i0], 0.0)
-    f0 = float(candidates[int(np.argmax(score))] * df)
+    f0 = float(fundamental_hz) if candidates.size == 0 else float(candidates[np.argmax(score)] * df)
 
     def prominence(nominal: float) -> tuple[int, float]:
         half = _slot_half_width_hz(nominal, df, f0)
@@ -652,7 +706,7 @@ def find_orders(
     def discernible(multiples: list[float]) -> list[bool]:
         return [prominence(m * f0)[1] >= DISCERNIBLE_DB for m in multiples]
 
-    for _ in range(3):
+    for _ in range(0 if fundamental_hz is not None else 3):
         if f0 / 2 >= subharmonic_min_hz and sum(discernible([0.5, 1.5, 2.5])) >= 2:
             f0 /= 2
         elif 2 * f0 <= hi and not any(discernible([1, 3, 5])) and all(discernible([2, 4])):
@@ -672,6 +726,8 @@ def find_orders(
             level = float(level_db(value**2 / 2.0))
         return Order(k, nominal, (i + offset) * df, value, prom, prom >= DISCERNIBLE_DB, level)
 
+    if fundamental_hz is not None:
+        return Orders(f0, [peak(k) for k in range(1, n_orders + 1)], (lo, hi), "given", unit)
     first = [peak(k) for k in range(1, n_score + 1)]
     if np.median([o.prominence_db for o in first]) < DISCERNIBLE_DB:
         return Orders(None, [], (lo, hi), "", unit)
@@ -686,6 +742,101 @@ def find_orders(
         method = "harmonic fit"
     orders = [peak(k) for k in range(1, n_orders + 1)]
     return Orders(f0, orders, (lo, hi), method, unit)
+
+
+# -- the stick-slip fundamental: narrowband lines or the impulse train ------------
+def envelope_spectrum(
+    x: np.ndarray, fs_hz: float, *, resolution_hz: float | None = None, **labels
+) -> Spectrum:
+    """Narrowband spectrum of the envelope |x + i H(x)| (H: Hilbert transform) of ``x``.
+
+    Impulses that repeat at a rate r and ring a resonance at kHz put their
+    narrowband lines near the resonance (k r for k of 30-50), while the
+    envelope repeats at r itself: its spectrum holds r, 2 r, 3 r ... as a
+    clean series (the envelope analysis of bearing diagnostics).
+    ``labels`` go to :func:`narrowband`.
+    """
+    x = np.asarray(x, dtype=float)
+    envelope = np.abs(signal.hilbert(x - np.mean(x)))
+    return narrowband(envelope - np.mean(envelope), fs_hz, resolution_hz=resolution_hz, **labels)
+
+
+def _integer_related(a: float, b: float, tolerance: float = 0.02) -> bool:
+    """True when a / b or b / a is within ``tolerance`` of an integer 1..4."""
+    ratio = max(a, b) / min(a, b)
+    m = round(ratio)
+    return 1 <= m <= 4 and abs(ratio - m) <= tolerance * m
+
+
+def _mean_prominence_db(orders: Orders, n: int) -> float:
+    values = [o.prominence_db for o in orders.orders[:n] if np.isfinite(o.prominence_db)]
+    return float(np.mean(values)) if values else -np.inf
+
+
+def stick_slip_orders(
+    x: np.ndarray,
+    spectrum: Spectrum,
+    *,
+    search_hz: tuple[float, float] = DEFAULT_SEARCH_HZ,
+    n_orders: int = 11,
+    n_score: int = 6,
+    rate_hz: float | None = None,
+) -> Orders:
+    """The stick-slip fundamental of a record: its narrowband series or its impulse train.
+
+    The fundamental is the repetition rate of the stick-slip impulses. When
+    the narrowband lines (:func:`find_orders` on ``spectrum``) form a clean
+    series that the impulse train agrees with, that is it. The train's rate
+    comes from the envelope spectrum (:func:`envelope_spectrum`, the same
+    search), or is ``rate_hz`` when known (a detected groan's impulse rate).
+    When the narrowband series is missing or disagrees with the train (not
+    integer related within 2 %: impulses ringing kHz resonances, or a shaft's
+    lines beside them), the train's rate is the fundamental (``method``
+    ``"envelope spectrum"`` or ``"impulse train"``) and the orders are
+    measured at its multiples in ``spectrum``; without a known rate the
+    envelope wins only when its series stands out more (mean prominence of
+    the first ``n_score`` orders).
+
+    Parameters
+    ----------
+    x : (N,) array
+        The record ``spectrum`` was computed from (physical units).
+    spectrum : Spectrum
+    search_hz, n_orders, n_score
+        As :func:`find_orders`.
+    rate_hz : float, optional
+        The impulse train's rate (Hz) when known.
+    """
+    lines = find_orders(spectrum, search_hz=search_hz, n_orders=n_orders, n_score=n_score)
+    if rate_hz is not None:
+        if lines.fundamental_hz is not None and _integer_related(lines.fundamental_hz, rate_hz):
+            return lines
+        env = find_orders(
+            envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz),
+            search_hz=(0.9 * rate_hz, 1.1 * rate_hz),
+            n_orders=n_score,
+            n_score=n_score,
+        )
+        f0, method = rate_hz, "impulse train"
+        if env.fundamental_hz is not None and abs(env.fundamental_hz / rate_hz - 1) < 0.05:
+            f0, method = env.fundamental_hz, "envelope spectrum"
+    else:
+        env = find_orders(
+            envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz),
+            search_hz=search_hz,
+            n_orders=n_score,
+            n_score=n_score,
+        )
+        if env.fundamental_hz is None:
+            return lines
+        if lines.fundamental_hz is not None and (
+            _integer_related(lines.fundamental_hz, env.fundamental_hz)
+            or _mean_prominence_db(lines, n_score) >= _mean_prominence_db(env, n_score)
+        ):
+            return lines
+        f0, method = env.fundamental_hz, "envelope spectrum"
+    given = find_orders(spectrum, search_hz=search_hz, n_orders=n_orders, fundamental_hz=f0)
+    return Orders(f0, given.orders, lines.search_hz, method, spectrum.unit)
 
 
 # -- per-recording report (what ``groanmeter spectrum`` prints) -------------------
@@ -726,6 +877,7 @@ class ChannelSpectrum:
             "start_s": s.start_s,
             "record_s": s.record_s,
             "df_hz": s.df_hz,
+            "resolution_hz": s.resolution_hz,
             "n_fft": s.n_fft,
             "mean_square": s.mean_square,
             "record_mean_square": s.record_mean_square,
@@ -790,14 +942,14 @@ def spectra_report(
     keys = list(range(len(recording.channels))) if channels is None else channels
     rows = []
     for key in keys:
-        spec = recording_spectrum(
-            recording, key, start_s=window.start_s, end_s=window.end_s, resolution_hz=resolution_hz
-        )
+        x, spec = _window_spectrum(recording, key, window.start_s, window.end_s, resolution_hz)
         rows.append(
             ChannelSpectrum(
                 spec,
                 band_mean_square(spec, m_bins=m_bins),
-                find_orders(spec, search_hz=search_hz, n_orders=n_orders),
+                stick_slip_orders(
+                    x, spec, search_hz=search_hz, n_orders=n_orders, rate_hz=window.rate_hz
+                ),
             )
         )
     return SpectraReport(recording.label, recording.sample_rate_hz, window, rows)
