@@ -212,7 +212,8 @@ def test_event_measured_on_every_channel():
     assert cal["Q2"] == pytest.approx(2.0, rel=0.01)  # (2 g)^2 / 2
     assert mic["Q2"] == pytest.approx(0.125, rel=0.01)
     assert mic["level_db"] == pytest.approx(levels.spl_db(mic["Q2"]))
-    assert mic["dominant_hz"] == pytest.approx(76.0, abs=0.5)
+    assert mic["dominant_line_hz"] == pytest.approx(76.0, abs=0.5)
+    assert mic["fundamental_hz"] == 76.0  # the event's impulse rate
     assert mic["noise_class"] == "creep groan"
     assert cal["level_db"] is None and cal["rank"] == 1
 

@@ -39,11 +39,11 @@ def test_df_and_track_of_a_switching_tone(fs):
     before = wf.times_s + wf.record_s / 2 < 1.2
     after = wf.times_s - wf.record_s / 2 > 1.2
     assert before.sum() >= 10 and after.sum() >= 10
-    assert np.allclose(wf.dominant_hz[before], 76.0, atol=0.1)
-    assert np.allclose(wf.dominant_hz[after], 90.0, atol=0.1)
-    assert np.allclose(wf.dominant_amplitude[before | after], 0.5, rtol=0.01)
+    assert np.allclose(wf.dominant_line_hz[before], 76.0, atol=0.1)
+    assert np.allclose(wf.dominant_line_hz[after], 90.0, atol=0.1)
+    assert np.allclose(wf.dominant_line_amplitude[before | after], 0.5, rtol=0.01)
     # the switch is seen in the frame whose record straddles 1.2 s
-    crossing = wf.times_s[np.argmax(wf.dominant_hz > 83.0)]
+    crossing = wf.times_s[np.argmax(wf.dominant_line_hz > 83.0)]
     assert crossing == pytest.approx(1.2, abs=0.1)
 
 
@@ -54,7 +54,7 @@ def test_track_follows_a_chirp():
     x = np.sin(2 * np.pi * (f_start * t + 0.5 * rate * t**2))
     wf = waterfall(x, fs, overlap=0.5)
     expected = f_start + rate * wf.times_s
-    assert np.max(np.abs(wf.dominant_hz - expected)) < 1.0
+    assert np.max(np.abs(wf.dominant_line_hz - expected)) < 1.0
     assert wf.times_s[1] - wf.times_s[0] == pytest.approx(0.1, abs=1e-9)
 
 
@@ -62,10 +62,10 @@ def test_engine_idle_below_cut_off_is_never_dominant():
     fs = 48000
     x = switching_tone(fs, 1.0, 2.0, idle=5.0)  # idle 10x the groan amplitude
     wf = waterfall(x, fs)
-    assert wf.dominant_hz.min() > 70.0
+    assert wf.dominant_line_hz.min() > 70.0
     assert wf.amplitude.max() == pytest.approx(0.5, rel=0.05)
     # without the cut-off the idle line would win
-    assert waterfall(x, fs, low_cut_hz=10.0).dominant_hz.max() < 30.0
+    assert waterfall(x, fs, low_cut_hz=10.0).dominant_line_hz.max() < 30.0
 
 
 def test_too_short_input_and_bad_options():
@@ -136,7 +136,7 @@ def test_cli_waterfall_png_data_and_json(tone_wav, tmp_path):
     assert out["window"]["source"] == "whole record"
     track = out["track"]
     assert len(track) == out["n_frames"] > 20
-    freqs = np.array([r["frequency_hz"] for r in track])
+    freqs = np.array([r["dominant_line_hz"] for r in track])
     times = np.array([r["time_s"] for r in track])
     assert np.allclose(freqs[times < 0.85], 76.0, atol=0.2)
     assert np.allclose(freqs[times > 1.15], 90.0, atol=0.2)
@@ -144,7 +144,7 @@ def test_cli_waterfall_png_data_and_json(tone_wav, tmp_path):
     with h5py.File(h5) as fh:
         assert fh["amplitude"].shape == (len(track), fh["freqs_hz"].shape[0])
         assert fh.attrs["low_cut_hz"] == 50.0
-        assert np.allclose(fh["dominant_hz"][:], freqs)
+        assert np.allclose(fh["dominant_line_hz"][:], freqs)
 
 
 def test_cli_waterfall_table_on_simulated_hdf5(tmp_path):

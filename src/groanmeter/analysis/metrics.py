@@ -18,10 +18,15 @@ idle and background noise in the sound-pressure channels (``band_hz``).
 
 Every event is measured on every requested channel over the same window, so
 an event found on the caliper is also rated on the strut and microphones.
+Every event row carries the event's stick-slip fundamental
+``fundamental_hz`` (the impulse rate of a groan, the one ``detect`` prints;
+None for a creak) and the ``dominant_line_hz``, the largest FFT line of that
+channel over the event (for a groan often a harmonic: 152 Hz for 76 Hz).
 Sound-pressure channels in Pa also get the level in dB re 20 uPa, the
-A-weighted level L_Aeq in dB(A), the dominant frequency and the noise class
-(:mod:`groanmeter.analysis.levels`). Whole-record metrics are accumulated
-block by block, so any record length fits in memory.
+A-weighted level L_Aeq in dB(A) and the noise class of the fundamental (of
+the dominant line for a creak) (:mod:`groanmeter.analysis.levels`).
+Whole-record metrics are accumulated block by block, so any record length
+fits in memory.
 """
 
 from __future__ import annotations
@@ -41,10 +46,10 @@ from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
 A_WEIGHTING_PRE_ROLL_S = 0.2
 
 #: Shortest stretch (s, from the event start) whose FFT gives the dominant
-#: frequency: a creak's decay rings on after its last significant spike.
+#: line: a creak's decay rings on after its last significant spike.
 DOMINANT_MIN_S = 0.1
 
-#: Longest stretch (samples) whose FFT gives an event's dominant frequency.
+#: Longest stretch (samples) whose FFT gives an event's dominant line.
 DOMINANT_MAX_SAMPLES = 1 << 21
 
 METRIC_KEYS = ("Q1", "Q2", "Q3", "Q4", "sqrt_Q4")
@@ -127,6 +132,7 @@ def measure_window(
     *,
     channels: Sequence[str] | None = None,
     band_hz: tuple[float, float] | None = None,
+    fundamental_hz: float | None = None,
 ) -> list[dict]:
     """Q1-Q4 (and levels for sound pressure) of samples ``[start, stop)``.
 
@@ -139,15 +145,19 @@ def measure_window(
         Default: the acceleration and sound-pressure channels.
     band_hz : (lo, hi), optional
         Zero-phase band-pass in Hz, filtered with context outside the window.
+    fundamental_hz : float, optional
+        The stick-slip fundamental of what the window holds (Hz), copied into
+        every row and used for the noise class.
 
     Returns
     -------
     list of dict, one per channel
         ``channel``, ``quantity``, ``unit``, ``start_s``, ``end_s``, the Q
-        metrics; ``dominant_hz`` (from at least :data:`DOMINANT_MIN_S` from the
-        window start, the middle 2^21 samples of longer windows); for sound
-        pressure in Pa ``level_db``,
-        ``level_dba`` and ``noise_class`` (None otherwise).
+        metrics; ``dominant_line_hz`` (the largest FFT line, from at least
+        :data:`DOMINANT_MIN_S` from the window start, the middle 2^21 samples
+        of longer windows); for sound pressure in Pa ``level_db``,
+        ``level_dba`` and ``noise_class`` of ``fundamental_hz`` when given,
+        else of the dominant line (None otherwise).
     """
     names = _names(recording, channels)
     fs = recording.sample_rate_hz
@@ -166,7 +176,8 @@ def measure_window(
         x = data[start - lo : stop - lo, j]
         row = _base_row(recording, name, start, stop)
         row.update(q_metrics(x, fs))
-        row["dominant_hz"] = float(dominant_hz[j])
+        row["fundamental_hz"] = fundamental_hz
+        row["dominant_line_hz"] = float(dominant_hz[j])
         if _is_pascal(recording, name):
             row["level_db"] = levels.spl_db(row["Q2"])
             row["level_dba"] = (
@@ -174,7 +185,9 @@ def measure_window(
                 if _a_weighting_ok(fs)
                 else None
             )
-            row["noise_class"] = levels.noise_class(row["dominant_hz"])
+            row["noise_class"] = levels.noise_class(
+                row["dominant_line_hz"] if fundamental_hz is None else fundamental_hz
+            )
         rows.append(row)
     return rows
 
@@ -235,9 +248,10 @@ def event_metrics(
     Returns
     -------
     list of dict
-        The rows of :func:`measure_window` plus ``event`` (id), ``kind``,
-        ``detected_on`` and ``rank`` (1 = largest sqrt(Q4) on that channel,
-        the paper's Fig. 10 ranking), in event then channel order.
+        The rows of :func:`measure_window` (``fundamental_hz`` the event's
+        impulse rate) plus ``event`` (id), ``kind``, ``detected_on`` and
+        ``rank`` (1 = largest sqrt(Q4) on that channel, the paper's Fig. 10
+        ranking), in event then channel order.
     """
     events = (
         detection_or_events.events
@@ -248,7 +262,14 @@ def event_metrics(
     rows = []
     for ev in events:
         start, stop = event_window(recording, ev)
-        for row in measure_window(recording, start, stop, channels=names, band_hz=band_hz):
+        for row in measure_window(
+            recording,
+            start,
+            stop,
+            channels=names,
+            band_hz=band_hz,
+            fundamental_hz=ev.impulse_rate_hz,
+        ):
             rows.append({"event": ev.id, "kind": ev.kind, "detected_on": ev.channel, **row})
     for name in names:
         mine = [r for r in rows if r["channel"] == name]
@@ -266,7 +287,8 @@ def record_metrics(
 ) -> list[dict]:
     """Q1-Q4 and levels of the whole record per channel, accumulated in blocks.
 
-    ``dominant_hz`` and ``noise_class`` are not computed for the whole record
+    ``fundamental_hz``, ``dominant_line_hz`` and ``noise_class`` are not
+    computed for the whole record
     (they belong to events); ``level_dba`` streams the A-weighting filter
     across blocks with its state carried, so it is exact.
     """
@@ -294,7 +316,8 @@ def record_metrics(
         row = {"event": "record", "kind": None, "detected_on": None}
         row.update(_base_row(recording, name, 0, recording.n_samples))
         row.update(accs[j].result())
-        row["dominant_hz"] = None
+        row["fundamental_hz"] = None
+        row["dominant_line_hz"] = None
         if pascal[j]:
             row["level_db"] = levels.spl_db(row["Q2"])
             if sos is not None:

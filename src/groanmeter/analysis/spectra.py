@@ -58,6 +58,9 @@ P_REF_PA = 20e-6
 DEFAULT_SEARCH_HZ = (50.0, 200.0)
 #: An order counts as discernible when its peak is this far above the local floor, dB.
 DISCERNIBLE_DB = 10.0
+#: The running-median floor of :func:`stick_slip_orders` spans at least this many
+#: resolutions (20 Hz at T = 1 s; 60 Hz on the waterfall's 0.2 s frames).
+FLOOR_RESOLUTIONS = 8.0
 
 
 def fft_length(fs_hz: float, resolution_hz: float | None = None, n_samples: int = 0) -> int:
@@ -240,17 +243,20 @@ def recording_spectrum(
     T = 1 s), clipped to the record, so a long file is never read whole.
     """
     start_s, end_s = analysis_window(recording, start_s, end_s)
-    return _window_spectrum(recording, channel, start_s, end_s, resolution_hz)[1]
+    return read_spectrum(recording, channel, start_s, end_s, resolution_hz)[1]
 
 
-def _window_spectrum(
+def read_spectrum(
     recording: Recording,
     channel: str | int,
     start_s: float,
     end_s: float,
-    resolution_hz: float | None,
+    resolution_hz: float | None = None,
 ) -> tuple[np.ndarray, Spectrum]:
-    """The samples of one channel over ``[start_s, end_s)`` and their narrowband spectrum."""
+    """The samples of one channel over ``[start_s, end_s)`` and their narrowband spectrum.
+
+    The samples feed :func:`stick_slip_orders` (its envelope spectrum).
+    """
     ch = recording.channel(channel)
     first = recording.seconds_to_index(start_s)
     last = recording.seconds_to_index(end_s)
@@ -807,25 +813,31 @@ def stick_slip_orders(
     rate_hz : float, optional
         The impulse train's rate (Hz) when known.
     """
-    lines = find_orders(spectrum, search_hz=search_hz, n_orders=n_orders, n_score=n_score)
+    # the running-median floor must be wide against a line's main lobe (4 / T for Hann)
+    floor_hz = max(20.0, FLOOR_RESOLUTIONS * spectrum.resolution_hz)
+    options = {"floor_hz": floor_hz}
+    lines = find_orders(
+        spectrum, search_hz=search_hz, n_orders=n_orders, n_score=n_score, **options
+    )
+    if rate_hz is not None and (
+        lines.fundamental_hz is not None and _integer_related(lines.fundamental_hz, rate_hz)
+    ):
+        return lines
+    envelope = envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz)
     if rate_hz is not None:
-        if lines.fundamental_hz is not None and _integer_related(lines.fundamental_hz, rate_hz):
-            return lines
         env = find_orders(
-            envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz),
+            envelope,
             search_hz=(0.9 * rate_hz, 1.1 * rate_hz),
             n_orders=n_score,
             n_score=n_score,
+            **options,
         )
         f0, method = rate_hz, "impulse train"
         if env.fundamental_hz is not None and abs(env.fundamental_hz / rate_hz - 1) < 0.05:
             f0, method = env.fundamental_hz, "envelope spectrum"
     else:
         env = find_orders(
-            envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz),
-            search_hz=search_hz,
-            n_orders=n_score,
-            n_score=n_score,
+            envelope, search_hz=search_hz, n_orders=n_score, n_score=n_score, **options
         )
         if env.fundamental_hz is None:
             return lines
@@ -835,7 +847,9 @@ def stick_slip_orders(
         ):
             return lines
         f0, method = env.fundamental_hz, "envelope spectrum"
-    given = find_orders(spectrum, search_hz=search_hz, n_orders=n_orders, fundamental_hz=f0)
+    given = find_orders(
+        spectrum, search_hz=search_hz, n_orders=n_orders, fundamental_hz=f0, **options
+    )
     return Orders(f0, given.orders, lines.search_hz, method, spectrum.unit)
 
 
@@ -942,7 +956,7 @@ def spectra_report(
     keys = list(range(len(recording.channels))) if channels is None else channels
     rows = []
     for key in keys:
-        x, spec = _window_spectrum(recording, key, window.start_s, window.end_s, resolution_hz)
+        x, spec = read_spectrum(recording, key, window.start_s, window.end_s, resolution_hz)
         rows.append(
             ChannelSpectrum(
                 spec,

@@ -8,9 +8,17 @@ event the dominant energy stays in a narrow band around 76 Hz.
 Each frame is scaled as :func:`groanmeter.analysis.spectra.narrowband`'s
 ``amplitude``: peak amplitude in the channel's unit (a sine of amplitude A
 reads A). At other sample rates the same df is kept (next fast FFT length
->= fs / df). The matrix covers ``low_cut_hz`` <= f <= ``max_hz`` only, so its
-size is n_frames x (max_hz - low_cut_hz) / df, and frequencies below the
-cut-off never become the dominant frequency.
+>= fs / df). df is the spacing of the zero-padded bins; the resolution is
+the Hann window's noise bandwidth 1.5 / T = 7.5 Hz for T = 0.2 s. The matrix
+covers ``low_cut_hz`` <= f <= ``max_hz`` only, so its size is n_frames x
+(max_hz - low_cut_hz) / df, and frequencies below the cut-off never become
+the dominant line.
+
+Two tracks: the stick-slip **fundamental** of each frame
+(:func:`groanmeter.analysis.spectra.stick_slip_orders`: its narrowband
+series, or its impulse train's rate, so that it agrees with ``detect`` and
+``spectrum``), and the **dominant line**, the largest bin above the
+cut-off, which for a groan is often a harmonic (152 Hz for a 76 Hz groan).
 """
 
 from __future__ import annotations
@@ -21,7 +29,14 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
 
-from groanmeter.analysis.spectra import fft_length, parabolic_peak
+from groanmeter.analysis.spectra import (
+    DEFAULT_SEARCH_HZ,
+    fft_length,
+    hann_resolution_hz,
+    narrowband,
+    parabolic_peak,
+    stick_slip_orders,
+)
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.recording import Recording
 
@@ -37,6 +52,8 @@ DEFAULT_MAX_HZ = 1000.0
 DEFAULT_OVERLAP = 0.75
 #: Longest window a waterfall covers, s (bounds the matrix in memory).
 MAX_WINDOW_S = 120.0
+#: Orders scored per frame for its fundamental (the paper's first six).
+FRAME_ORDERS = 6
 
 
 @dataclass(frozen=True)
@@ -51,10 +68,12 @@ class Waterfall:
         Bin frequencies from ``low_cut_hz`` to ``max_hz``, Hz.
     amplitude : (n_frames, n_freqs) array
         Peak amplitude per bin and frame, unit.
-    dominant_hz : (n_frames,) array
+    fundamental_hz : (n_frames,) array
+        Stick-slip fundamental of each frame, Hz (NaN where none).
+    dominant_line_hz : (n_frames,) array
         Frequency of the largest bin above the cut-off, refined by parabolic
-        interpolation of the log amplitude, Hz.
-    dominant_amplitude : (n_frames,) array
+        interpolation of the log amplitude, Hz (often a harmonic).
+    dominant_line_amplitude : (n_frames,) array
         Its amplitude, unit.
     fs_hz, record_s, overlap, low_cut_hz : float
     n_fft : int
@@ -64,8 +83,9 @@ class Waterfall:
     times_s: np.ndarray
     freqs_hz: np.ndarray
     amplitude: np.ndarray
-    dominant_hz: np.ndarray
-    dominant_amplitude: np.ndarray
+    fundamental_hz: np.ndarray
+    dominant_line_hz: np.ndarray
+    dominant_line_amplitude: np.ndarray
     fs_hz: float
     record_s: float
     overlap: float
@@ -76,14 +96,31 @@ class Waterfall:
 
     @property
     def df_hz(self) -> float:
-        """Frequency spacing fs / n_fft, Hz."""
+        """Spacing of the zero-padded bins fs / n_fft, Hz (not the resolution)."""
         return self.fs_hz / self.n_fft
 
+    @property
+    def resolution_hz(self) -> float:
+        """Frequency resolution of one frame, Hz: the Hann noise bandwidth, about 1.5 / T."""
+        return hann_resolution_hz(self.fs_hz, int(round(self.record_s * self.fs_hz)))
+
     def track(self) -> list[dict]:
-        """The dominant-frequency track: one dict (time_s, frequency_hz, amplitude) per frame."""
+        """One dict per frame: ``time_s``, ``fundamental_hz`` (None where none),
+        ``dominant_line_hz`` and its ``amplitude``."""
         return [
-            {"time_s": float(t), "frequency_hz": float(f), "amplitude": float(a)}
-            for t, f, a in zip(self.times_s, self.dominant_hz, self.dominant_amplitude, strict=True)
+            {
+                "time_s": float(t),
+                "fundamental_hz": float(f0) if np.isfinite(f0) else None,
+                "dominant_line_hz": float(f),
+                "amplitude": float(a),
+            }
+            for t, f0, f, a in zip(
+                self.times_s,
+                self.fundamental_hz,
+                self.dominant_line_hz,
+                self.dominant_line_amplitude,
+                strict=True,
+            )
         ]
 
 
@@ -99,6 +136,8 @@ def waterfall(
     start_s: float = 0.0,
     unit: str = "",
     channel: str = "",
+    search_hz: tuple[float, float] = DEFAULT_SEARCH_HZ,
+    rate_hz: float | None = None,
 ) -> Waterfall:
     """Hann-windowed short-time spectra of ``x`` (paper section 3, Fig. 15).
 
@@ -122,6 +161,11 @@ def waterfall(
         Time of ``x[0]`` in the recording, s (offsets ``times_s``).
     unit, channel : str
         Carried into the result.
+    search_hz : (lo, hi)
+        Range searched for each frame's stick-slip fundamental, Hz
+        (:func:`groanmeter.analysis.spectra.find_orders`).
+    rate_hz : float, optional
+        The impulse rate of the event the window holds (Hz), when known.
 
     Returns
     -------
@@ -159,18 +203,31 @@ def waterfall(
     freqs = np.arange(i_lo, i_hi + 1) * df
     dominant_hz = np.empty(starts.size)
     dominant_amp = np.empty(starts.size)
+    fundamental_hz = np.full(starts.size, np.nan)
     tiny = 1e-300
     for j, row in enumerate(amplitude):
         i = int(np.argmax(row))
         offset, log_peak = parabolic_peak(np.log(np.maximum(row, tiny)), i)
         dominant_hz[j] = freqs[i] + offset * df
         dominant_amp[j] = np.exp(log_peak)
+        frame = x[starts[j] : starts[j] + n_rec]
+        orders = stick_slip_orders(
+            frame,
+            narrowband(frame, fs_hz, resolution_hz=df),
+            search_hz=search_hz,
+            n_orders=FRAME_ORDERS,
+            n_score=FRAME_ORDERS,
+            rate_hz=rate_hz,
+        )
+        if orders.fundamental_hz is not None:
+            fundamental_hz[j] = orders.fundamental_hz
     return Waterfall(
         times_s=start_s + (starts + n_rec / 2) / fs_hz,
         freqs_hz=freqs,
         amplitude=amplitude,
-        dominant_hz=dominant_hz,
-        dominant_amplitude=dominant_amp,
+        fundamental_hz=fundamental_hz,
+        dominant_line_hz=dominant_hz,
+        dominant_line_amplitude=dominant_amp,
         fs_hz=float(fs_hz),
         record_s=n_rec / fs_hz,
         overlap=float(overlap),
@@ -226,9 +283,10 @@ def write_waterfall_hdf5(wf: Waterfall, path: str) -> None:
     """Write the matrix and track to HDF5 atomically.
 
     Datasets ``times_s``, ``freqs_hz``, ``amplitude`` (n_frames x n_freqs, in
-    ``unit``), ``dominant_hz``, ``dominant_amplitude``; attributes ``fs_hz``,
-    ``record_s``, ``overlap``, ``low_cut_hz``, ``n_fft``, ``df_hz``, ``unit``,
-    ``channel``.
+    ``unit``), ``fundamental_hz`` (NaN where none), ``dominant_line_hz``,
+    ``dominant_line_amplitude``; attributes ``fs_hz``, ``record_s``,
+    ``overlap``, ``low_cut_hz``, ``n_fft``, ``df_hz`` (bin spacing),
+    ``resolution_hz``, ``unit``, ``channel``.
     """
     import h5py
 
@@ -236,11 +294,25 @@ def write_waterfall_hdf5(wf: Waterfall, path: str) -> None:
 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as fh:
-            for name in ("times_s", "freqs_hz", "dominant_hz", "dominant_amplitude"):
+            for name in (
+                "times_s",
+                "freqs_hz",
+                "fundamental_hz",
+                "dominant_line_hz",
+                "dominant_line_amplitude",
+            ):
                 fh.create_dataset(name, data=getattr(wf, name))
             ds = fh.create_dataset("amplitude", data=wf.amplitude, compression="gzip")
             ds.attrs["unit"] = wf.unit
-            for name in ("fs_hz", "record_s", "overlap", "low_cut_hz", "n_fft", "df_hz"):
+            for name in (
+                "fs_hz",
+                "record_s",
+                "overlap",
+                "low_cut_hz",
+                "n_fft",
+                "df_hz",
+                "resolution_hz",
+            ):
                 fh.attrs[name] = getattr(wf, name)
             fh.attrs["unit"] = wf.unit
             fh.attrs["channel"] = wf.channel

@@ -14,7 +14,9 @@ results into store-ready tables (``job.RecordingResult``):
 - ``spectrum``: per event and channel, the narrowband spectrum over the event
   window, at least 1 s long (:func:`spectrum_window`; paper section 3: T = 1 s,
   Hann, df <= 0.183 Hz), its stick-slip
-  ``fundamental_hz``, the amplitude of orders 1..N and the 50-250 Hz area;
+  ``fundamental_hz`` (:func:`groanmeter.analysis.spectra.stick_slip_orders`:
+  the narrowband series, or the event's impulse rate when they disagree), the
+  amplitude of orders 1..N and the 50-250 Hz area;
   the band-limited mean squares (bands of ~10 Hz up to
   ``settings.spectrum_max_hz``) as ragged arrays ``spectrum_band_ms`` and
   ``spectrum_band_offsets``; band i of a row is centred at (i + 1/2) *
@@ -33,8 +35,8 @@ from groanmeter.analysis.spectra import (
     DEFAULT_RECORD_S,
     area_50_250,
     band_mean_square,
-    find_orders,
-    recording_spectrum,
+    read_spectrum,
+    stick_slip_orders,
 )
 from groanmeter.batch.job import AnalysisSettings, RecordingResult
 from groanmeter.io.recording import Recording
@@ -110,8 +112,10 @@ def analyze_recording(recording: Recording, settings: AnalysisSettings) -> Recor
     for event in detection.events:
         start_s, end_s = spectrum_window(recording, event.start_s, event.end_s)
         for name in names:
-            spectrum = recording_spectrum(recording, name, start_s=start_s, end_s=end_s)
-            orders = find_orders(spectrum, n_orders=N_ORDERS)
+            x, spectrum = read_spectrum(recording, name, start_s, end_s)
+            orders = stick_slip_orders(
+                x, spectrum, n_orders=N_ORDERS, rate_hz=event.impulse_rate_hz
+            )
             band = band_mean_square(spectrum)
             keep = band.centre_hz <= settings.spectrum_max_hz
             by_k = {o.k: o for o in orders.orders}

@@ -42,7 +42,8 @@ CSV_COLUMNS = (
     "rank",
     "level_db",
     "level_dba",
-    "dominant_hz",
+    "fundamental_hz",
+    "dominant_line_hz",
     "noise_class",
 )
 
@@ -69,13 +70,14 @@ def format_metrics(rows: list[dict], record_rows: list[dict], band) -> str:
     lines = [
         f"Q1-Q4 per event, {band_text}; each event measured on every channel over its window",
         "Q1 unit, Q2 unit^2, Q3 s, Q4 unit^2 s, sqrtQ4 unit s^0.5; rank by sqrtQ4 per channel "
-        "(paper Fig. 10); dB re 20 uPa",
+        "(paper Fig. 10); dB re 20 uPa; f0: the event's stick-slip fundamental (its impulse "
+        "rate), line: the channel's largest FFT line (often a harmonic)",
         "",
     ]
     header = (
         f"{'event':>6} {'kind':<5} {'channel':<11} {'unit':<4} {'window s':>15} "
         f"{'Q1':>8} {'Q2':>9} {'Q3 s':>7} {'Q4':>9} {'sqrtQ4':>8} {'rank':>4} "
-        f"{'dB':>5} {'dB(A)':>5} {'f_dom Hz':>8}  class"
+        f"{'dB':>5} {'dB(A)':>5} {'f0 Hz':>7} {'line Hz':>8}  class"
     )
     lines.append(header)
     last_event = None
@@ -89,7 +91,8 @@ def format_metrics(rows: list[dict], record_rows: list[dict], band) -> str:
             f"{window:>15} {_fmt(r['Q1']):>8} {_fmt(r['Q2']):>9} {_fmt(r['Q3'], '.4f'):>7} "
             f"{_fmt(r['Q4']):>9} {_fmt(r['sqrt_Q4']):>8} {_fmt(r.get('rank'), 'd'):>4} "
             f"{_fmt(r['level_db'], '.1f'):>5} {_fmt(r['level_dba'], '.1f'):>5} "
-            f"{_fmt(r['dominant_hz'], '.1f'):>8}  {r['noise_class'] or ''}".rstrip()
+            f"{_fmt(r['fundamental_hz'], '.2f'):>7} {_fmt(r['dominant_line_hz'], '.1f'):>8}  "
+            f"{r['noise_class'] or ''}".rstrip()
         )
     return "\n".join(lines)
 
@@ -111,6 +114,27 @@ def format_table1(rows: list[dict], event: ev.Event, reference_label: str, band)
             f"{_fmt(r['ratio_Q2'], '.1f'):>8}"
         )
     return "\n".join(lines)
+
+
+def warn_band_removes_fundamental(events: list[ev.Event], band: tuple[float, float]) -> None:
+    """One stderr line when ``band`` filters out the stick-slip fundamental of groans."""
+    outside = [
+        e
+        for e in events
+        if e.impulse_rate_hz is not None and not band[0] <= e.impulse_rate_hz <= band[1]
+    ]
+    if not outside:
+        return
+    rates = ", ".join(f"{e.id} ({e.impulse_rate_hz:.1f} Hz)" for e in outside[:5])
+    more = f" and {len(outside) - 5} more" if len(outside) > 5 else ""
+    log.warning(
+        "--band %g-%g Hz removes the stick-slip fundamental of event %s%s; Q1-Q4 then "
+        "measure its harmonics only",
+        band[0],
+        band[1],
+        rates,
+        more,
+    )
 
 
 def table1_event(events: list[ev.Event], chosen: tuple[int, ...]) -> ev.Event:
@@ -204,10 +228,13 @@ def command(
     length T from the first to the last significant spike (s), Q4 'energy'
     int x^2 dt and sqrt(Q4) (paper section 3); the integrals use the
     trapezoidal rule. An event found on one channel is measured on every
-    channel over the same window. Sound-pressure channels in Pa also get the
-    level in dB re 20 uPa, the A-weighted level dB(A) and the noise class of
-    the dominant frequency (largest FFT peak above 20 Hz, or above the band's
-    lower edge).
+    channel over the same window. Each row gives the event's stick-slip
+    fundamental f0 (a groan's impulse rate, as detect prints it) and the
+    channel's dominant line (largest FFT peak above 20 Hz, or above the
+    band's lower edge; for a groan often a harmonic). Sound-pressure channels
+    in Pa also get the level in dB re 20 uPa, the A-weighted level dB(A) and
+    the noise class of f0 (of the dominant line for a creak). A --band that
+    leaves out a groan's fundamental is reported on stderr.
 
     With no RECORDING the events come from detect's JSON on stdin (or
     --events FILE), and the recording is the one named in it.
@@ -253,6 +280,8 @@ def command(
                 raise GroanmeterError(f"no event {missing[0]}; events are {ids}")
             events = [known[i] for i in event_ids]
         names = [rec.channels[rec.channel_index(c)].name for c in channels] or None
+        if band is not None:
+            warn_band_removes_fundamental(events, band)
         rows = mt.event_metrics(rec, events, band_hz=band, channels=names)
         record_rows = mt.record_metrics(rec, band_hz=band, channels=names)
         table = None

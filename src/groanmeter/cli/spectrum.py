@@ -128,11 +128,17 @@ def command(
 ):
     """Narrowband and band-limited spectra of REC and its stick-slip orders.
 
-    Hann window, zero-padded to a frequency spacing of 48000/2^18 = 0.183 Hz
-    at any sample rate (paper section 3). The window is event N (--event; the
+    Hann window, zero-padded to a bin spacing of 48000/2^18 = 0.183 Hz at
+    any sample rate (paper section 3); the resolution is the window's, about
+    1.5 / T (1.5 Hz for T = 1 s, 15 Hz for a 0.1 s creak). The window is event N (--event; the
     id detect printed when --events gives detect's JSON), or --start/--end in
     s, or by default the first 1 s of the record (the paper's T = 1 s; the
     whole record if shorter). Only that slice is read.
+
+    The stick-slip fundamental is the repetition rate of its impulses: the
+    narrowband harmonic series when the impulse train agrees with it, else
+    the train's rate (the event's impulse rate with --event, or the envelope
+    spectrum's fundamental), as detect and waterfall report it.
 
     Reports per channel: the stick-slip fundamental and its orders (frequency,
     peak amplitude in the channel's unit, and dB re 20 uPa for sound
@@ -187,7 +193,8 @@ def _print_table(recording, report, bands_max_hz: float) -> None:
         click.echo("")
         click.echo(
             f"channel {s.channel} ({s.quantity}, {unit}): T = {s.record_s:.3f} s, "
-            f"df = {s.df_hz:.4f} Hz, n_fft = {s.n_fft}"
+            f"resolution {s.resolution_hz:.3g} Hz (Hann, 1.5 / T), bin spacing "
+            f"{s.df_hz:.4f} Hz (zero-padded to n_fft = {s.n_fft})"
         )
         f0 = r.orders.fundamental_hz
         if f0 is None:

@@ -97,9 +97,13 @@ def command(
     --max-freq (paper section 3, Fig. 15). The window is event N (--event;
     detect's id with --events FILE.json|-), --start/--end in s, or by
     default the whole record (at most 120 s).
-    Prints the dominant-frequency track (time s, frequency Hz, peak
-    amplitude in the channel's unit); -o draws the figure, --data stores the
-    matrix.
+    Prints two tracks per frame: the stick-slip fundamental (its narrowband
+    series, or the impulse train's rate when the lines disagree with it, as
+    'spectrum' reports it) and the dominant line (the largest bin, often a
+    harmonic) with its peak amplitude in the channel's unit. The bin spacing
+    is that of the zero-padded FFT; the resolution is the Hann window's,
+    about 1.5 / T (7.5 Hz for T = 0.2 s). -o draws the figure, --data stores
+    the matrix.
 
     Example: groanmeter waterfall data-samples/groan-run.wav --event 7 -o wf.png
     """
@@ -131,6 +135,7 @@ def command(
                 overlap=overlap,
                 low_cut_hz=low_cut_hz,
                 max_hz=max_hz,
+                rate_hz=window.rate_hz,
             )
         except ValueError as exc:
             raise click.BadParameter(str(exc)) from None
@@ -156,6 +161,7 @@ def command(
                 "record_s": wf.record_s,
                 "overlap": wf.overlap,
                 "df_hz": wf.df_hz,
+                "resolution_hz": wf.resolution_hz,
                 "n_fft": wf.n_fft,
                 "low_cut_hz": wf.low_cut_hz,
                 "n_frames": int(wf.times_s.size),
@@ -166,11 +172,13 @@ def command(
     unit = wf.unit or "unit"
     click.echo(
         f"{recording}: channel {wf.channel}, {window.start_s:.3f}-{window.end_s:.3f} s "
-        f"({window.source}); T = {wf.record_s:.4g} s, df = {wf.df_hz:.3f} Hz, "
-        f"cut-off {wf.low_cut_hz:g} Hz"
+        f"({window.source}); T = {wf.record_s:.4g} s, resolution {wf.resolution_hz:.3g} Hz "
+        f"(Hann), bin spacing {wf.df_hz:.3f} Hz (zero-padded), cut-off {wf.low_cut_hz:g} Hz"
     )
-    click.echo(f"  {'time_s':>8} {'dominant_Hz':>11} {'amp_' + unit:>12}")
+    click.echo(f"  {'time_s':>8} {'fundamental_Hz':>14} {'dom_line_Hz':>11} {'amp_' + unit:>12}")
     for row in wf.track():
+        f0 = "-" if row["fundamental_hz"] is None else f"{row['fundamental_hz']:.2f}"
         click.echo(
-            f"  {row['time_s']:>8.3f} {row['frequency_hz']:>11.2f} {row['amplitude']:>12.4g}"
+            f"  {row['time_s']:>8.3f} {f0:>14} {row['dominant_line_hz']:>11.2f} "
+            f"{row['amplitude']:>12.4g}"
         )

@@ -65,9 +65,15 @@ def plot_spectra(
                     color="C3",
                 )
         f0 = orders.fundamental_hz
-        head = f"{spec.channel}: f0 = {f0:.2f} Hz" if f0 else f"{spec.channel}: no orders found"
+        head = (
+            f"{spec.channel}: f0 = {f0:.2f} Hz ({orders.method})"
+            if f0
+            else f"{spec.channel}: no orders found"
+        )
         ax_nb.set_title(
-            f"{head}  (T = {spec.record_s:.4g} s, Hann, df = {spec.df_hz:.3f} Hz)", fontsize=9
+            f"{head}  (T = {spec.record_s:.4g} s, Hann: resolution {spec.resolution_hz:.3g} Hz, "
+            f"bins {spec.df_hz:.3g} Hz zero-padded)",
+            fontsize=9,
         )
         ax_nb.set_xlim(0, top)
         if np.any(spec.amplitude[keep] > 0):

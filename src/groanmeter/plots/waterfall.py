@@ -56,8 +56,8 @@ def plot_waterfall(
     ax3.set_zlabel(f"amplitude ({unit}, peak)")
     ax3.view_init(elev=35, azim=-60)
     ax3.set_title(
-        f"{wf.channel}: T = {wf.record_s:.4g} s, Hann, df = {wf.df_hz:.3f} Hz, "
-        f"cut-off {wf.low_cut_hz:g} Hz",
+        f"{wf.channel}: T = {wf.record_s:.4g} s, Hann: resolution {wf.resolution_hz:.3g} Hz "
+        f"(bins {wf.df_hz:.3g} Hz, zero-padded), cut-off {wf.low_cut_hz:g} Hz",
         fontsize=9,
     )
 
@@ -76,7 +76,8 @@ def plot_waterfall(
         cmap="magma",
         interpolation="nearest",
     )
-    ax.plot(wf.times_s, wf.dominant_hz, ".", color="cyan", ms=3, label="dominant frequency")
+    ax.plot(wf.times_s, wf.dominant_line_hz, ".", color="cyan", ms=3, label="dominant line")
+    ax.plot(wf.times_s, wf.fundamental_hz, "x", color="lime", ms=4, label="stick-slip fundamental")
     ax.set_ylim(freqs[0], freqs[-1])
     ax.set_xlabel("time (s)")
     ax.set_ylabel("frequency (Hz)")
