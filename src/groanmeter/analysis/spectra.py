@@ -751,6 +751,51 @@ def find_orders(
 
 
 # -- the stick-slip fundamental: narrowband lines or the impulse train ------------
+def frame_spectra(
+    frames: np.ndarray,
+    fs_hz: float,
+    n_fft: int,
+    max_hz: float,
+    *,
+    unit: str = "",
+    transform: np.ndarray | None = None,
+) -> list[Spectrum]:
+    """Narrowband spectra (as :func:`narrowband`) of the rows of ``frames``, up to ``max_hz``.
+
+    One batched FFT for many short records of equal length (the waterfall's
+    frames), or ``transform``, their Hann-windowed rfft of length ``n_fft``
+    when already computed; each Spectrum holds the bins 0..``max_hz`` only,
+    scaled as :func:`narrowband`'s (``mean_square`` is the window-weighted one).
+    """
+    frames = np.atleast_2d(np.asarray(frames, dtype=float))
+    n = frames.shape[1]
+    window = signal.get_window("hann", n, fftbins=False)
+    keep = min(n_fft // 2, int(max_hz * n_fft / fs_hz) + 1) + 1
+    if transform is None:
+        transform = sp_fft.rfft(frames * window, n=n_fft, axis=1)
+    magnitude = np.abs(transform[:, :keep])
+    one_sided = np.full(keep, 2.0)
+    one_sided[0] = 1.0
+    if keep == n_fft // 2 + 1 and n_fft % 2 == 0:
+        one_sided[-1] = 1.0
+    w2 = float(np.sum(window**2))
+    freqs = np.arange(keep) * (fs_hz / n_fft)
+    return [
+        Spectrum(
+            freqs_hz=freqs,
+            density=one_sided * m**2 / (fs_hz * w2),
+            amplitude=one_sided * m / float(np.sum(window)),
+            fs_hz=float(fs_hz),
+            n_fft=n_fft,
+            n_samples=n,
+            mean_square=float(np.sum((window * row) ** 2) / w2),
+            record_mean_square=float(np.mean(row**2)),
+            unit=unit,
+        )
+        for m, row in zip(magnitude, frames, strict=True)
+    ]
+
+
 def envelope_spectrum(
     x: np.ndarray, fs_hz: float, *, resolution_hz: float | None = None, **labels
 ) -> Spectrum:
@@ -787,6 +832,7 @@ def stick_slip_orders(
     n_orders: int = 11,
     n_score: int = 6,
     rate_hz: float | None = None,
+    envelope: Spectrum | None = None,
 ) -> Orders:
     """The stick-slip fundamental of a record: its narrowband series or its impulse train.
 
@@ -812,6 +858,9 @@ def stick_slip_orders(
         As :func:`find_orders`.
     rate_hz : float, optional
         The impulse train's rate (Hz) when known.
+    envelope : Spectrum, optional
+        :func:`envelope_spectrum` of ``x`` when already computed (the
+        waterfall computes its frames' in one go); ``x`` is then not read.
     """
     # the running-median floor must be wide against a line's main lobe (4 / T for Hann)
     floor_hz = max(20.0, FLOOR_RESOLUTIONS * spectrum.resolution_hz)
@@ -823,7 +872,8 @@ def stick_slip_orders(
         lines.fundamental_hz is not None and _integer_related(lines.fundamental_hz, rate_hz)
     ):
         return lines
-    envelope = envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz)
+    if envelope is None:
+        envelope = envelope_spectrum(x, spectrum.fs_hz, resolution_hz=spectrum.df_hz)
     if rate_hz is not None:
         env = find_orders(
             envelope,

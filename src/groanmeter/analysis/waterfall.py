@@ -32,8 +32,8 @@ from scipy import signal
 from groanmeter.analysis.spectra import (
     DEFAULT_SEARCH_HZ,
     fft_length,
+    frame_spectra,
     hann_resolution_hz,
-    narrowband,
     parabolic_peak,
     stick_slip_orders,
 )
@@ -195,32 +195,44 @@ def waterfall(
     window = signal.get_window("hann", n_rec, fftbins=False)
     gain = 2.0 / float(np.sum(window))
     amplitude = np.empty((starts.size, i_hi - i_lo + 1))
+    fundamental_hz = np.full(starts.size, np.nan)
+    # bins the fundamental's search reads: FRAME_ORDERS orders of the search range
+    # and the running-median floor beyond them
+    f_top = FRAME_ORDERS * search_hz[1] * 1.05 + max(20.0, 8 * hann_resolution_hz(fs_hz, n_rec))
     chunk = max(1, 2**24 // n_fft)  # frames per FFT call: bounds the complex buffer
     for c0 in range(0, starts.size, chunk):
         idx = starts[c0 : c0 + chunk, None] + np.arange(n_rec)[None, :]
-        spec = sp_fft.rfft(x[idx] * window, n=n_fft, axis=1)
+        frames = x[idx]
+        spec = sp_fft.rfft(frames * window, n=n_fft, axis=1)
         amplitude[c0 : c0 + chunk] = gain * np.abs(spec[:, i_lo : i_hi + 1])
+        envelopes = np.abs(signal.hilbert(frames - frames.mean(axis=1, keepdims=True), axis=1))
+        envelopes -= envelopes.mean(axis=1, keepdims=True)
+        pairs = zip(
+            frame_spectra(frames, fs_hz, n_fft, f_top, unit=unit, transform=spec),
+            frame_spectra(envelopes, fs_hz, n_fft, f_top, unit=unit),
+            strict=True,
+        )
+        for j, (lines, envelope) in enumerate(pairs, start=c0):
+            orders = stick_slip_orders(
+                frames[j - c0],
+                lines,
+                search_hz=search_hz,
+                n_orders=FRAME_ORDERS,
+                n_score=FRAME_ORDERS,
+                rate_hz=rate_hz,
+                envelope=envelope,
+            )
+            if orders.fundamental_hz is not None:
+                fundamental_hz[j] = orders.fundamental_hz
     freqs = np.arange(i_lo, i_hi + 1) * df
     dominant_hz = np.empty(starts.size)
     dominant_amp = np.empty(starts.size)
-    fundamental_hz = np.full(starts.size, np.nan)
     tiny = 1e-300
     for j, row in enumerate(amplitude):
         i = int(np.argmax(row))
         offset, log_peak = parabolic_peak(np.log(np.maximum(row, tiny)), i)
         dominant_hz[j] = freqs[i] + offset * df
         dominant_amp[j] = np.exp(log_peak)
-        frame = x[starts[j] : starts[j] + n_rec]
-        orders = stick_slip_orders(
-            frame,
-            narrowband(frame, fs_hz, resolution_hz=df),
-            search_hz=search_hz,
-            n_orders=FRAME_ORDERS,
-            n_score=FRAME_ORDERS,
-            rate_hz=rate_hz,
-        )
-        if orders.fundamental_hz is not None:
-            fundamental_hz[j] = orders.fundamental_hz
     return Waterfall(
         times_s=start_s + (starts + n_rec / 2) / fs_hz,
         freqs_hz=freqs,
