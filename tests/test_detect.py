@@ -320,3 +320,21 @@ def test_slowly_ringing_creak_is_not_a_groan():
     assert det.events[0].kind == "creak"
     assert classify([0.0, 0.013, 0.026], [1.0, 0.8, 0.6]) == ("creak", None)
     assert classify([0.0, 0.013, 0.026], [1.0, 1.02, 0.97])[0] == "groan"
+
+
+def test_table_and_csv_list_each_channels_detection_under_one_id(tmp_path):
+    rng = np.random.default_rng(5)
+    x = idle_signal(FS, rng)
+    add_impulses(x, groan_times(0.2, 0.4, 70.0), 2.0)
+    channels = [Channel("caliper", "acceleration", "g"), Channel("rotor", "acceleration", "g")]
+    path = tmp_path / "two.h5"
+    write_hdf5_recording(path, np.column_stack([x, 0.5 * x]), FS, channels)
+    csv_path = tmp_path / "ev.csv"
+    result = CliRunner().invoke(cli, ["detect", str(path), "--csv", str(csv_path)])
+    assert result.exit_code == 0, result.output
+    assert "1 events (1 groan, 0 creak)" in result.output
+    lines = result.output.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("  1  caliper+rotor"))
+    assert lines[head + 1].split()[0] == "caliper" and lines[head + 2].split()[0] == "rotor"
+    rows = csv_path.read_text().splitlines()
+    assert [r.split(",")[:2] for r in rows[1:]] == [["1", "caliper"], ["1", "rotor"]]

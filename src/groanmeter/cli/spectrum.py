@@ -148,7 +148,7 @@ def command(
 
     \b
     Examples:
-      groanmeter spectrum data-samples/groan-run.wav --event 7 --plot spec.png
+      groanmeter spectrum data-samples/groan-run.wav --event 4 --plot spec.png
       groanmeter detect run.wav --cutoff caliper=0.3 --json > ev.json
       groanmeter spectrum run.wav --events ev.json --event 3
     """

@@ -105,7 +105,7 @@ def command(
     about 1.5 / T (7.5 Hz for T = 0.2 s). -o draws the figure, --data stores
     the matrix.
 
-    Example: groanmeter waterfall data-samples/groan-run.wav --event 7 -o wf.png
+    Example: groanmeter waterfall data-samples/groan-run.wav --event 4 -o wf.png
     """
     from groanmeter.analysis.spectra import select_window
     from groanmeter.analysis.waterfall import recording_waterfall, write_waterfall_hdf5
