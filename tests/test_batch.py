@@ -465,9 +465,11 @@ def test_gate_lists_offending_events_and_unknown_names():
         {"recording": "b.wav", "event_id": 1, "channel": "strut", "sqrt_Q4": None},
     ]
     violations = Gate(["sqrt_Q4 > 0.3"]).check(rows, known_names(rows))
-    assert [(v.recording, v.event_id, v.channel) for v in violations] == [("a.wav", 2, "caliper")]
-    assert violations[0].values == {"sqrt_Q4": 0.35}
-    assert "sqrt_Q4=0.35" in violations[0].line()
+    assert [(v.recording, v.event_id, v.channels) for v in violations] == [
+        ("a.wav", 2, ("caliper",))
+    ]
+    assert violations[0].values == {"caliper": {"sqrt_Q4": 0.35}}
+    assert "caliper sqrt_Q4=0.35" in violations[0].line()
     with pytest.raises(GroanmeterError, match="unknown name"):
         Gate(["sqrt_q4 > 0.3"]).check(rows, known_names(rows))
     assert Gate(["fundamental_hz > 100"]).check([], []) == []
@@ -485,26 +487,38 @@ def test_gate_channel_qualified_names_read_one_channel_of_the_event():
     known = known_names(rows)
     # a plain name mixes units: the microphone's 5 Pa s^0.5 and 9 trip a 0.3 g limit
     plain = Gate(["sqrt_Q4 > 0.3"]).check(rows, known)
-    assert [(v.recording, v.event_id, v.channel) for v in plain] == [
-        ("a.wav", 1, "driver_ear"),
-        ("a.wav", 2, "Caliper"),
-        ("b.wav", 2, "driver_ear"),
+    assert [(v.recording, v.event_id, v.channels) for v in plain] == [
+        ("a.wav", 1, ("driver_ear",)),
+        ("a.wav", 2, ("Caliper",)),
+        ("b.wav", 2, ("driver_ear",)),
     ]
     # qualified: one verdict per event, on the caliper only (matched case-insensitively)
     (only,) = Gate(["CALIPER.sqrt_Q4 > 0.3"]).check(rows, known)
-    assert (only.recording, only.event_id, only.channel) == ("a.wav", 2, "CALIPER")
-    assert only.values == {"CALIPER.sqrt_Q4": 0.4}
+    assert (only.recording, only.event_id, only.channels) == ("a.wav", 2, ("CALIPER",))
+    assert only.values == {"CALIPER": {"CALIPER.sqrt_Q4": 0.4}}
     assert "CALIPER.sqrt_Q4=0.4" in only.line()
     both = Gate(["caliper.sqrt_Q4 > 0.3 and driver_ear.sqrt_Q4 < 1"]).check(rows, known)
-    assert [(v.event_id, v.channel) for v in both] == [(2, "caliper+driver_ear")]
+    assert [(v.event_id, v.channels) for v in both] == [(2, ("caliper+driver_ear",))]
     # mixed: per row, the qualified term read from the same event
     mixed = Gate(["sqrt_Q4 < 0.15 and caliper.sqrt_Q4 > 0.3"]).check(rows, known)
-    assert [(v.event_id, v.channel) for v in mixed] == [(2, "driver_ear")]
+    assert [(v.event_id, v.channels) for v in mixed] == [(2, ("driver_ear",))]
     with pytest.raises(GroanmeterError, match="no channel 'calipr' in the campaign"):
         Gate(["calipr.sqrt_Q4 > 0.3"]).check(rows, known)
     with pytest.raises(GroanmeterError, match=r"unknown name\(s\) caliper.sqrtQ4"):
         Gate(["caliper.sqrtQ4 > 0.3"]).check(rows, known)
     assert Gate(["caliper.sqrt_Q4 > 0.3"]).check([], []) == []  # no events: nothing to read
+
+
+def test_gate_reports_an_event_once_whichever_channels_trip():
+    rows = [
+        {"recording": "a.wav", "event_id": 3, "channel": c, "sqrt_Q4": v}
+        for c, v in (("strut", 0.4), ("caliper", 0.6), ("wheel_arch", 0.1))
+    ]
+    (violation,) = Gate(["sqrt_Q4 > 0.3"]).check(rows, known_names(rows))
+    assert violation.event_id == 3 and violation.channels == ("strut", "caliper")
+    assert violation.line() == (
+        "a.wav: event 3: strut sqrt_Q4=0.4; caliper sqrt_Q4=0.6 (fail-if sqrt_Q4 > 0.3)"
+    )
 
 
 # -- statistics -------------------------------------------------------------------------

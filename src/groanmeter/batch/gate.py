@@ -17,8 +17,10 @@ A plain name reads the row's own channel, so ``sqrt_Q4 > 0.3`` holds g
 channel's row of the same event, so a limit applies in one unit, and two
 channels can be combined (``caliper.sqrt_Q4 > 0.3 and driver_ear.level_db > 70``).
 
-An expression is evaluated on every event row (one per event and channel);
-a row *offends* when it is true. An expression of channel-qualified names
+An expression is evaluated on every event row (one per event and rated
+channel); a row *offends* when it is true, and an event violates the gate
+once per condition, listing the channels whose rows offend (one line per
+event, whichever channels saw it). An expression of channel-qualified names
 only is evaluated once per event. A comparison with a missing value (None,
 e.g. ``fundamental_hz`` of a creak, or a channel the event has no row for)
 is false. An unknown name is an error that lists the known ones.
@@ -71,6 +73,7 @@ STANDARD_NAMES = (
     "channel",
     "event_channel",
     "fundamental_hz",
+    "dominant_line_hz",
     "n_discernible",
     "area_50_250",
 )
@@ -327,39 +330,41 @@ class Condition:
 
 @dataclass(frozen=True)
 class Violation:
-    """An event row that trips a condition.
+    """An event that trips a condition on one or more of its rated channels.
 
     Attributes
     ----------
     condition : str
     recording : str
     event_id : int
-    channel : str
+        The event's id (the one id of ``groanmeter detect``).
+    channels : tuple of str
+        The rated channels whose rows trip the condition, in row order.
     values : dict
-        The values of the names the condition reads.
+        Per offending channel, the values of the names the condition reads.
     """
 
     condition: str
     recording: str
     event_id: int
-    channel: str
-    values: dict
+    channels: tuple[str, ...]
+    values: dict[str, dict]
 
     def to_dict(self) -> dict:
         return {
             "condition": self.condition,
             "recording": self.recording,
             "event_id": self.event_id,
-            "channel": self.channel,
-            "values": dict(self.values),
+            "channels": list(self.channels),
+            "values": {c: dict(v) for c, v in self.values.items()},
         }
 
     def line(self) -> str:
-        shown = ", ".join(f"{k}={_fmt(v)}" for k, v in self.values.items())
-        return (
-            f"{self.recording}: event {self.event_id} channel {self.channel}: "
-            f"{shown} (fail-if {self.condition})"
+        shown = "; ".join(
+            f"{channel} " + ", ".join(f"{k}={_fmt(v)}" for k, v in values.items())
+            for channel, values in self.values.items()
         )
+        return f"{self.recording}: event {self.event_id}: {shown} (fail-if {self.condition})"
 
 
 def _fmt(value: object) -> str:
@@ -395,6 +400,7 @@ class Gate:
         violations = []
         for condition in self.conditions:
             for event_rows in events.values():
+                offending: dict[str, dict] = {}
                 for row in event_rows:
                     if not condition(row, event_rows):
                         continue
@@ -404,15 +410,18 @@ class Gate:
                         if condition.per_event
                         else str(row.get("channel", ""))
                     )
+                    offending[channel] = {n: _lookup(n, row, by_channel) for n in condition.names}
+                    if condition.per_event:
+                        break  # the same verdict on every row of the event
+                if offending:
+                    first = event_rows[0]
                     violations.append(
                         Violation(
                             condition=condition.text,
-                            recording=str(row.get("recording", "")),
-                            event_id=row.get("event_id"),
-                            channel=channel,
-                            values={n: _lookup(n, row, by_channel) for n in condition.names},
+                            recording=str(first.get("recording", "")),
+                            event_id=first.get("event_id"),
+                            channels=tuple(offending),
+                            values=offending,
                         )
                     )
-                    if condition.per_event:
-                        break  # the same verdict on every row of the event
         return violations

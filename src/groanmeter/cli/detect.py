@@ -71,6 +71,13 @@ def _positive(ctx, param, value):
     return value
 
 
+def _duration_text(seconds: float) -> str:
+    """``36000`` -> ``"10 h"``, ``600`` -> ``"10 min"``, ``30`` -> ``"30 s"``."""
+    if seconds >= 3600:
+        return f"{seconds / 3600:g} h"
+    return f"{seconds / 60:g} min" if seconds >= 60 else f"{seconds:g} s"
+
+
 def format_table(detection: ev.Detection, label: str) -> str:
     """The human-readable report: channel settings, then one line per event."""
     kinds = [e.kind for e in detection.events]
@@ -78,22 +85,30 @@ def format_table(detection: ev.Detection, label: str) -> str:
         f"{label}: {detection.sample_rate_hz:g} Hz, {detection.duration_s:.3f} s; "
         f"{len(kinds)} events ({kinds.count('groan')} groan, {kinds.count('creak')} creak)",
         "",
-        f"{'channel':<12} {'unit':<4} {'cutoff':>9} {'ref p-p':>9} {'floor':>9} "
-        f"{'events':>6}  cutoff from",
+        f"{'channel':<12} {'unit':<4} {'cutoff':>9} {'ref p-p':>9} {'noise pk':>9} "
+        f"{'guard':>9} {'events':>6}  cutoff from",
     ]
     fraction = detection.settings.get("cutoff_fraction", ev.CUTOFF_FRACTION)
+    interval_s = detection.settings.get("false_alarm_interval_s", ev.FALSE_ALARM_INTERVAL_S)
+    interval = _duration_text(interval_s)
     for c in detection.channels:
         ref = "-" if c.reference_range is None else f"{c.reference_range:.4g}"
         floor = "-" if c.noise_floor is None else f"{c.noise_floor:.4g}"
+        guard = "-" if c.noise_cutoff is None else f"{c.noise_cutoff:.4g}"
         source = c.cutoff_source
         if source.startswith("fraction"):
             source = f"{fraction:.3g} x {source.removeprefix('fraction of ')}"
         elif source == "noise-floor guard":
-            factor = detection.settings.get("floor_factor", ev.FLOOR_FACTOR)
-            source = f"noise-floor guard ({factor:g} x floor)"
+            source = f"noise guard (< 1 false alarm per {interval})"
         lines.append(
-            f"{c.name:<12} {c.unit:<4} {c.cutoff:>9.4g} {ref:>9} {floor:>9} "
+            f"{c.name:<12} {c.unit:<4} {c.cutoff:>9.4g} {ref:>9} {floor:>9} {guard:>9} "
             f"{c.n_events:>6}  {source}"
+        )
+    if any(c.noise_cutoff is not None for c in detection.channels):
+        lines.append(
+            "noise pk: typical largest |x| of a 50 ms background window; guard: the level "
+            f"the background alone exceeds less than once per {interval} (fitted to this "
+            "record's quiet windows)"
         )
     if not detection.events:
         lines += ["", "no events"]
@@ -101,42 +116,60 @@ def format_table(detection: ev.Detection, label: str) -> str:
         if guarded:
             c = guarded[0]
             lines.append(
-                "The noise-floor guard set the cutoff: either the record holds no groan "
-                "(e.g. engine idle), or it groans from start to end and has no quiet part "
-                "to measure the background by. For the latter, give the cutoff, e.g. "
+                "The noise guard set the cutoff: nothing in the record stands out of its "
+                "own background. Either it holds no groan (e.g. engine idle, noise), or "
+                "it groans from start to end and has no quiet part to measure the "
+                "background by. For the latter, give the cutoff, e.g. "
                 f"--cutoff {fraction * c.reference_range:.3g} ({fraction:.3g} x the "
                 f"{c.reference_range:.4g} {c.unit} reference range of {c.name!r}), "
                 "or --reference-range."
             )
         return "\n".join(lines)
     units = {c.name: c.unit for c in detection.channels}
-    width = max(12, *(len(e.channel) for e in detection.events))
+    width = max(12, *(len(e.channel) + 2 for e in detection.events))
     lines += [
         "",
         f"{'id':>3}  {'channel':<{width}} {'kind':<5} {'start s':>8} {'end s':>8} {'dur s':>7} "
         f"{'impulses':>8} {'rate Hz':>8} {'peak':>9}",
     ]
-    for e in detection.events:
+
+    def row(head: str, e: ev.Event, channel: str) -> str:
         rate = "-" if e.impulse_rate_hz is None else f"{e.impulse_rate_hz:.2f}"
-        peak = f"{e.peak_abs:.4g} {units.get(e.channel, '')}".strip()
-        lines.append(
-            f"{e.id:>3}  {e.channel:<{width}} {e.kind:<5} {e.start_s:>8.4f} {e.end_s:>8.4f} "
+        peak = f"{e.peak_abs:.4g} {units.get(e.lead.channel, '')}".strip()
+        return (
+            f"{head:>3}  {channel:<{width}} {e.kind:<5} {e.start_s:>8.4f} {e.end_s:>8.4f} "
             f"{e.duration_s:>7.4f} {e.n_impulses:>8} {rate:>8} {peak:>9}"
         )
+
+    for e in detection.events:
+        lines.append(row(str(e.id), e, e.channel))
+        if len(e.detections) > 1:  # each channel's own window and impulses
+            lines += [row("", d, "  " + d.channel) for d in e.detections]
+    if any(len(e.detections) > 1 for e in detection.events):
+        lines += [
+            "",
+            "An event seen on several channels is one id; its indented lines are each "
+            "channel's detection (the event carries its lead: a groan, most impulses).",
+        ]
     return "\n".join(lines)
 
 
 def write_events_csv(path: Path, detection: ev.Detection) -> None:
-    """One row per event (columns :data:`EVENT_COLUMNS`), written atomically."""
+    """One row per event and channel it was detected on (columns :data:`EVENT_COLUMNS`).
+
+    Rows of one event share its ``id``; each holds that channel's detection.
+    Written atomically.
+    """
     units = {c.name: c.unit for c in detection.channels}
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(EVENT_COLUMNS)
             for e in detection.events:
-                d = e.to_dict()
-                d["unit"] = units.get(e.channel, "")
-                writer.writerow(["" if d[k] is None else d[k] for k in EVENT_COLUMNS])
+                for d in e.detections or (e,):
+                    row = d.to_dict()
+                    row["unit"] = units.get(d.lead.channel, "")
+                    writer.writerow(["" if row[k] is None else row[k] for k in EVENT_COLUMNS])
 
 
 @click.command(name="detect")
@@ -172,8 +205,9 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     metavar="P2P|NAME=P2P",
     help="Reference (steady-groan) peak-to-peak range in physical units, e.g. "
     "strut=2.038 caliper=3.801 (paper Table 1). Default: found per channel as the "
-    "robust maximum of 50 ms window ranges, with the cutoff kept at least "
-    f"{ev.FLOOR_FACTOR:g} x the background half-range.",
+    "robust maximum of 50 ms window ranges, with the cutoff kept at or above the "
+    "noise guard (the level this record's background exceeds less than once per "
+    f"{ev.FALSE_ALARM_INTERVAL_S / 3600:g} h).",
 )
 @click.option(
     "--max-gap",
@@ -197,9 +231,6 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     "stick-slip cycle; keep below the cycle period).",
 )
 @band_option
-@click.option(
-    "--merge", is_flag=True, help="Unite events of different channels that overlap in time."
-)
 @json_option
 @click.option(
     "--csv",
@@ -216,7 +247,6 @@ def command(
     max_gap_s: float,
     impulse_spacing_s: float,
     band: tuple[float, float] | None,
-    merge: bool,
     as_json: bool,
     csv_path: Path | None,
 ) -> None:
@@ -226,12 +256,19 @@ def command(
     --cutoff, or --cutoff-fraction (0.125) times the reference peak-to-peak
     range (--reference-range, or found automatically: the 5th largest 50 ms
     window range, i.e. a range held for 0.25 s, never giving a cutoff below
-    3 x the background half-range, the 5th percentile of window ranges / 2,
-    so an engine-idle record gives no events). Spikes closer than --max-gap
+    the noise guard: an extreme-value law fitted to the peaks of the
+    record's quiet 50 ms windows gives the level its background alone
+    exceeds less than once per 10 h, so engine idle and noise give no
+    events). Spikes closer than --max-gap
     form one event, from its first to its last spike (the paper's Q3).
     Impulses are the extrema of one polarity, one per stick-slip cycle; a
-    groan has 3 or more at a steady rate (intervals within 25 %) that are not
-    a free decay (each smaller than the last); anything else is a creak.
+    groan is a sustained train of them at a stable period (8 or more
+    consecutive cycles, or runs of 2 or more covering 60 % of the event; a
+    cycle may hold a second impulse) that is not a free decay (each smaller
+    than the last), and its rate is the train's fundamental; anything else
+    (one or two impulses and a decay) is a creak. An event seen on several
+    channels is one event with one id (the id every command uses); the
+    table lists each channel's detection under it.
 
     Microphones are dominated by engine idle below 50 Hz: use --band 50-250
     to detect on them.
@@ -260,9 +297,6 @@ def command(
             impulse_spacing_s=impulse_spacing_s,
             band_hz=band,
         )
-    if merge:
-        detection.events = ev.merge_events(detection.events)
-        detection.settings["merged"] = True
     if csv_path is not None:
         write_events_csv(csv_path, detection)
         log.info("wrote %s", csv_path)

@@ -39,8 +39,9 @@ def plot_time_history(
         ``envelope``, ``start_s``/``end_s``, ``n_samples``, ``band_hz``,
         ``label``.
     events : iterable of Event
-        Objects with ``id``, ``kind``, ``channel`` ("a+b" for merged events),
-        ``start_s``, ``end_s``; shaded on the subplot of each member channel.
+        Objects with ``id`` and ``on(channel)`` (an event's detections per channel,
+        each with ``kind``, ``start_s``, ``end_s``): each detection is shaded on its
+        channel's subplot and labelled with the event's id and its kind.
     width_px : int
         Figure width in pixels.
     title : str
@@ -72,13 +73,21 @@ def plot_time_history(
         pad = 0.08 * (y1 - y0) or max(abs(y1), 1.0) * 0.1
         y0, y1 = y0 - pad, y1 + pad
         for e in event_list:
-            if name.lower() not in [m.lower() for m in e.channel.split("+")]:
-                continue
-            color = "C3" if e.kind == "groan" else "C2"
-            ax.axvspan(max(e.start_s, t0), min(e.end_s, t1), color=color, alpha=0.2, lw=0)
-            ax.text(max(e.start_s, t0), y1 - 0.05 * (y1 - y0), f"{e.id} {e.kind}", fontsize=7,
-                    color=color, va="top", ha="left")  # fmt: skip
-            drawn.append(e.id)
+            for d in e.on(name):  # this channel's detection of the event, with the event's id
+                if d.end_s < t0 or d.start_s > t1:
+                    continue
+                color = "C3" if d.kind == "groan" else "C2"
+                ax.axvspan(max(d.start_s, t0), min(d.end_s, t1), color=color, alpha=0.2, lw=0)
+                ax.text(
+                    max(d.start_s, t0),
+                    y1 - 0.05 * (y1 - y0),
+                    f"{e.id} {d.kind}",
+                    fontsize=7,
+                    color=color,
+                    va="top",
+                    ha="left",
+                )
+                drawn.append(e.id)
         ax.set_ylim(y0, y1)
         ax.set_xlim(t0, t1)
         ax.set_ylabel(f"{name} ({unit or 'raw'})")
