@@ -101,8 +101,11 @@ def test_a_train_whose_first_slip_is_largest_keeps_its_slips():
 )
 def test_synth_releases_are_groans(effect, seed):
     """Every release with stick-slip is a groan (seeds 0 and 2 hold Case II-like releases)."""
-    data, channels, truth = synthesize(effects=[effect] if effect else [], seed=seed)
-    det = detect_events(ArrayRecording(data, FS, channels))
+    # the nominal family: the one these seeds were checked on (11 creaks before the fix)
+    data, channels, truth = synthesize(
+        effects=[effect] if effect else [], seed=seed, variation="nominal"
+    )
+    det = detect_events(ArrayRecording(data, truth["sample_rate_hz"], channels))
     for release in truth["events"]:
         if release["n_slips"] < 10:
             continue

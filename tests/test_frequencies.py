@@ -12,6 +12,7 @@ from click.testing import CliRunner
 from groanmeter.cli.main import cli
 from groanmeter.io import Channel
 from groanmeter.io.hdf5 import write_hdf5_recording
+from groanmeter.io.simulation import write_simulation
 from groanmeter.model.forcing import CaseI
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import ModelSystem
@@ -87,7 +88,7 @@ def sim_file(tmp_path_factory) -> Path:
     params = ModelParams()
     result = simulate(ModelSystem(params, CaseI(params.slip_line_force_n), duration_s=2.5))
     path = tmp_path_factory.mktemp("sim") / "sim.h5"
-    result.write_hdf5(path)
+    write_simulation(path, result)
     return path
 
 

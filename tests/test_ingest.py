@@ -85,15 +85,15 @@ def test_no_sidecar_every_command_analyses_every_channel(case, tmp_path, caplog)
         if name == "detect":
             assert [c["name"] for c in out["channels"]] == names
             assert {c["unit"] for c in out["channels"]} == {""}
-            # every loud channel sees the one train of impulses as a groan at its rate
-            assert {e["channel"] for e in out["events"]} == set(names[:N_LOUD])
+            # every loud channel sees the one train of impulses: one event (one id) over them
+            assert [e["channel"] for e in out["events"]] == ["+".join(names[:N_LOUD])]
             assert all(e["kind"] == "groan" for e in out["events"])
             assert all(abs(e["impulse_rate_hz"] - 40.0) < 0.5 for e in out["events"])
         elif name == "metrics":
             assert {r["channel"] for r in out["metrics"]} == set(names)
         elif name == "batch":
             assert out["n_failed"] == 0
-            assert out["totals"]["n_events"] == min(n_channels, N_LOUD)
+            assert out["totals"]["n_events"] == 1  # one release, one event id
 
 
 @pytest.mark.parametrize("case", ["mono-int16-8k", "64ch-float-16k"])

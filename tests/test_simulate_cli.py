@@ -79,11 +79,11 @@ def test_case2_defaults_dt200_and_parameter_flags():
     assert out["model"]["params"]["dt"] == 200.0
     assert out["model"]["forcing"] == {
         "kind": "case_II",
-        "slip_line": pytest.approx(1066.67, abs=0.01),
         "gamma": 200.0,
         "tau_s": 0.4,
         "offset_n": 10.0,
     }
+    assert out["model"]["slip_line_force_n"] == pytest.approx(1066.67, abs=0.01)
     assert flag["model"]["params"]["mu_k"] == 0.45 == sets["model"]["params"]["mu_k"]
     assert flag["first_stick_s"] != out["first_stick_s"]
     assert flag["first_stick_s"] == sets["first_stick_s"]

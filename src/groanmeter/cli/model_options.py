@@ -265,6 +265,10 @@ def forcing_from_options(opts: dict):
         return ForcingSpec.create("constant", force_n=opts["force_n"])
     if case == "case_II":
         _unused({k: given[k] for k in ("length_s", "delay_s", "eps")}, "II")
+    for a, b in (("length_s", "delay_s"), ("beta", "tau_s")):
+        if given[a] is not None and given[b] is not None:
+            flags = [f"--{k.removesuffix('_s').replace('_', '-')}" for k in (a, b)]
+            raise click.BadParameter(f"give {flags[0]} or {flags[1]}, not both")
     return ForcingSpec.create(case, **given)
 
 

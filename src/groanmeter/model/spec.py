@@ -43,9 +43,12 @@ from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII, Constant, Forcing, Tabulated
 from groanmeter.model.parameters import ModelParams
 
-#: The paper's tire/vehicle damping dt (N m s/rad) per forcing kind (MODEL.md section 2).
-CASE_DT = {"case_I": 600.0, "case_II": 200.0}
-#: dt (N m s/rad) of a model without a Case I forcing: the creeping vehicle of Case II.
+#: The paper's tire/vehicle damping dt (N m s/rad) per forcing kind (MODEL.md section 2):
+#: 600 for Case I (also the ModelParams default, kept for a constant or a measured
+#: force), 200 for Case II.
+CASE_DT = {"case_I": 600.0, "case_II": 200.0, "constant": 600.0, "tabulated": 600.0}
+#: dt (N m s/rad) of a model without a forcing (compare, fit and diagnose drive it with
+#: a steady release or the measured force, and calibrate dt): Case II's creeping vehicle.
 DEFAULT_DT = 200.0
 #: Forcing values per kind and their defaults (the paper's Case I sample event; the
 #: reconstructed Case II; a constant force has no default).
@@ -62,9 +65,6 @@ FORCING_ALIASES: dict[str, dict[str, str]] = {
 }
 #: Solver names (the solvers themselves live in groanmeter.sim).
 SOLVER_NAMES = ("fast", "paper-rk23", "paper-rk45")
-#: Limits of the simulation settings: longer or faster runs are a typing error.
-MAX_DURATION_S = 3600.0
-MAX_FS_HZ = 1.0e6
 #: Kept after the re-application of a Case I forcing when the duration is not given, s.
 CASE_I_TAIL_S = 0.5
 
@@ -242,14 +242,14 @@ class ModelSpec:
             raise ModelError(
                 f"unknown solver {self.solver!r}; choose from {', '.join(SOLVER_NAMES)}"
             )
-        if not (math.isfinite(self.fs_hz) and 0 < self.fs_hz <= MAX_FS_HZ):
-            raise ModelError(f"sample rate {self.fs_hz:g} Hz must be in (0, {MAX_FS_HZ:g}]")
+        if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
+            raise ModelError(f"sample rate {self.fs_hz:g} Hz must be a finite number > 0")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ModelError(f"substeps={self.substeps!r} must be a whole number >= 1")
         if self.duration_s is not None and not (
-            math.isfinite(self.duration_s) and 0 < self.duration_s <= MAX_DURATION_S
+            math.isfinite(self.duration_s) and self.duration_s > 0
         ):
-            raise ModelError(f"duration {self.duration_s:g} s must be in (0, {MAX_DURATION_S:g}] s")
+            raise ModelError(f"duration {self.duration_s:g} s must be a finite number > 0")
 
     # -- what it simulates -------------------------------------------------------
     @property
@@ -476,6 +476,7 @@ class ModelSpec:
     def describe(self) -> dict:
         return {
             "params": self.params.to_dict(),
+            "slip_line_force_n": self.params.slip_line_force_n,
             "effects": [e.describe() for e in self.effects],
             "forcing": None if self.forcing is None else self.forcing.describe(),
             "solver": self.solver,
