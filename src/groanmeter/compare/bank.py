@@ -46,7 +46,7 @@ from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
 
 #: Changes whenever what an entry holds or how it is simulated changes.
-BANK_VERSION = 1
+BANK_VERSION = 2
 #: Entries of a bank without an effect / with one.
 BASELINE_SIZE = 2048
 EFFECT_SIZE = 1024
@@ -83,14 +83,30 @@ class BankSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def points(self) -> list[tuple[int, dict[str, float], tuple[float, float]]]:
-        """(index, free values, release shape) of every entry."""
+        """(index, free values, release shape) of every entry.
+
+        The effect's parameters come from its
+        :meth:`~groanmeter.effects.base.Effect.search_sample` when it has one
+        (the last coordinates of each Sobol point), else from the space.
+        """
         m = max(0, math.ceil(math.log2(self.size)))
         sobol = qmc.Sobol(self.space.size, scramble=True, seed=self.seed).random_base2(m)
         shapes = RELEASE_SHAPES
-        return [
-            (i, self.space.values(u), shapes[i % len(shapes)])
-            for i, u in enumerate(sobol[: self.size])
-        ]
+        out = []
+        for i, u in enumerate(sobol[: self.size]):
+            values = self.space.values(u)
+            if self.base.effects:
+                effect = type(self.base.effects[0])
+                own = [f"{effect.name}.{k}" for k in effect.parameters]
+                at = [self.space.names.index(n) for n in own]
+                sampled = effect.search_sample(u[at], self.base.params)
+                if sampled is not None:  # within the space's box, where the fits search
+                    bounds = self.space.bounds()
+                    for key, value in sampled.items():
+                        lo, hi = bounds[f"{effect.name}.{key}"]
+                        values[f"{effect.name}.{key}"] = min(max(value, lo), hi)
+            out.append((i, values, shapes[i % len(shapes)]))
+        return out
 
 
 @dataclass

@@ -159,7 +159,20 @@ class Effect:
         """
         return None
 
-    # -- search hint for diagnose (optional) ---------------------------------
+    # -- search hints for diagnose (optional) --------------------------------
+    @classmethod
+    def search_sample(cls, u: np.ndarray, params) -> dict[str, float] | None:
+        """The parameter values at point ``u`` of the unit box (one coordinate per
+        parameter, in order) where a search from scratch should look, or None.
+
+        The calibration bank samples an effect's parameters here. None (the
+        default): each parameter over ``diagnose``'s search box, on a log scale
+        when it spans a decade. An effect whose parameters act through a
+        combination (a mode frequency, a damping ratio) can sample that instead,
+        so the samples fall where the effect changes the groan.
+        """
+        return None
+
     @classmethod
     def search_starts(cls, params, slip_residual_hz: float) -> list[dict[str, float]]:
         """Parameter sets worth trying first when fitting this effect, or ``[]``.

@@ -35,6 +35,12 @@ from groanmeter.effects.base import Effect, EffectParam, ExtraDof
 
 #: Second inertia of the search starts, as multiples of the brake inertia Jb (log grid).
 START_INERTIA_RATIOS = tuple(np.geomspace(0.05, 2.0, 8))
+#: Where the bank samples the pair (:meth:`CaliperMode.search_sample`), log-uniform: the
+#: mode of Jc on a fixed caliper sqrt(kc/Jc)/2pi (Hz), Jc as a multiple of Jb, and the
+#: joint's damping ratio cc / (2 sqrt(kc Jc)).
+SAMPLE_MODE_HZ = (40.0, 500.0)
+SAMPLE_INERTIA_RATIO = (0.05, 1.5)
+SAMPLE_DAMPING_RATIO = (0.002, 0.3)
 
 
 class CaliperMode(Effect):
@@ -96,6 +102,29 @@ class CaliperMode(Effect):
             kc = jc * w2 * (jb * w2 - kb) / ((jb + jc) * w2 - kb)
             starts.append({"Jc": float(jc), "kc": float(kc), "cc": cls.parameters["cc"].default})
         return starts
+
+    @classmethod
+    def search_sample(cls, u: np.ndarray, params) -> dict[str, float]:
+        """(Jc, kc, cc) from a mode frequency, an inertia ratio and a damping ratio.
+
+        The pair changes the groan when its mode lies in the groan band; a box in
+        (Jc, kc, cc) puts most points on modes far above or below it. So ``u``
+        maps log-uniformly onto :data:`SAMPLE_MODE_HZ`, :data:`SAMPLE_INERTIA_RATIO`
+        (x Jb) and :data:`SAMPLE_DAMPING_RATIO`: Jc = ratio Jb, kc = Jc (2 pi f)^2,
+        cc = 2 zeta sqrt(kc Jc), each clipped to its bounds.
+        """
+
+        def log_between(x: float, bounds: tuple[float, float]) -> float:
+            lo, hi = bounds
+            return float(lo * (hi / lo) ** min(max(float(x), 0.0), 1.0))
+
+        jc = log_between(u[0], SAMPLE_INERTIA_RATIO) * params.Jb
+        kc = jc * (2 * np.pi * log_between(u[1], SAMPLE_MODE_HZ)) ** 2
+        cc = 2 * log_between(u[2], SAMPLE_DAMPING_RATIO) * np.sqrt(kc * jc)
+        values = {"Jc": jc, "kc": kc, "cc": cc}
+        return {
+            k: min(max(v, cls.parameters[k].lo), cls.parameters[k].hi) for k, v in values.items()
+        }
 
     def slip_frequencies_hz(self, params) -> tuple[float, float]:
         """Undamped frequencies (Hz) of the slipping caliper pair (b, c), lower first.
