@@ -428,6 +428,11 @@ class ModelSpec:
             raise ModelError(
                 f"unknown table(s) [{'], ['.join(unknown)}]; known: {', '.join(sorted(known))}"
             )
+        loose = sorted(k for k, v in doc.items() if not isinstance(v, dict))
+        if loose and "model" in tables:
+            raise ModelError(
+                f"key(s) {', '.join(loose)} outside every table (model values go under [model])"
+            )
         plugins = tables.get("plugins", {})
         files = [str(base_dir / f) for f in plugins.get("effect_files", [])]
         files += [str(f) for f in effect_files]
