@@ -27,6 +27,8 @@ import hashlib
 import json
 import math
 import os
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -208,7 +210,7 @@ def load(
     if path.is_file():
         try:
             return Bank.read(path)
-        except (OSError, KeyError, ValueError):
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
             path.unlink(missing_ok=True)  # a damaged cache file is rebuilt
     bank = build(spec, map_fn=map_fn, progress=progress)
     try:
