@@ -78,8 +78,10 @@ class FreeParameter:
     def from_unit(self, u: float) -> float:
         u = min(max(float(u), 0.0), 1.0)
         if self.log_scale:
-            return self.lo * (self.hi / self.lo) ** u
-        return self.lo + u * (self.hi - self.lo)
+            value = self.lo * (self.hi / self.lo) ** u
+        else:
+            value = self.lo + u * (self.hi - self.lo)
+        return min(max(value, self.lo), self.hi)  # rounding must not leave the bounds
 
 
 @dataclass(frozen=True)
