@@ -1,25 +1,27 @@
-"""``groanmeter compare``: the self-contained report, report.json, PNGs, failures."""
+"""``groanmeter compare``: the self-contained report, its JSON twin, PNGs, failures, usage."""
 
 import json
 import re
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
-from groanmeter.compare.fit import fitted_toml
-from groanmeter.model.forcing import CaseII
+from groanmeter.compare.simulation import steady_spec
+from groanmeter.io import Channel
+from groanmeter.io.hdf5 import write_hdf5_recording
 from groanmeter.model.parameters import ModelParams
-from groanmeter.model.system import ModelSystem
+from groanmeter.model.spec import ModelSpec
 from groanmeter.sim import simulate
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _simulate(path, mu_k, gamma=60.0, fs_hz=24000.0):
-    p = ModelParams(dt=200.0, mu_k=mu_k)
-    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=gamma, tau_s=0.2), duration_s=1.6)
-    simulate(system, fs_hz=fs_hz).write_hdf5(path)
+    """1.6 s of a steady release (the whole record groans), with its normal_force."""
+    spec = steady_spec(ModelSpec(params=ModelParams(dt=200.0, mu_k=mu_k)), gamma, fs_hz=fs_hz)
+    simulate(spec.system(), fs_hz=fs_hz).write_hdf5(path)
     return path
 
 
@@ -36,6 +38,18 @@ def _assert_self_contained(text: str) -> None:
     assert sources and all(s.startswith("data:image/png;base64,") for s in sources)
 
 
+@pytest.fixture
+def no_figures(monkeypatch):
+    """Reports without figures (drawing them takes seconds; the report test draws them)."""
+    from groanmeter.compare import report
+
+    monkeypatch.setattr(report, "comparison_figures", lambda comparison, measured: {})
+
+
+def _errors(output):
+    return [line for line in output.splitlines() if line.startswith("Error:")]
+
+
 def test_compare_two_recordings_writes_a_self_contained_report(recordings, tmp_path):
     measured, model = recordings
     out = tmp_path / "out" / "report.html"
@@ -44,26 +58,33 @@ def test_compare_two_recordings_writes_a_self_contained_report(recordings, tmp_p
     )
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
-    assert payload["error"] > 0.05
+    # mu_k 10 % high mostly changes the amplitude, which is not compared (an unknown
+    # sensor gain scales it): E 0.033 from the cycle shape and the orders (with the
+    # amplitude weighted it was above 0.05); the implied sensor gain shows the rest
+    assert payload["error"] > 0.02 and payload["mode"] == "recording"
     assert payload["failing_part"] in ("slip", "stick")
-    assert payload["where_it_fails"]
+    assert payload["where_it_fails"] and payload["error_covers"] == [None]
     text = out.read_text()
     _assert_self_contained(text)
-    assert "Where it fails" in text and "overall error E" in text
+    assert "Where it fails" in text and "Overall error E" in text and "Every event" in text
     report = json.loads((out.parent / "report.json").read_text())
     assert report["discrepancy"]["error"] == pytest.approx(payload["error"])
-    assert set(report) >= {"measured", "simulated", "discrepancy", "per_event", "figures"}
-    assert report["measured"]["overall"]["frequency_hz"] == pytest.approx(
+    assert report["discrepancy"]["gain_ratio"] > 1.1  # the lower mu_k's larger jumps
+    assert set(report) >= {"measured_features", "simulated_features", "discrepancy", "events"}
+    assert report["measured_features"]["overall"]["frequency_hz"] == pytest.approx(
         payload["measured_frequency_hz"]
     )
+    (event,) = report["events"]
+    assert event["kind"] == "record" and event["error"] == pytest.approx(payload["error"])
     pngs = sorted(out.parent.glob("report_*.png"))
     assert len(pngs) == len(report["figures"]) >= 4
     for png in pngs:
         assert png.read_bytes()[:8] == PNG_MAGIC
     assert {p.name for p in pngs} == set(report["figures"])
+    assert sorted(payload["figures"]) == sorted(str(p) for p in pngs)
 
 
-def test_compare_with_itself_is_near_zero(recordings, tmp_path):
+def test_compare_with_itself_is_near_zero(recordings, tmp_path, no_figures):
     measured, _ = recordings
     out = tmp_path / "self.html"
     result = CliRunner().invoke(
@@ -73,6 +94,18 @@ def test_compare_with_itself_is_near_zero(recordings, tmp_path):
     assert json.loads(result.stdout)["error"] < 1e-9
 
 
+def test_the_text_output_lists_every_event_and_what_e_covers(recordings, tmp_path, no_figures):
+    measured, model = recordings
+    out = tmp_path / "r.html"
+    result = CliRunner().invoke(cli, ["compare", str(measured), str(model), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith("overall error E = ")
+    assert "(pooled steady features of the whole record against the model's" in lines[0]
+    assert lines[1].startswith("  record ") and "E = " in lines[1]
+    assert "where it fails (pooled events):" in lines and lines[-1] == f"wrote {out}"
+
+
 def test_bad_channel_leaves_no_report(recordings, tmp_path):
     measured, model = recordings
     out = tmp_path / "report.html"
@@ -80,37 +113,80 @@ def test_bad_channel_leaves_no_report(recordings, tmp_path):
         cli, ["compare", str(measured), str(model), "--channel", "strut", "-o", str(out)]
     )
     assert result.exit_code == 1
-    assert "unknown channel 'strut'" in result.output
+    (error,) = _errors(result.output)
+    assert "unknown channel 'strut'" in error
     assert list(tmp_path.iterdir()) == []
 
 
-def test_simulated_and_params_together_is_a_usage_error(recordings, tmp_path):
+@pytest.mark.parametrize(
+    "extra, hint",
+    [
+        (["--params", "PARAMS"], "SIMULATED"),
+        (["--set", "mu_k=0.4"], "SIMULATED"),
+        (["--forcing", "steady"], "--forcing"),
+    ],
+)
+def test_simulated_with_a_model_or_a_forcing_is_a_usage_error(recordings, tmp_path, extra, hint):
     measured, model = recordings
     params = tmp_path / "m.toml"
-    params.write_text(fitted_toml(ModelParams(dt=200.0)))
+    params.write_text(ModelSpec().to_toml())
+    extra = [str(params) if a == "PARAMS" else a for a in extra]
+    out = tmp_path / "r.html"
+    result = CliRunner().invoke(cli, ["compare", str(measured), str(model), *extra, "-o", str(out)])
+    assert result.exit_code == 2 and hint in result.output
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ([], "Missing option '-o'"),
+        (["--forcing", "sometimes", "-o", "r.html"], "--forcing"),
+        (["--set", "mu_k", "-o", "r.html"], "is not NAME=VALUE"),
+        (["--set", "mu_k=low", "-o", "r.html"], "is not a number"),
+        (["--event", "one", "-o", "r.html"], "--event"),
+    ],
+)
+def test_usage_errors(recordings, tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli, ["compare", str(recordings[0]), *args])
+    assert result.exit_code == 2 and message in result.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_report_that_would_overwrite_the_input_is_refused(recordings, tmp_path):
+    measured, model = recordings
     result = CliRunner().invoke(
-        cli,
-        [
-            "compare",
-            str(measured),
-            str(model),
-            "--params",
-            str(params),
-            "-o",
-            str(tmp_path / "r.html"),
-        ],
+        cli, ["compare", str(measured), str(model), "-o", str(measured.with_suffix(".html"))]
     )
-    assert result.exit_code == 2
-    assert not (tmp_path / "r.html").exists()
+    assert result.exit_code == 1 and "would overwrite an input" in _errors(result.output)[0]
 
 
-def test_compare_against_a_parameter_file_model(recordings, tmp_path):
+def test_a_bad_parameter_file_is_one_line_naming_it(recordings, tmp_path):
+    params = tmp_path / "m.toml"
+    params.write_text("[model]\nmu_k = 0.4\n[effects.no_such]\nx = 1.0\n")
+    out = tmp_path / "r.html"
+    result = CliRunner().invoke(
+        cli, ["compare", str(recordings[0]), "--params", str(params), "-o", str(out)]
+    )
+    assert result.exit_code == 1
+    (error,) = _errors(result.output)
+    assert error.startswith(f"Error: {params}: unknown effect 'no_such'")
+    assert not out.exists()
+
+
+def test_compare_against_a_parameter_file_model(recordings, tmp_path, no_figures):
     """With --forcing steady a parameter file with [forcing] is simulated as it is (no
-    forcing-level fit), although the recording has a normal_force channel."""
+    forcing-level fit), although the recording has a normal_force channel; the true model
+    is within the noise floor, a file with kb 15 % low is not."""
+    from groanmeter.compare import comparison
+    from groanmeter.io import open_recording
+
     measured, _ = recordings
-    p = ModelParams(dt=200.0, mu_k=0.40)
+    truth = ModelSpec(params=ModelParams(dt=200.0, mu_k=0.40))
+    spec = steady_spec(truth, 60.0, fs_hz=16000.0)
     params = tmp_path / "fitted.toml"
-    params.write_text(fitted_toml(p, [], CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2)))
+    params.write_text(spec.to_toml())
     out = tmp_path / "model.html"
     result = CliRunner().invoke(
         cli,
@@ -119,17 +195,36 @@ def test_compare_against_a_parameter_file_model(recordings, tmp_path):
     )
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
-    assert payload["forcing"] == "steady" and payload["error_basis"] == "pooled"
-    assert any("Forcing from the parameter file" in n for n in payload["notes"])
-    assert any("not used (--forcing steady)" in n for n in payload["notes"])
-    # the true model is closer than a recording with mu_k = 0.44 (what remains: the
-    # measured record's steady run still settles, the file's model is simulated settled)
-    wrong = CliRunner().invoke(
-        cli,
-        ["compare", str(measured), str(recordings[1]), "-o", str(tmp_path / "w.html"), "--json"],
-    )
-    assert payload["error"] < 0.8 * json.loads(wrong.stdout)["error"]
-    _assert_self_contained(out.read_text())
+    assert payload["mode"] == "steady" and payload["error_basis"] == "pooled"
+    assert payload["model"]["forcing"] == spec.forcing.to_table()
+    assert any(n.startswith("Forcing from the model: ") for n in payload["notes"])
+    assert any("not used here (steady mode)" in n for n in payload["notes"])
+    assert not any("fitted first" in n for n in payload["notes"])
+    # E 0.036: the measured record groans from its release on, the model is compared
+    # settled (a mu_k 10 % off scores about the same: the amplitude is not compared)
+    assert payload["error"] < 0.05
+    wrong = steady_spec(truth.with_values({"kb": 0.85 * truth.params.kb}), 60.0, fs_hz=16000.0)
+    with open_recording(measured) as rec:
+        assert comparison.run(rec, spec, mode="steady").error == payload["error"]
+        assert comparison.run(rec, wrong, mode="steady").error > 3 * payload["error"]
+
+
+def test_a_record_without_groan_is_a_one_line_error(tmp_path):
+    """Issue #13: engine idle (25 Hz firing and its orders) and noise, no stick-slip:
+    compare says there is no groan instead of comparing spurious cycles."""
+    fs = 16000.0
+    t = np.arange(int(6.0 * fs)) / fs
+    rng = np.random.default_rng(3)
+    idle = sum(a * np.sin(2 * np.pi * 25.0 * k * t + k) for k, a in ((1, 0.2), (2, 0.1), (4, 0.05)))
+    caliper = idle + 0.02 * rng.standard_normal(t.size)
+    path = tmp_path / "idle.h5"
+    write_hdf5_recording(path, caliper[:, None], fs, [Channel("caliper", "acceleration", "g")])
+    out = tmp_path / "report.html"
+    result = CliRunner().invoke(cli, ["compare", str(path), "-o", str(out)])
+    assert result.exit_code == 1
+    (error,) = _errors(result.output)
+    assert str(path) in error and "no groan on channel 'caliper'" in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["idle.h5"]
 
 
 @pytest.mark.slow
@@ -156,5 +251,5 @@ def test_compare_on_a_synth_recording(tmp_path):
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
     assert payload["error"] > 0
-    assert payload["per_event"]
+    assert payload["events"] and any(e["compared"] for e in payload["events"])
     _assert_self_contained(out.read_text())
