@@ -81,6 +81,7 @@ def command(
     calibration bank's entries nearest the measurement (built once per
     install).
     """
+    from groanmeter.compare.comparison import choose_mode
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import calibrate
     from groanmeter.compare.simulation import COMPARE_FS_HZ
@@ -92,9 +93,9 @@ def command(
             recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
         )
     brake = features.brake
-    usable = brake is not None and brake.usable and features.has_force
-    mode = {"auto": "measured" if usable else "steady"}.get(forcing_mode, forcing_mode)
-    if brake is not None and not brake.usable and forcing_mode != "steady":
+    # --forcing measured without a usable brake input is an error (compare's rule)
+    mode = choose_mode(features, spec, None if forcing_mode == "auto" else forcing_mode)
+    if brake is not None and not brake.usable and forcing_mode == "auto":
         log.warning("fit: %s; fitting a steady forcing level instead", brake.unusable_reason)
     if mode == "measured":
         log.info("fit: driving the model with the %s", brake.describe() if brake else "force")
