@@ -89,7 +89,11 @@ def command(
         if simulated:
             with open_recording(simulated) as model:
                 result = compare.run_recordings(
-                    recording, model, channel=channel, event_id=event_id
+                    recording,
+                    model,
+                    channel=channel,
+                    event_id=event_id,
+                    pressure_gain_n_per_bar=pressure_gain_n_per_bar,
                 )
                 written = write_comparison(output, result, recording)
         else:

@@ -329,9 +329,13 @@ def run_recordings(
     *,
     channel: str = "caliper",
     event_id: int | None = None,
+    pressure_gain_n_per_bar: float | None = None,
 ) -> Comparison:
-    """Compare two recordings (the model side already simulated): pooled features."""
-    measured = extract_features(measured_recording, channel=channel)
+    """Compare two recordings (the model side already simulated): pooled features;
+    the notes say what the measured recording's brake input is (it is not used)."""
+    measured = extract_features(
+        measured_recording, channel=channel, pressure_gain_n_per_bar=pressure_gain_n_per_bar
+    )
     if event_id is not None:
         measured = measured.only(event_id)
     simulated = extract_features(simulated_recording, channel=channel)
@@ -344,7 +348,7 @@ def run_recordings(
     evaluation = Evaluation(
         "recording", "record", pooled.error, pooled.residual_vector, pooled, simulated, events, []
     )
-    comparison = comparison_of(measured, evaluation, [])
+    comparison = comparison_of(measured, evaluation, _brake_notes(measured, "recording"))
     comparison.simulated_recording = simulated_recording
     return comparison
 
@@ -411,7 +415,12 @@ def _brake_notes(measured: Features, mode: str) -> list[str]:
     if brake is None:
         return []
     if not brake.usable:
-        return [f"Brake input: {brake.unusable_reason}; the model is driven by a steady level."]
+        used = {
+            "steady": "the model is driven by a steady level",
+            "forcing": "the model runs its own forcing",
+            "recording": "the model side is the simulated recording",
+        }[mode]
+        return [f"Brake input: {brake.unusable_reason}; {used}."]
     if mode == "measured":
         return []
     return [
