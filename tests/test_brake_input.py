@@ -11,17 +11,18 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from groanmeter.cli.compare import brake_notes
 from groanmeter.cli.main import cli
-from groanmeter.compare.diagnose import _timed_events, diagnose, identifiability_note
+from groanmeter.compare import comparison
+from groanmeter.compare.diagnose import diagnose, identifiability_note
 from groanmeter.compare.features import brake_force_n, brake_input, extract_features
+from groanmeter.compare.simulation import steady_spec
+from groanmeter.compare.timing import _timed_events
 from groanmeter.effects.registry import get_effect
 from groanmeter.errors import GroanmeterError, RecordingError
 from groanmeter.io import ArrayRecording, Channel
 from groanmeter.io.hdf5 import write_hdf5_recording
-from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams
-from groanmeter.model.system import ModelSystem
+from groanmeter.model.spec import ModelSpec
 from groanmeter.sim import simulate
 from groanmeter.synth import synthesize
 
@@ -36,6 +37,8 @@ BAR_PER_UNIT = {
     "MPa": 10.0,
     "psi": 6894.757293168e-5,
 }
+#: The model of the simulated recording.
+MODEL = ModelSpec(params=ModelParams(dt=200.0, mu_k=0.40))
 MISSING_GAIN = (
     "the recording has a brake-pressure channel 'line_pressure' (bar) but no "
     "pressure-to-force gain: pass --pressure-gain N_PER_BAR to drive the model with it"
@@ -61,9 +64,8 @@ def _pressure(rec, unit="bar", gain=GAIN_N_PER_BAR):
 @pytest.fixture(scope="module")
 def sim():
     """1.6 s of the paper's model under a Case II release: caliper (g) + normal_force (N)."""
-    p = ModelParams(dt=200.0, mu_k=0.40)
-    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=60.0, tau_s=0.2), duration_s=1.6)
-    return simulate(system, fs_hz=16000.0).to_recording()
+    spec = steady_spec(MODEL, 60.0, fs_hz=16000.0)
+    return simulate(spec.system(), fs_hz=16000.0).to_recording()
 
 
 @pytest.fixture(scope="module")
@@ -184,9 +186,9 @@ def test_diagnose_says_a_force_path_candidate_needs_the_gain(sim):
     assert "--pressure-gain" not in identifiability_note(ripple, brake)  # not on the force path
 
 
-def test_diagnose_of_a_pressure_recording_without_a_gain(drive):
+def test_diagnose_of_a_pressure_recording_without_a_gain(drive, tiny_calibration):
     rec = _pressure(drive)
-    result = diagnose(rec, candidates=["hydraulic_lag"], max_evaluations=6)
+    result = diagnose(rec, candidates=["hydraulic_lag"])
     (lag,) = result.candidates
     assert not lag.identifiable and lag.tested == "no"
     assert MISSING_GAIN in lag.note
@@ -194,10 +196,10 @@ def test_diagnose_of_a_pressure_recording_without_a_gain(drive):
     assert result.to_dict()["brake_input"]["usable"] is False
 
 
-def test_diagnose_of_a_force_channel_in_an_unknown_unit(drive):
+def test_diagnose_of_a_force_channel_in_an_unknown_unit(drive, tiny_calibration):
     """Not an error: the force-path candidate is not identifiable, and the note says why."""
     rec = _relabel(drive, "normal_force", Channel("normal_force", "force", "furlong"), 1.0)
-    result = diagnose(rec, candidates=["hydraulic_lag"], max_evaluations=6)
+    result = diagnose(rec, candidates=["hydraulic_lag"])
     (lag,) = result.candidates
     assert not lag.identifiable and lag.tested == "no"
     assert "force channel 'normal_force' has unit 'furlong'" in lag.note
@@ -218,12 +220,17 @@ def test_the_force_timing_test_reads_the_pressure_as_force_in_n(drive):
 
 def test_compare_notes_say_what_the_pressure_channel_needs(sim):
     rec = _pressure(sim)
-    (note,) = brake_notes(extract_features(rec, window=(0.8, 1.6)))
-    assert MISSING_GAIN in note
-    with_gain = extract_features(rec, window=(0.8, 1.6), pressure_gain_n_per_bar=400.0)
-    (note,) = brake_notes(with_gain)
-    assert "'line_pressure' (bar, 400 N/bar)" in note
-    assert brake_notes(extract_features(sim, window=(0.8, 1.6))) == []  # force in N: as before
+    model = steady_spec(MODEL, 60.0, fs_hz=16000.0)
+    (note,) = [n for n in comparison.run(rec, model).notes if n.startswith("Brake input:")]
+    assert MISSING_GAIN in note and "driven by a steady level" in note
+    with_gain = comparison.run(rec, model, pressure_gain_n_per_bar=400.0)
+    (note,) = [n for n in with_gain.notes if n.startswith("Brake input:")]
+    assert "'line_pressure' (bar, 400 N/bar)" in note and "not used here (steady mode)" in note
+    # driven by it (measured mode): no note about the brake input, as for a force in N
+    measured = comparison.run(rec, MODEL, pressure_gain_n_per_bar=400.0)
+    assert measured.mode == "measured"
+    assert not any(n.startswith("Brake input:") for n in measured.notes)
+    assert not any(n.startswith("Brake input:") for n in comparison.run(sim, MODEL).notes)
 
 
 # -- the CLI -------------------------------------------------------------------------
@@ -238,7 +245,7 @@ def pressure_h5(tmp_path_factory, sim):
 @pytest.mark.parametrize("command", ["compare", "fit", "diagnose"])
 @pytest.mark.parametrize("gain", ["0", "-400", "nan", "many"])
 def test_a_bad_pressure_gain_is_a_usage_error(pressure_h5, tmp_path, command, gain):
-    out = tmp_path / ("r.html" if command != "fit" else "f.toml")
+    out = tmp_path / {"compare": "r.html", "fit": "f.toml", "diagnose": "d.toml"}[command]
     args = [command, str(pressure_h5), f"--pressure-gain={gain}", "-o", str(out)]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 2
@@ -247,24 +254,31 @@ def test_a_bad_pressure_gain_is_a_usage_error(pressure_h5, tmp_path, command, ga
     assert not out.exists()
 
 
-def test_compare_cli_takes_a_pressure_gain(pressure_h5, tmp_path):
+def test_compare_cli_takes_a_pressure_gain(pressure_h5, tmp_path, monkeypatch):
+    from groanmeter.compare import report
+
+    monkeypatch.setattr(report, "comparison_figures", lambda comparison, measured: {})
     args = ["compare", str(pressure_h5), str(pressure_h5), "--json", "-o"]
     without = CliRunner().invoke(cli, [*args, str(tmp_path / "a.html")])
     assert without.exit_code == 0, without.output
-    assert any(MISSING_GAIN in note for note in json.loads(without.stdout)["notes"])
+    (note,) = json.loads(without.stdout)["notes"]
+    assert MISSING_GAIN in note and note.endswith("the model side is the simulated recording.")
     assert "no pressure-to-force gain" in (tmp_path / "a.html").read_text()
     with_gain = CliRunner().invoke(cli, [*args, str(tmp_path / "b.html"), "--pressure-gain", "400"])
     assert with_gain.exit_code == 0, with_gain.output
-    notes = json.loads(with_gain.stdout)["notes"]
-    assert any("(bar, 400 N/bar)" in note for note in notes)
+    payload = json.loads(with_gain.stdout)
+    assert payload["brake_input"]["pressure_gain_n_per_bar"] == 400.0
+    assert payload["brake_input"]["usable"] is True
+    notes = payload["notes"]
+    assert any("(bar, 400 N/bar), not used here (recording mode)" in note for note in notes)
     assert not any("--pressure-gain" in note for note in notes)
 
 
-def test_diagnose_cli_takes_a_pressure_gain(drive, tmp_path):
+def test_diagnose_cli_takes_a_pressure_gain(drive, tmp_path, tiny_calibration):
     rec = _pressure(drive, "kPa")
     path = tmp_path / "drive.h5"
     write_hdf5_recording(path, rec.read_channels(), rec.sample_rate_hz, list(rec.channels))
-    args = ["diagnose", str(path), "--candidate", "torque_ripple", "--max-evaluations", "6"]
+    args = ["diagnose", str(path), "--candidate", "torque_ripple"]
     result = CliRunner().invoke(cli, [*args, "--jobs", "1", "--pressure-gain", "400", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
@@ -277,12 +291,15 @@ def test_diagnose_cli_takes_a_pressure_gain(drive, tmp_path):
         "pressure_gain_n_per_bar": 400.0,
         "usable": True,
     }
+    assert report["settings"]["baseline_budget"] == tiny_calibration.baseline_budget
 
 
-def test_fit_cli_measured_forcing_needs_the_gain(pressure_h5, tmp_path):
+def test_fit_cli_measured_forcing_needs_the_gain(pressure_h5, tmp_path, monkeypatch):
+    monkeypatch.setenv("GROANMETER_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "f.toml"
     args = ["fit", str(pressure_h5), "--forcing", "measured", "--free", "mu_k", "-o", str(out)]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 1
-    assert "no pressure-to-force gain" in result.output and "--pressure-gain" in result.output
-    assert not out.exists()
+    errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and "no pressure-to-force gain" in errors[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
