@@ -1,4 +1,6 @@
-"""diagnose: the criterion, identifiability, the CLI, and hidden effects found (slow).
+"""diagnose: the criterion, the stages, identifiability, force timing, the CLI and its
+loop (diagnose -o -> the printed compare command reproduces E), and hidden effects
+found (slow).
 
 Seeds. diagnose was developed on synth seeds 1-20 (effect parameters drawn
 with ``numpy.random.default_rng(1000 + seed)``). The slow tests use seeds
@@ -6,11 +8,16 @@ that were never looked at during development: :data:`TEST_SEEDS`, derived
 from ``numpy.random.SeedSequence(20261213)``, and effect parameters drawn
 at random within ``groanmeter.synth.PLAUSIBLE_RANGES`` (not the defaults)
 with a generator seeded from the same sequence.
+
+The fast tests run diagnose with the ``tiny_calibration`` fixture (16-entry banks in a
+tmp cache, a few simulations per stage): they test what it reports, not how well it
+calibrates.
 """
 
 import functools
 import json
 import math
+import shlex
 
 import numpy as np
 import pytest
@@ -18,27 +25,29 @@ from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
 from groanmeter.compare.diagnose import (
-    CYCLE_DOF,
-    MIN_REDUCTION,
-    NOISE_FLOOR,
-    SCORE_MARGIN,
-    SEARCH_FACTOR,
+    Settings,
     diagnose,
     effective_observations,
     information_criterion,
-    neutral_effect,
     polish_baseline,
-    search_bounds,
 )
 from groanmeter.compare.discrepancy import compare_features
-from groanmeter.compare.fit import fit_model, simulate_features
-from groanmeter.effects.registry import available_effects
+from groanmeter.compare.features import brake_input
+from groanmeter.compare.fit import LEVEL_LINE_POINTS, fit, level_line_n
+from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
+from groanmeter.compare.space import LEVEL, LEVEL_BOUNDS_N
+from groanmeter.compare.starts import SEARCH_FACTOR, hint_starts, neutral_effect, search_bounds
+from groanmeter.compare.timing import force_timing_test
+from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
+from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.io import ArrayRecording
 from groanmeter.model.parameters import ModelParams
+from groanmeter.model.spec import ModelSpec
 from groanmeter.synth import random_effect, synthesize, write_synth
 
 #: Seeds never used while developing diagnose (module docstring).
 TEST_SEEDS = [int(s % 100000) + 100 for s in np.random.SeedSequence(20261213).generate_state(8)]
+PAPER = ModelSpec(params=ModelParams(dt=200.0), fs_hz=COMPARE_FS_HZ)
 
 
 def _recording(effects=(), seed=TEST_SEEDS[0], force=False, **kw):
@@ -48,48 +57,60 @@ def _recording(effects=(), seed=TEST_SEEDS[0], force=False, **kw):
     return ArrayRecording(data, truth["sample_rate_hz"], channels), truth
 
 
+@pytest.fixture(scope="module")
+def short_drive():
+    """8 s, 2 groans (TEST_SEEDS[0]: both have steady features), 16 kHz, no effect."""
+    return _recording(n_events=2, duration_s=8.0, fs_hz=16000.0)[0]
+
+
 # -- the criterion (fast) ------------------------------------------------------------
 def test_information_criterion_pays_for_parameters():
     n = 20
     base = information_criterion(0.4, 3, n)
+    assert base == pytest.approx(n * math.log(0.16 / n) + 3 * math.log(n))
     assert information_criterion(0.4, 5, n) - base == pytest.approx(2 * math.log(n))
     # halving the error is worth n ln 4, far more than two extra parameters
     assert information_criterion(0.2, 5, n) - base == pytest.approx(
         n * math.log(0.25) + 2 * math.log(n)
     )
+    assert math.isfinite(information_criterion(0.0, 3, n))  # a perfect fit is not -inf
 
 
 def test_effective_observations_count_the_cycle_as_its_harmonics():
-    p = ModelParams(dt=200.0)
-    a = simulate_features(p, forcing_level=200.0)
-    b = simulate_features(p.replace(mu_k=0.38), forcing_level=200.0)
+    a = run_release(PAPER, 200.0).features
+    b = run_release(PAPER.with_values({"mu_k": 0.38}), 200.0).features
     d = compare_features(a, b)
     weighted = [c for c in d.components.values() if c.weight > 0]
-    assert effective_observations(d) == CYCLE_DOF + len(weighted) - 1
+    assert effective_observations(d) == Settings.cycle_dof + len(weighted) - 1
+    assert effective_observations(d, cycle_dof=3) == 3 + len(weighted) - 1
     assert effective_observations(d) < d.n_observations  # 200 cycle points are not 200 facts
 
 
 def test_baseline_is_refitted_from_a_better_candidate_calibration():
-    """A baseline stuck in a local optimum (a 6-simulation fit from mu_k 0.46) is refitted
-    from a candidate's calibration near the truth; a worse calibration changes nothing."""
-    truth = ModelParams(dt=200.0, mu_k=0.40)
-    measured = simulate_features(truth, forcing_level=60.0, fs_hz=16000.0)
-    stuck = fit_model(
-        measured,
-        params=ModelParams(dt=200.0, mu_k=0.46),
-        free=["mu_k", "kb", "forcing_level"],
-        max_evaluations=6,
-        refine_widths=(),
-    )
-    near = {"mu_k": 0.41, "kb": truth.kb, "forcing_level": 70.0}
-    polished, origin = polish_baseline(measured, stuck, {"stribeck": near})
+    """A baseline stuck on another orbit (a fit that never left its start, mu_k 0.46 at
+    100 N: E 0.6) is refitted from a candidate's calibration near the truth; a worse
+    calibration changes nothing. (A 6-simulation fit from there is no longer stuck: its
+    level line reaches the mu_k-level valley, E 0.012.)"""
+    truth = ModelSpec(params=ModelParams(dt=200.0, mu_k=0.40), fs_hz=COMPARE_FS_HZ)
+    measured = run_release(truth, 60.0, fs_hz=48000.0).features
+    start = truth.with_values({"mu_k": 0.46})
+    stuck = fit(
+        measured, start, free=["mu_k", "kb", LEVEL], budget=1, n_scan=0, level_line=False,
+        descents=0, refine=(),
+    )  # fmt: skip
+    assert stuck.error > 0.3
+    settings = Settings(candidate_budget=20)
+    near = {"mu_k": 0.41, "kb": truth.params.kb, LEVEL: 70.0}
+    polished, origin = polish_baseline(measured, stuck, {"stribeck": near}, settings)
     assert origin == "stribeck"
-    assert polished.error_after < 0.5 * stuck.error_after
-    assert polished.params.mu_k == pytest.approx(0.40, rel=0.02)
+    assert polished.error < min(0.5 * stuck.error, settings.noise_floor)
+    assert polished.free == stuck.free and polished.spec.effects == ()
     assert polished.error_before == stuck.error_before
     assert polished.n_evaluations == len(polished.history) > stuck.n_evaluations
-    far = {"mu_k": 0.25, "kb": truth.kb, "forcing_level": 400.0}
-    assert polish_baseline(measured, polished, {"pad_viscous": far}) == (polished, None)
+    assert polished.history[: stuck.n_evaluations] == stuck.history
+    far = {"mu_k": 0.25, "kb": truth.params.kb, LEVEL: 400.0}
+    same, none = polish_baseline(measured, polished, {"pad_viscous": far}, settings)
+    assert same is polished and none is None
 
 
 @pytest.mark.parametrize("name", sorted(available_effects()))
@@ -97,6 +118,7 @@ def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
     cls = available_effects()[name]
     start = neutral_effect(cls)
     box = search_bounds(cls)
+    assert set(box) == {f"{cls.name}.{k}" for k in cls.parameters}
     for key, spec in cls.parameters.items():
         lo, hi = box[f"{cls.name}.{key}"]
         assert start.values[key] == spec.lo
@@ -105,29 +127,25 @@ def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
         assert lo == (max(spec.lo, spec.default / SEARCH_FACTOR**2) if spec.lo > 0 else spec.lo)
 
 
-def test_guided_starts_cross_the_effect_points_with_the_level_line():
-    from groanmeter.compare.fit import FORCING_LEVEL_BOUNDS, LEVEL_LINE_POINTS, guided_starts
-    from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
-
-    p = ModelParams(dt=200.0)
+def test_hint_starts_cross_the_effect_points_with_the_level_line():
     cls = available_effects()["caliper_mode"]
-    points = guided_starts([cls], p, 185.0, with_level=True)
+    measured = run_release(PAPER, 200.0).features  # not used: the residual peak is given
+    names = [LEVEL, *(f"caliper_mode.{k}" for k in cls.parameters)]
+    hints = functools.partial(hint_starts, measured, PAPER, slip_residual_hz=185.0)
+    points = hints([cls], names, levels_n=level_line_n())
     assert len(points) == len(START_INERTIA_RATIOS) * LEVEL_LINE_POINTS
-    assert set(points[0]) == {
-        "caliper_mode.Jc",
-        "caliper_mode.kc",
-        "caliper_mode.cc",
-        "forcing_level",
-    }
-    levels = sorted({pt["forcing_level"] for pt in points})
-    assert len(levels) == LEVEL_LINE_POINTS
-    assert FORCING_LEVEL_BOUNDS[0] < levels[0] < levels[-1] < FORCING_LEVEL_BOUNDS[1]
+    assert set(points[0]) == {"caliper_mode.Jc", "caliper_mode.kc", "caliper_mode.cc", LEVEL}
+    levels = sorted({pt[LEVEL] for pt in points})
+    assert levels == level_line_n()
+    assert LEVEL_BOUNDS_N[0] < levels[0] < levels[-1] < LEVEL_BOUNDS_N[1]
     for pt in points[::LEVEL_LINE_POINTS]:
         mode = cls(Jc=pt["caliper_mode.Jc"], kc=pt["caliper_mode.kc"], cc=pt["caliper_mode.cc"])
-        assert mode.slip_frequencies_hz(p)[1] == pytest.approx(185.0)
-    assert len(guided_starts([cls], p, 185.0, with_level=False)) == len(START_INERTIA_RATIOS)
-    assert guided_starts([available_effects()["stribeck"]], p, 185.0, with_level=True) == []
-    assert guided_starts([cls], p, float("nan"), with_level=True) == []
+        assert mode.slip_frequencies_hz(PAPER.params)[1] == pytest.approx(185.0)
+    without_level = hints([cls], names[1:], levels_n=level_line_n())
+    assert len(without_level) == len(START_INERTIA_RATIOS)
+    assert hints([available_effects()["stribeck"]], names, levels_n=level_line_n()) == []
+    nan = hint_starts(measured, PAPER, [cls], names, levels_n=[100.0], slip_residual_hz=math.nan)
+    assert nan == []
 
 
 @pytest.mark.parametrize(
@@ -136,40 +154,47 @@ def test_guided_starts_cross_the_effect_points_with_the_level_line():
 def test_vanishing_limits_leave_the_baseline_features(name):
     """A candidate nests the baseline: at its lower bounds the effect barely moves the
     features (the fit's error scale), at forcing levels on both orbit types."""
-    p = ModelParams(dt=200.0)
     neutral = neutral_effect(available_effects()[name])
     for level in (150.0, 320.0):
-        base = simulate_features(p, forcing_level=level, target_hz=85.0)
-        with_limit = simulate_features(p, [neutral], forcing_level=level, target_hz=85.0)
+        base = run_release(PAPER, level, target_hz=85.0).features
+        with_limit = run_release(PAPER.with_effects([neutral]), level, target_hz=85.0).features
         d = compare_features(base, with_limit)
         assert d.components["cycle"].error < 0.02, (level, d.components["cycle"].error)
         assert abs(d.components["frequency_hz"].error) < 0.005
     # a calibrated model near the slip line (pad_viscous dev seed 2's baseline, 33 Hz orbit):
     # the limit keeps the orbit (stribeck's old floor vs = 1e-5 moved it to 89 Hz, E 1.5)
-    p = ModelParams(dt=200.0, mu_k=0.4413, kb=65254.0)
-    base = simulate_features(p, forcing_level=293.2, target_hz=33.0)
-    with_limit = simulate_features(p, [neutral], forcing_level=293.2, target_hz=33.0)
+    near = PAPER.with_values({"mu_k": 0.4413, "kb": 65254.0})
+    base = run_release(near, 293.2, target_hz=33.0).features
+    with_limit = run_release(near.with_effects([neutral]), 293.2, target_hz=33.0).features
     d = compare_features(base, with_limit)
     assert abs(d.components["frequency_hz"].error) < 0.005 and d.error < 0.05
 
 
-# -- identifiability and the CLI (fast: baseline fit only, few evaluations) -----------
-def test_force_path_and_ripple_effects_are_not_identifiable_without_force():
-    rec, _ = _recording(n_events=2, duration_s=8.0, fs_hz=16000.0)
-    result = diagnose(rec, candidates=["hydraulic_lag", "torque_ripple"], max_evaluations=10)
+# -- identifiability (fast: a tiny calibration) ----------------------------------------
+def test_force_path_and_ripple_effects_are_not_identifiable_without_force(
+    short_drive, tiny_calibration
+):
+    result = diagnose(short_drive, candidates=["hydraulic_lag", "torque_ripple"])
     by_name = {c.effect: c for c in result.candidates}
     lag, ripple = by_name["hydraulic_lag"], by_name["torque_ripple"]
     assert not lag.identifiable and not ripple.identifiable
+    assert lag.tested == ripple.tested == "no"
     assert "not identifiable from these channels" in lag.note
     assert "normal-force or brake-pressure channel" in lag.note
     assert "not identifiable from these channels" in ripple.note
+    assert "drive torque or engine speed" in ripple.note
     assert lag.score is None and ripple.score is None
     assert result.verdict in ("none", "unexplained")
+    assert result.settings == tiny_calibration and result.free == ["mu_k", "kb", "kt", "dt", LEVEL]
+    assert (
+        result.fitted_spec == result.baseline.spec and result.fitted_error == result.baseline.error
+    )
 
 
-def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it():
-    rec, _ = _recording(n_events=2, duration_s=8.0, fs_hz=16000.0)
-    result = diagnose(rec, candidates=["backlash"], max_evaluations=10)
+def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
+    short_drive, tiny_calibration
+):
+    result = diagnose(short_drive, candidates=["backlash"])
     (lash,) = result.candidates
     assert not lash.identifiable and lash.score is None
     assert "not identifiable from these channels" in lash.note
@@ -177,64 +202,187 @@ def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
     assert "never opens" in lash.signature
 
 
-def test_cli_json_and_self_contained_html(tmp_path):
-    path = tmp_path / "rec.wav"
+def test_known_values_are_not_calibrated(short_drive, tiny_calibration):
+    known = PAPER.with_values({"dt": 350.0, "kt": 21000.0})
+    result = diagnose(short_drive, known, fixed=["dt", "kt"], candidates=["backlash"])
+    assert result.fixed == ["dt", "kt"] and result.free == ["mu_k", "kb", LEVEL]
+    assert set(result.baseline.values) == {"mu_k", "kb", LEVEL}
+    assert (result.baseline.spec.params.dt, result.baseline.spec.params.kt) == (350.0, 21000.0)
+    payload = result.to_dict()
+    assert payload["baseline"]["fixed"] == ["dt", "kt"]
+    assert [e["label"] for e in payload["events"]] == ["event 1", "event 2"]
+
+
+def test_a_feature_candidate_nests_the_baseline(short_drive, tiny_calibration):
+    """A candidate fitted on the features never scores worse than the baseline (its
+    vanishing limit is the baseline), and its spec carries the effect."""
+    result = diagnose(short_drive, candidates=["pad_viscous"])
+    (cand,) = result.candidates
+    assert cand.tested == "features" and cand.identifiable and cand.error is not None
+    assert cand.error <= cand.baseline_error == result.baseline.error
+    assert cand.score is not None and cand.n_evaluations > 0
+    assert set(cand.params) == {*get_effect("pad_viscous").parameters, "model"}
+    assert set(cand.params["model"]) == set(result.free)
+    if cand.error < result.baseline.error:
+        assert [e.name for e in cand.spec.effects] == ["pad_viscous"]
+    assert cand.note.startswith("addresses: ")
+
+
+# -- force timing --------------------------------------------------------------------
+def test_force_timing_finds_a_hidden_hydraulic_lag_and_not_a_missing_one():
+    """Driven by the measured force, a 80 ms lag delays onset and end of both groans:
+    the timing test recovers it (80 ms) with a score beyond the margin; on the same drive
+    without a lag the effect does not pay for its parameter."""
+    lag = get_effect("hydraulic_lag")
+    scores = {}
+    for effects in ([], ["hydraulic_lag:tau_h=0.08"]):
+        rec, truth = _recording(
+            effects, seed=5, force=True, n_events=2, duration_s=8.0, fs_hz=16000.0
+        )
+        params = ModelParams(**truth["base_params"])
+        outcome = force_timing_test(rec, "caliper", brake_input(rec), params, lag)
+        assert set(outcome.params) == {"tau_h", "model"}
+        assert outcome.error <= outcome.baseline_error
+        assert "Timed against the measured force 'normal_force' over 2 events" in outcome.note
+        scores[bool(effects)] = outcome
+    found, control = scores[True], scores[False]
+    assert found.params["tau_h"] == pytest.approx(0.08, rel=0.15)
+    assert found.score < -Settings.score_margin < control.score
+    assert found.error < 0.2 * found.baseline_error
+
+
+# -- the CLI -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def wav(tmp_path_factory):
+    path = tmp_path_factory.mktemp("diagnose") / "rec.wav"
     write_synth(
-        path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
+        path, seed=TEST_SEEDS[0], n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
     )
+    return path
+
+
+def test_cli_json_and_self_contained_html(wav, tmp_path, tiny_calibration):
     html = tmp_path / "report.html"
     result = CliRunner().invoke(
         cli,
-        [
-            "diagnose",
-            str(path),
-            "--candidate",
-            "torque_ripple",
-            "--max-evaluations",
-            "8",
-            "--jobs",
-            "1",
-            "--json",
-            "-o",
-            str(html),
-        ],
+        ["diagnose", str(wav), "--candidate", "torque_ripple", "--jobs", "1", "--json"]
+        + ["--report", str(html), "--set", "dt=350"],
     )
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
-    assert set(report) >= {"baseline", "candidates", "verdict", "reason"}
-    assert report["baseline"]["error"] > 0 and "mu_k" in report["baseline"]["params"]
+    # a value the user knows is not calibrated (issue #12 item 2)
+    assert report["baseline"]["fixed"] == ["dt"] and "dt" not in report["baseline"]["free"]
+    assert report["baseline"]["model"]["params"]["dt"] == 350.0
+    assert set(report) >= {"baseline", "candidates", "verdict", "reason", "fitted_error"}
+    assert report["baseline"]["error"] > 0 and "mu_k" in report["baseline"]["values"]
     assert report["baseline"]["refit"] is None  # no candidate fitted on features
+    assert report["output"] is None and report["next_command"] is None
     (cand,) = report["candidates"]
     assert cand["effect"] == "torque_ripple" and cand["identifiable"] is False
     assert report["verdict"] in ("none", "unexplained")
+    assert report["fitted_error"] == report["baseline"]["error"]
     text = html.read_text()
     assert "Verdict:" in text and "data:image/png;base64," in text
     assert "http://" not in text and "https://" not in text  # nothing fetched from outside
+    assert json.loads(html.with_suffix(".json").read_text())["verdict"] == report["verdict"]
 
 
-def test_cli_text_names_the_thresholds(tmp_path):
-    path = tmp_path / "rec.wav"
-    write_synth(
-        path, seed=TEST_SEEDS[1], n_events=2, duration_s=8.0, fs_hz=16000.0, variation="nominal"
-    )
-    args = ["diagnose", str(path), "--candidate", "backlash", "--max-evaluations", "8"]
+def test_cli_text_names_the_thresholds(wav, tiny_calibration):
+    args = ["diagnose", str(wav), "--candidate", "backlash", "--jobs", "1"]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
-    assert lines[1].startswith("baseline: error ")
+    assert lines[0] == f"{wav} (caliper)" and lines[1].startswith("baseline: error ")
     assert any(line.startswith("verdict: ") for line in lines)
-    assert lines[-1] == (
-        f"thresholds: noise floor {NOISE_FLOOR:g}, score below -{SCORE_MARGIN:g}, at least "
-        f"{100 * MIN_REDUCTION:.0f} % of the baseline error removed"
+    s = tiny_calibration
+    assert (
+        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g}, at least "
+        f"{100 * s.min_reduction:.0f} % of the baseline error removed"
+    ) in lines
+    assert lines[-1].startswith("time: ")  # no -o: no next command
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--report", "r.txt"], "must end in .html"),
+        (["-o", "r.html"], "-o writes the fitted model as TOML"),
+        (["--candidate"], "--candidate"),
+        (["--jobs", "0"], "--jobs"),
+        (["--set", "dt"], "is not NAME=VALUE"),
+    ],
+)
+def test_cli_usage_errors(wav, tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli, ["diagnose", str(wav), *args])
+    assert result.exit_code == 2 and message in result.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_refuses_a_model_with_effects(wav, tmp_path):
+    params = tmp_path / "m.toml"
+    params.write_text("[effects.stribeck]\nvs = 0.04\n")
+    out = tmp_path / "fitted.toml"
+    result = CliRunner().invoke(
+        cli, ["diagnose", str(wav), "--params", str(params), "-o", str(out)]
     )
+    assert result.exit_code == 1 and "without effects" in result.output
+    assert not out.exists()
 
 
-def test_cli_rejects_a_non_html_report(tmp_path):
-    path = tmp_path / "rec.wav"
-    path.write_bytes(b"")
-    result = CliRunner().invoke(cli, ["diagnose", str(path), "-o", str(tmp_path / "r.txt")])
-    assert result.exit_code == 2
-    assert not (tmp_path / "r.txt").exists()
+def test_diagnose_o_and_the_next_command_reproduce_the_fitted_error(
+    wav, tmp_path, tiny_calibration
+):
+    """Issue #12 item 5: -o writes the model the verdict stands for; the text output ends
+    with the exact compare command, and running it gives the E diagnose printed."""
+    from groanmeter.compare import report
+
+    out = tmp_path / "fitted.toml"
+    args = ["diagnose", str(wav), "--candidate", "stribeck", "--jobs", "1", "-o", str(out)]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    wrote, command = lines[-2], lines[-1]
+    assert wrote.startswith(f"wrote {out} (E = ") and wrote.endswith("); next:")
+    printed = wrote.split("(E = ")[1].split(")")[0]
+    parts = shlex.split(command)
+    assert parts == ["groanmeter", "compare", str(wav), "--params", str(out), "-o", "after.html"]
+    spec = ModelSpec.from_toml(out)
+    assert spec.forcing.kind == "case_II" and spec.fs_hz == COMPARE_FS_HZ
+    assert out.read_text().startswith(f"# groanmeter diagnose {wav}: verdict ")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path)
+        mp.setattr(report, "comparison_figures", lambda comparison, measured: {})
+        compared = CliRunner().invoke(cli, [*parts[1:], "--json"])
+    assert compared.exit_code == 0, compared.output
+    payload = json.loads(compared.stdout)
+    assert payload["mode"] == "steady" and f"{payload['error']:.4g}" == printed
+    assert (tmp_path / "after.html").exists()
+
+
+def test_diagnose_json_next_command_and_fitted_error_are_exact(wav, tmp_path, tiny_calibration):
+    """The same through --json: the compare of the written file gives fitted_error exactly."""
+    from groanmeter.compare import comparison
+    from groanmeter.io import open_recording
+
+    out = tmp_path / "fitted.toml"
+    args = ["diagnose", str(wav), "--candidate", "pad_viscous", "--jobs", "1", "-o", str(out)]
+    result = CliRunner().invoke(cli, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    assert payload["output"] == str(out)
+    assert shlex.split(payload["next_command"])[:5] == [
+        "groanmeter",
+        "compare",
+        str(wav),
+        "--params",
+        str(out),
+    ]
+    spec = ModelSpec.from_toml(out)
+    named = payload["verdict"] not in ("none", "unexplained")
+    assert [e.name for e in spec.effects] == (["pad_viscous"] if named else [])
+    with open_recording(wav) as rec:
+        assert comparison.run(rec, spec).error == payload["fitted_error"]
 
 
 # -- hidden effects (slow: full diagnoses on 15 s, 4-event recordings) ---------------
@@ -253,9 +401,9 @@ def _test_index(name):
 
 #: What diagnose measurably does NOT achieve on the held-out recordings (reason as
 #: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Measured once per
-#: change, after the thresholds had been fixed on dev seeds, and not tuned. Session 5
-#: (the onset-aligned comparison): none left; caliper_mode, short of half before
-#: (0.202 -> 0.110, as far as the settled truth model went), now halves it.
+#: change, after the thresholds had been fixed on dev seeds, and not tuned. Ported to
+#: the redesigned diagnose without being run: the lead re-derives the thresholds and
+#: re-measures these.
 RANKING_GAPS: dict[str, str] = {}
 VERDICT_GAPS: dict[str, str] = {}
 
@@ -265,6 +413,13 @@ def _gap(name, gaps):
     return [pytest.mark.xfail(reason=reason, strict=False)] if reason else []
 
 
+def _diagnose_on_two_workers(rec, **kw):
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        return diagnose(rec, map_fn=lambda fn, items: pool.map(fn, items, chunksize=4), **kw)
+
+
 @functools.cache
 def _diagnosed(index, name):
     """One full diagnosis per hidden effect, shared by the ranking and verdict tests."""
@@ -272,7 +427,7 @@ def _diagnosed(index, name):
     rng = np.random.default_rng(np.random.SeedSequence([20261213, index]))
     effect = random_effect(name, rng)
     rec, _ = _recording([effect], seed=seed)
-    return effect, diagnose(rec, jobs=2)
+    return effect, _diagnose_on_two_workers(rec)
 
 
 @pytest.mark.slow
@@ -284,7 +439,7 @@ def test_right_effect_halves_the_error_and_ranks_first(index, name):
     effect, result = _diagnosed(index, name)
     right = next(c for c in result.candidates if c.effect == name)
     assert right.error is not None
-    assert right.error <= 0.5 * result.baseline.error_after, (effect, right.note)
+    assert right.error <= 0.5 * result.baseline.error, (effect, right.note)
     scored = [c for c in result.candidates if c.score is not None]
     assert min(scored, key=lambda c: c.score).effect == name, (effect, result.reason)
 
@@ -302,7 +457,7 @@ def test_hidden_effect_is_the_verdict(index, name):
 @pytest.mark.slow
 def test_control_recording_without_effect_is_none():
     rec, _ = _recording((), seed=TEST_SEEDS[7])
-    result = diagnose(rec, jobs=2)
+    result = _diagnose_on_two_workers(rec)
     assert result.verdict == "none", result.reason
 
 
@@ -311,7 +466,7 @@ def test_hydraulic_lag_with_force_channel_is_timed():
     rng = np.random.default_rng(np.random.SeedSequence([20261213, 99]))
     effect = random_effect("hydraulic_lag", rng)
     rec, _ = _recording([effect], seed=TEST_SEEDS[3], force=True)
-    result = diagnose(rec, candidates=["hydraulic_lag"], jobs=1)
+    result = diagnose(rec, candidates=["hydraulic_lag"])
     (lag,) = result.candidates
     assert lag.identifiable and lag.tested == "force timing"
     assert lag.params["tau_h"] == pytest.approx(effect.tau_h, rel=0.35)
