@@ -246,7 +246,7 @@ def test_compare_on_a_synth_recording(tmp_path):
 
     wav = tmp_path / "synth.wav"
     write_synth(wav, seed=2, n_events=2, duration_s=5.0, variation="nominal")
-    out = tmp_path / "synth.html"
+    out = tmp_path / "report.html"  # synth.html would write over the sidecar synth.json
     result = CliRunner().invoke(cli, ["compare", str(wav), "-o", str(out), "--json"])
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
