@@ -100,9 +100,12 @@ def test_the_text_output_lists_every_event_and_what_e_covers(recordings, tmp_pat
     result = CliRunner().invoke(cli, ["compare", str(measured), str(model), "-o", str(out)])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
-    assert lines[0].startswith("overall error E = ")
-    assert "(pooled steady features of the whole record against the model's" in lines[0]
-    assert lines[1].startswith("  record ") and "E = " in lines[1]
+    # the notes first: the measured recording's normal_force is not used
+    assert lines[0].startswith("Brake input: normal force from the force channel 'normal_force'")
+    assert "not used here (recording mode)" in lines[0]
+    assert lines[1].startswith("overall error E = ")
+    assert "(pooled steady features of the whole record against the model's" in lines[1]
+    assert lines[2].startswith("  record ") and "E = " in lines[2]
     assert "where it fails (pooled events):" in lines and lines[-1] == f"wrote {out}"
 
 
