@@ -31,7 +31,9 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Callable
+import zipfile
+import zlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -236,7 +238,7 @@ def load(
     if path.is_file():
         try:
             return Bank.read(path)
-        except (OSError, KeyError, ValueError):
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
             path.unlink(missing_ok=True)  # a damaged cache file is rebuilt
     bank = build(spec, map_fn=map_fn, progress=progress)
     try:
