@@ -66,7 +66,8 @@ def test_a_bank_holds_its_entries_and_survives_its_file(tiny, tmp_path):
     assert read.names == built.names
     np.testing.assert_array_equal(read.values, built.values)
     np.testing.assert_array_equal(read.shapes, built.shapes)
-    np.testing.assert_array_equal(read.stack.cycle, built.stack.cycle.astype(np.float32))
+    # cycles and band shares are stored as float16 (screening needs no more)
+    np.testing.assert_array_equal(read.stack.cycle, built.stack.cycle.astype(np.float16))
     np.testing.assert_array_equal(read.stack.band_centre_hz, built.stack.band_centre_hz)
     for key, values in built.stack.scalars.items():
         np.testing.assert_array_equal(read.stack.scalars[key], values)
@@ -192,9 +193,9 @@ def test_bank_starts_of_an_effect_sample_it_with_the_calibrated_names(monkeypatc
     base = ModelSpec(fs_hz=COMPARE_FS_HZ)
     measured = run_release(base, 100.0).features
     counter = CountingMap()
-    points = starts.bank_starts(measured, base, NAMES, 2, effect=cls, map_fn=counter)
-    assert counter.calls == SIZE
     box = starts.search_bounds(cls)
+    points = starts.bank_starts(measured, [*NAMES, *box], 2, effect=cls, map_fn=counter)
+    assert counter.calls == SIZE
     assert len(points) == 2 and points[0] != points[1]
     for point in points:
         assert set(point) == {*NAMES, *box}

@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
-from groanmeter.compare import comparison
+from groanmeter.compare import entry as comparison
 from groanmeter.compare.diagnose import diagnose, identifiability_note
 from groanmeter.compare.features import brake_force_n, brake_input, extract_features
 from groanmeter.compare.simulation import steady_spec
@@ -41,7 +41,7 @@ BAR_PER_UNIT = {
 MODEL = ModelSpec(params=ModelParams(dt=200.0, mu_k=0.40))
 MISSING_GAIN = (
     "the recording has a brake-pressure channel 'line_pressure' (bar) but no "
-    "pressure-to-force gain: pass --pressure-gain N_PER_BAR to drive the model with it"
+    "pressure-to-force gain: give the gain in N/bar to drive the model with it"
 )
 
 
@@ -150,7 +150,7 @@ def test_a_force_channel_in_an_unknown_unit_is_not_usable(sim, unit):
     assert features.brake.quantity == "force" and features.brake.to_dict()["usable"] is False
     reason = features.brake.unusable_reason
     assert "'brake'" in reason and f"unit {unit!r}" in reason and "N, daN, kN, lbf" in reason
-    assert "\n" not in reason and features.brake.missing_gain == reason
+    assert "\n" not in reason and features.brake.unusable_reason == reason
     assert brake_force_n(rec) is None
     with pytest.raises(GroanmeterError, match="not a force unit"):
         features.brake.read_force_n(rec)
@@ -170,7 +170,7 @@ def test_a_pressure_channel_without_a_gain_gives_no_force(sim):
     features = extract_features(rec, window=(0.8, 1.6))
     assert not features.has_force
     assert all(e.force_n is None for e in features.events)
-    assert not features.brake.usable and features.brake.missing_gain == MISSING_GAIN
+    assert not features.brake.usable and features.brake.unusable_reason == MISSING_GAIN
     assert brake_force_n(rec) is None
     with pytest.raises(GroanmeterError, match="no pressure-to-force gain"):
         features.brake.read_force_n(rec)

@@ -11,6 +11,7 @@ from groanmeter.cli.main import cli
 from groanmeter.compare.simulation import steady_spec
 from groanmeter.io import Channel
 from groanmeter.io.hdf5 import write_hdf5_recording
+from groanmeter.io.simulation import write_simulation
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.spec import ModelSpec
 from groanmeter.sim import simulate
@@ -21,7 +22,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def _simulate(path, mu_k, gamma=60.0, fs_hz=24000.0):
     """1.6 s of a steady release (the whole record groans), with its normal_force."""
     spec = steady_spec(ModelSpec(params=ModelParams(dt=200.0, mu_k=mu_k)), gamma, fs_hz=fs_hz)
-    simulate(spec.system(), fs_hz=fs_hz).write_hdf5(path)
+    write_simulation(path, simulate(spec.system(), fs_hz=fs_hz))
     return path
 
 
@@ -158,11 +159,24 @@ def test_usage_errors(recordings, tmp_path, monkeypatch, args, message):
 
 
 def test_a_report_that_would_overwrite_the_input_is_refused(recordings, tmp_path):
+    """``-o rec.html`` writes rec.json: refused when that is a WAV input's sidecar (issue 13);
+    an HDF5 input has no sidecar, so the same name beside it is fine."""
+    from groanmeter.io import open_recording
+    from groanmeter.io.soundfile_reader import write_soundfile
+
     measured, model = recordings
+    wav = tmp_path / "rec.wav"
+    with open_recording(measured) as rec:
+        write_soundfile(wav, rec.read_channels(), rec.sample_rate_hz, list(rec.channels), "FLOAT")
+    sidecar = wav.with_suffix(".json").read_bytes()
     result = CliRunner().invoke(
-        cli, ["compare", str(measured), str(model), "-o", str(measured.with_suffix(".html"))]
+        cli, ["compare", str(wav), str(model), "-o", str(tmp_path / "rec.html")]
     )
-    assert result.exit_code == 1 and "would overwrite an input" in _errors(result.output)[0]
+    assert result.exit_code == 1 and "sidecar" in _errors(result.output)[0]
+    assert wav.with_suffix(".json").read_bytes() == sidecar and not (tmp_path / "rec.html").exists()
+    beside = measured.with_suffix(".html")
+    ok = CliRunner().invoke(cli, ["compare", str(measured), str(model), "-o", str(beside)])
+    assert ok.exit_code == 0, ok.output
 
 
 def test_a_bad_parameter_file_is_one_line_naming_it(recordings, tmp_path):
@@ -182,7 +196,7 @@ def test_compare_against_a_parameter_file_model(recordings, tmp_path, no_figures
     """With --forcing steady a parameter file with [forcing] is simulated as it is (no
     forcing-level fit), although the recording has a normal_force channel; the true model
     is within the noise floor, a file with kb 15 % low is not."""
-    from groanmeter.compare import comparison
+    from groanmeter.compare import entry as comparison
     from groanmeter.io import open_recording
 
     measured, _ = recordings

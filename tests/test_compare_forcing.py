@@ -19,7 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
-from groanmeter.compare import comparison
+from groanmeter.compare import entry as comparison
 from groanmeter.compare.features import extract_features, lowpassed_force_n
 from groanmeter.compare.fit import fit
 from groanmeter.compare.simulation import COMPARE_FS_HZ, FAILED_ERROR, steady_spec
@@ -146,9 +146,10 @@ def test_the_overall_error_is_fits_measured_force_residual(drive, force_run):
 
 
 def test_an_event_the_model_does_not_reproduce_counts_the_failed_error(drive):
-    """mu_k 20 % high: under event 1's force the model gives no groan."""
+    """A viscous pad term (15 N m s/rad) damps event 1's groan out under its own force
+    (event 2, at another force, still groans)."""
     spec = drive["spec"]
-    result = comparison.run(drive["recording"], spec.with_values({"mu_k": 1.2 * spec.params.mu_k}))
+    result = comparison.run(drive["recording"], spec.with_values({"pad_viscous.c_v": 15.0}))
     first, second = result.events
     assert first.compared and first.discrepancy is None and first.error == FAILED_ERROR
     assert first.reason.startswith("the model gives no steady stick-slip under this event's force")

@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
-from groanmeter.compare import comparison
+from groanmeter.compare import entry
 from groanmeter.compare.features import extract_features
 from groanmeter.compare.simulation import steady_spec
 from groanmeter.errors import GroanmeterError
@@ -52,7 +52,7 @@ def three_events():
 
 def test_every_event_is_listed_and_e_says_what_it_covers(three_events):
     model = steady_spec(BASE, 60.0, fs_hz=FS)
-    result = comparison.run(three_events, model)
+    result = entry.run(three_events, model)
     assert result.mode == "steady" and result.error_basis == "pooled"
     groan, creak, other = result.events
     assert [e.event_id for e in result.events] == [1, 2, 3]
@@ -79,14 +79,14 @@ def test_every_event_is_listed_and_e_says_what_it_covers(three_events):
 
 def test_one_event_is_compared_alone(three_events):
     model = steady_spec(BASE, 200.0, fs_hz=FS)
-    result = comparison.run(three_events, model, event_id=3)
+    result = entry.run(three_events, model, event_id=3)
     (only,) = result.events
     assert only.event_id == 3 and only.in_overall and result.covers == [3]
     assert result.error == only.error < 0.05  # its own orbit's model
     with pytest.raises(GroanmeterError, match="event 2 has no features .a creak"):
-        comparison.run(three_events, model, event_id=2)
+        entry.run(three_events, model, event_id=2)
     with pytest.raises(GroanmeterError, match="no event 7; events with features: 1, 3"):
-        comparison.run(three_events, model, event_id=7)
+        entry.run(three_events, model, event_id=7)
 
 
 def test_the_cli_prints_every_event_with_its_e_or_why_not(three_events, tmp_path, monkeypatch):
@@ -136,15 +136,15 @@ def test_choose_mode():
     features = _features_without_brake()
     steady = steady_spec(BASE, 60.0)
     case_i = ModelSpec(forcing=ForcingSpec.create("case_I"), params=BASE.params)
-    assert comparison.choose_mode(features, BASE, None) == "steady"
-    assert comparison.choose_mode(features, steady, None) == "steady"
-    assert comparison.choose_mode(features, case_i, None) == "forcing"
+    assert entry.choose_mode(features, BASE, None) == "steady"
+    assert entry.choose_mode(features, steady, None) == "steady"
+    assert entry.choose_mode(features, case_i, None) == "forcing"
     with pytest.raises(GroanmeterError, match="no usable brake input"):
-        comparison.choose_mode(features, BASE, "measured")
+        entry.choose_mode(features, BASE, "measured")
     with pytest.raises(GroanmeterError, match="forcing mode needs a spec with a Case I"):
-        comparison.choose_mode(features, steady, "forcing")
+        entry.choose_mode(features, steady, "forcing")
     with pytest.raises(GroanmeterError, match="comparison mode 'settled'"):
-        comparison.choose_mode(features, steady, "settled")
+        entry.choose_mode(features, steady, "settled")
 
 
 def _features_without_brake():

@@ -362,7 +362,7 @@ def test_diagnose_o_and_the_next_command_reproduce_the_fitted_error(
 
 def test_diagnose_json_next_command_and_fitted_error_are_exact(wav, tmp_path, tiny_calibration):
     """The same through --json: the compare of the written file gives fitted_error exactly."""
-    from groanmeter.compare import comparison
+    from groanmeter.compare import entry as comparison
     from groanmeter.io import open_recording
 
     out = tmp_path / "fitted.toml"

@@ -54,6 +54,7 @@ from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS, CaliperMode
 from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.io import ArrayRecording, open_recording
+from groanmeter.io.simulation import write_simulation
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.spec import ModelSpec
 from groanmeter.sim import simulate
@@ -343,7 +344,7 @@ def measured_h5(tmp_path_factory):
     """The truth at 48 kHz, released 60 N below the slip line (with its normal_force)."""
     spec = steady_spec(ModelSpec(params=TRUTH.params), TRUE_LEVEL_N, fs_hz=48000.0)
     path = tmp_path_factory.mktemp("fit") / "measured.h5"
-    simulate(spec.system(), fs_hz=48000.0).write_hdf5(path)
+    write_simulation(path, simulate(spec.system(), fs_hz=48000.0))
     return path
 
 

@@ -17,8 +17,6 @@ from groanmeter.model.spec import (
     CASE_I_TAIL_S,
     DEFAULT_DT,
     FORCING_DEFAULTS,
-    MAX_DURATION_S,
-    MAX_FS_HZ,
     ForcingSpec,
     ModelSpec,
 )
@@ -230,8 +228,7 @@ def test_a_tabulated_forcing_is_not_written_to_a_parameter_file():
         ("[simulation]\nfs = 16000.0\n", "[simulation] has unknown key(s) fs"),
         ("[forcing]\ngamma = 100.0\n", "[forcing] needs kind"),
         ('[forcing]\nkind = "case_I"\nL = 1.0\nlength_s = 2.0\n', "give L or length_s"),
-        ("[simulation]\nfs_hz = 2e6\n", "sample rate 2e+06 Hz must be in"),
-        ("[simulation]\nduration_s = 0.0\n", "duration 0 s must be in"),
+        ("[simulation]\nduration_s = 0.0\n", "duration 0 s must be a finite"),
         ('[simulation]\nsolver = "euler"\n', "unknown solver 'euler'"),
         ("fs_hz = 16000.0\n[model]\nmu_k = 0.4\n", "fs_hz"),  # a key outside every table
         ("[model\n", "unreadable parameter file"),
@@ -255,10 +252,8 @@ def test_a_missing_parameter_file_is_named(tmp_path):
     "kw, message",
     [
         ({"fs_hz": 0.0}, "sample rate 0 Hz"),
-        ({"fs_hz": MAX_FS_HZ * 1.01}, "sample rate"),
         ({"fs_hz": math.nan}, "sample rate nan Hz"),
         ({"duration_s": 0.0}, "duration 0 s"),
-        ({"duration_s": MAX_DURATION_S + 1}, "duration 3601 s"),
         ({"duration_s": math.inf}, "duration inf s"),
         ({"substeps": 0}, "substeps=0"),
         ({"substeps": 1.5}, "substeps=1.5"),
@@ -270,9 +265,7 @@ def test_limits_of_the_simulation_settings(kw, message):
         ModelSpec(**kw)
 
 
-def test_the_limits_themselves_are_allowed():
-    spec = ModelSpec(fs_hz=MAX_FS_HZ, duration_s=MAX_DURATION_S)
-    assert (spec.fs_hz, spec.simulated_duration_s) == (MAX_FS_HZ, MAX_DURATION_S)
+def test_effects_once_and_a_duration_to_simulate():
     with pytest.raises(ModelError, match="an effect is named twice"):
         ModelSpec(effects=(get_effect("stribeck")(), get_effect("stribeck")(vs=0.1)))
     with pytest.raises(ModelError, match="needs a duration"):

@@ -81,7 +81,7 @@ def command(
     calibration bank's entries nearest the measurement (built once per
     install).
     """
-    from groanmeter.compare.comparison import choose_mode
+    from groanmeter.compare.entry import choose_mode
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import calibrate
     from groanmeter.compare.simulation import COMPARE_FS_HZ

@@ -827,11 +827,11 @@ def extract_features(
         Analyse this one window instead of events (e.g. a simulation after
         its transient).
     simulated : bool
-        The model's side: when detection finds no groan, the whole record is
-        one segment (a simulation has no quiet reference for detection's
-        noise-floor guard and no engine idle to mistake). A measurement
-        without detected events is one segment only when it groans throughout
-        (:func:`_groans_throughout`).
+        The model's side: when detection finds no event at all, the whole
+        record is one segment (a simulation that groans throughout has no
+        quiet reference for detection's noise-floor guard); creaks alone are
+        no groan. A measurement without detected groans is one segment only
+        when it groans throughout (:func:`_groans_throughout`).
     pressure_gain_n_per_bar : float, optional
         Normal force per bar of a brake-pressure channel, N/bar
         (:func:`brake_input`); without it a pressure channel gives no force.
@@ -859,7 +859,7 @@ def extract_features(
             why = "" if e.kind == "groan" else "a creak (one or two impulses), not stick-slip"
             spans.append((f"event {e.id}", e.id, e.kind, e.start_s, e.end_s, why))
         if not any(kind == "groan" for _, _, kind, *_ in spans) and (
-            simulated or _groans_throughout(recording, info.name)
+            (simulated and not spans) or _groans_throughout(recording, info.name)
         ):
             spans = [("record", None, "record", 0.0, recording.duration_s, "")]
     if not any(not why for *_, why in spans):
