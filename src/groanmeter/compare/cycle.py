@@ -42,6 +42,12 @@ from groanmeter.errors import GroanmeterError
 
 #: Slip-onset and re-stick impulses are at least this far apart, s.
 MIN_IMPULSE_SPACING_S = 0.0008
+#: A train's period stands out of its autocorrelation by at least this factor over the
+#: median of the lags searched (:func:`train_period_s`): white noise gives about 1.1, engine
+#: idle 1.4, a growing groan whose period still drifts 4, a steady orbit far more.
+PERIOD_CONTRAST = 2.0
+#: The chain of slip onsets (:func:`_chain`) bridges at most this many periods.
+CHAIN_MAX_SKIP = 3
 #: Lowest and highest stick-slip frequency the impulse search assumes, Hz (paper: 25-95 Hz
 #: orbits).
 MIN_STICK_SLIP_HZ = 15.0
@@ -299,7 +305,8 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
 
     The autocorrelation of the pulses (on a 0.1 ms grid, each pulse weighted
     by ``weights``) over lags 1/:data:`MAX_STICK_SLIP_HZ` .. 1/:data:`MIN_STICK_SLIP_HZ`:
-    the shortest lag within 80 % of the largest peak. A cycle of two jumps of
+    the shortest lag within 80 % of the largest peak, when that peak stands
+    :data:`PERIOD_CONTRAST` times above the median over the lags. A cycle of two jumps of
     sizes a and b correlates a^2 + b^2 with itself at the period and only ab
     at the jump spacings, so the period wins; a multiple of the period
     overlaps fewer pulses and loses.
@@ -315,8 +322,8 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     lo, hi = int(1.0 / (MAX_STICK_SLIP_HZ * step)), int(1.0 / (MIN_STICK_SLIP_HZ * step))
     window = ndimage.uniform_filter1d(corr, size=9)  # pulses jitter by a bin: sum neighbours
     lags = window[lo : min(hi, corr.size)]
-    if lags.size == 0 or not lags.max() > 0:
-        return float("nan")
+    if lags.size == 0 or not lags.max() > PERIOD_CONTRAST * max(float(np.median(lags)), 1e-300):
+        return float("nan")  # no lag stands out: not a train (noise, a few random jumps)
     first = int(np.flatnonzero(lags >= 0.8 * lags.max())[0])
     lag = lo + first
     around = slice(max(0, lag - 4), lag + 5)
@@ -324,7 +331,8 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
 
 
 def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz: float):
-    """True for the jumps that are slip onsets (module docstring).
+    """``(is_slip, by_train)``: True for the jumps that are slip onsets, and whether the
+    train's period decided it (module docstring).
 
     The train's period P (:func:`train_period_s`) and the chain of the largest
     jumps one period apart (from the largest jump, each next one the largest
@@ -334,13 +342,18 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
     (the slip-onset jump lands on its own side of the local mean, the
     re-stick leaves from it): a per-jump vote fails when both jumps have the
     same sign (the re-stick may land beyond the mean), a class vote does not.
-    Without a period (fewer than 3 jumps, no train) the per-jump vote is kept.
+    Other jumps below a quarter of the chain's are no class (a smooth
+    breakaway's kinks, ringing): then the chain alone is voted on, and a chain
+    of re-sticks leaves no slip-onset jump at all (a smooth breakaway: its
+    onsets are kinks, :func:`_kink_onsets`). An orbit with two slips per period
+    (period 2) gets one onset per period. Without a period (fewer than 3 jumps,
+    no train) the per-jump vote is kept.
     """
     side = _jump_side(x, peaks, fs_hz)
     times = peaks / fs_hz
     period = train_period_s(times, heights)
     if not np.isfinite(period):
-        return side > 0
+        return side > 0, False
     chain = _chain(times, heights, period)
     others = np.zeros(peaks.size, dtype=bool)
     for a, b in zip(chain[:-1], chain[1:], strict=True):
@@ -349,32 +362,44 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
             others[between[np.argmax(heights[between])]] = True
     in_chain = np.zeros(peaks.size, dtype=bool)
     in_chain[chain] = True
+    if others.any() and np.median(heights[others]) < 0.25 * np.median(heights[in_chain]):
+        others[:] = False
     if not others.any():
-        return in_chain if np.median(side[in_chain]) > 0 else np.zeros(peaks.size, dtype=bool)
-    if np.median(side[in_chain]) >= np.median(side[others]):
-        return in_chain
-    return others
+        slips = in_chain if np.median(side[in_chain]) > 0 else np.zeros(peaks.size, dtype=bool)
+        return slips, True
+    slips = in_chain if np.median(side[in_chain]) >= np.median(side[others]) else others
+    # before and after the chain (a release's irregular start and end) each jump votes
+    outside = (times < times[chain[0]] - 0.5 * period) | (times > times[chain[-1]] + 0.5 * period)
+    return np.where(outside, side > 0, slips), True
 
 
 def _chain(times: np.ndarray, heights: np.ndarray, period: float) -> np.ndarray:
-    """Indices of the largest jumps one ``period`` apart through the train (time order)."""
-    start = int(np.argmax(heights))
+    """Indices of the largest jumps one ``period`` apart through the train (time order).
+
+    It starts from the strong jump nearest the middle of the record (a breakaway
+    at the start of an event can be several times the steady jumps) and walks
+    both ways: the next member is the largest jump within 20 % of a period of
+    where it is due; across a missed cycle (up to :data:`CHAIN_MAX_SKIP`
+    periods) it resumes at a jump of at least half the chain's typical size.
+    """
+    strong = np.flatnonzero(heights >= 0.7 * np.median(heights[heights >= np.median(heights)]))
+    start = int(strong[np.argmin(np.abs(times[strong] - 0.5 * (times[0] + times[-1])))])
     chain = [start]
     for direction in (1, -1):
         current = start
         while True:
-            due = times[current] + direction * period
-            near = np.flatnonzero(np.abs(times - due) <= 0.2 * period)
-            if near.size == 0:
-                # a gap: resume at the next jump of the chain's size beyond it
-                beyond = np.flatnonzero(
-                    (direction * (times - due) > 0) & (heights >= 0.7 * heights[current])
-                )
-                if beyond.size == 0:
+            found = None
+            for skip in range(1, CHAIN_MAX_SKIP + 1):
+                due = times[current] + direction * skip * period
+                near = np.flatnonzero(np.abs(times - due) <= 0.2 * period)
+                if skip > 1:
+                    near = near[heights[near] >= 0.5 * np.median(heights[chain])]
+                if near.size:
+                    found = int(near[np.argmax(heights[near])])
                     break
-                current = int(beyond[0] if direction > 0 else beyond[-1])
-            else:
-                current = int(near[np.argmax(heights[near])])
+            if found is None:
+                break
+            current = found
             chain.append(current)
     return np.array(sorted(set(chain)), dtype=int)
 
@@ -424,10 +449,12 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
         near = np.abs(peaks[:, None] + 1 - onset_index[None, :]).min(axis=1) <= spacing // 2
         is_slip = near
     else:
-        is_slip = _classify_jumps(x, peaks, heights, fs_hz)
+        is_slip, by_train = _classify_jumps(x, peaks, heights, fs_hz)
         onset_index = peaks[is_slip] + 1
         n_restick = int(np.count_nonzero(~is_slip))
-        if is_slip.sum() < SMOOTH_ONSET_RATIO * n_restick and n_restick > MIN_CYCLES:
+        # a train whose slip class is empty, or (no train) too few slip-onset jumps
+        smooth = not is_slip.any() if by_train else is_slip.sum() < SMOOTH_ONSET_RATIO * n_restick
+        if smooth and n_restick > MIN_CYCLES:
             # smooth breakaway (mu(0) = mu_s, e.g. Stribeck friction): no slip-onset jump,
             # only the re-stick jumps; the onset is the kink before each re-stick
             restick_peaks = peaks[~is_slip]
