@@ -48,7 +48,7 @@ from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
 
 #: Changes whenever what an entry holds or how it is simulated changes.
-BANK_VERSION = 2
+BANK_VERSION = 3
 #: Entries of a bank without an effect / with one.
 BASELINE_SIZE = 2048
 EFFECT_SIZE = 1024
