@@ -351,6 +351,15 @@ class Pedal:
             release = self.releases[k]
             return release(t_s) if t_s < release.end_s else release.applied_after_n
         t = np.asarray(t_s, dtype=float)
+        if t.ndim == 1 and t.size and self.releases:
+            # the common case (guard samples within one step): one release or none
+            first = bisect.bisect_right(self._starts, t[0]) - 1
+            if first == bisect.bisect_right(self._starts, t[-1]) - 1 and t[0] <= t[-1]:
+                if first < 0:
+                    return np.full(t.shape, self.first_applied_n)
+                release = self.releases[first]
+                if t[-1] < release.end_s:
+                    return release(t)
         out = np.full(t.shape, self.first_applied_n)
         which = np.searchsorted(self._starts, t, side="right") - 1
         for k in np.unique(which[which >= 0]):

@@ -71,7 +71,9 @@ SAMPLE_RATES_HZ = {48000.0: 0.7, 44100.0: 0.1, 24000.0: 0.1, 16000.0: 0.1}
 #: Applied brake force between releases, multiples of the slip line.
 APPLIED_RANGE = (1.5, 2.5)
 #: Random streams per recording, in spawn order.
-STREAMS = ("layout", "model", "forcing", "sensors", "noise")
+STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
+#: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
+ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
 #: Fixed entropy of each set's numpy SeedSequence.
 SET_ENTROPY = {
@@ -365,7 +367,7 @@ def simulate_record(model: Model, layout: dict, rng: np.random.Generator):
         A release did not groan in :data:`MAX_RELEASE_DRAWS` draws.
     """
     n, duration = layout["n_releases"], layout["duration_s"]
-    slip_line = model.slip_line_n
+    slip_line = model.command_slip_line_n
     pedal = Pedal(slip_line * float(rng.uniform(*APPLIED_RANGE)))
     kinds = draw_kinds(rng, n)
     trajectory = Trajectory()
@@ -397,7 +399,8 @@ def simulate_record(model: Model, layout: dict, rng: np.random.Generator):
             )
             summary = release_summary(trajectory.transitions, release, slot[1])
             early = [tr for tr in trajectory.transitions if slot[0] <= tr.time_s < release.start_s]
-            late = summary["groan_end_s"] is not None and summary["groan_end_s"] > window[1] - 0.1
+            # the groan must end inside the fine-step window (and so before the slot ends)
+            late = summary["groan_end_s"] is not None and summary["groan_end_s"] > window[1]
             if summary["n_cycles"] >= MIN_CYCLES and phase_end == STICK and not early and not late:
                 break
             failures.append(
@@ -467,15 +470,19 @@ def generate_recording(
         Hidden effects and brake channel (and optionally the layout).
     seed : SeedSequence or int
         The recording's seed; :data:`STREAMS` are spawned from it.
-    accel_unit : "g" or "m/s^2"
-        Unit of the accelerometer channels.
+    accel_unit : "g", "m/s^2" or "mixed"
+        Unit of the accelerometer channels ("mixed": drawn, g or m/s^2 at 50 %).
     """
+    if accel_unit not in ACCEL_UNITS:
+        raise ValueError(f"accel_unit {accel_unit!r} is not one of {', '.join(ACCEL_UNITS)}")
     start = time.perf_counter()
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     streams = dict(
         zip(STREAMS, (np.random.default_rng(s) for s in seq.spawn(len(STREAMS))), strict=True)
     )
     layout = draw_layout(streams["layout"], spec)
+    if accel_unit == "mixed":
+        accel_unit = "m/s^2" if streams["units"].random() < 0.5 else "g"
     model_failures = []
     for _ in range(MAX_MODEL_DRAWS):
         params = draw_params(streams["model"])
@@ -527,12 +534,18 @@ def generate_recording(
         "params": model.params,
         "paper_params": dict(PAPER_PARAMS),
         "slip_line_n": model.slip_line_n,
+        "command_slip_line_n": model.command_slip_line_n,
         "effects": effects,
         "engine": engine.describe(),
         "model_redraws": len(model_failures),
         "failed_models": model_failures,
         "releases": releases,
         "sensors": setup,
+        "sensor_gains": {
+            name: spec["gain"]
+            for name, spec in setup.items()
+            if isinstance(spec, dict) and "gain" in spec
+        },
         "levels": levels,
         "solver": {
             "method": "scipy DOP853, event-located on the dense output",
@@ -644,7 +657,7 @@ def generate_set(
     set_name : str, a key of :data:`SETS`
     out_dir : path, created if missing
     jobs : int, worker processes
-    accel_unit : "g" or "m/s^2", unit of the accelerometer channels
+    accel_unit : "g", "m/s^2" or "mixed", unit of the accelerometer channels
     file_format : "wav" or "flac"
     indices : sequence of int, optional
         Only these recordings of the set (default all); the manifest lists what was made.
@@ -715,8 +728,8 @@ def generate_set(
     "--accel-unit",
     default="g",
     show_default=True,
-    type=click.Choice(["g", "m/s^2"]),
-    help="Unit of the accelerometer channels.",
+    type=click.Choice(ACCEL_UNITS),
+    help="Unit of the accelerometer channels; mixed: g or m/s^2 per recording.",
 )
 @click.option(
     "--format", "file_format", default="wav", show_default=True, type=click.Choice(["wav", "flac"])

@@ -245,6 +245,17 @@ class Model:
         """Fn_hat = Td / (rb mu_s), N: below it the static brake cannot hold Td."""
         return self.params["Td"] / (self.rb * self.mu_s)
 
+    @property
+    def command_slip_line_n(self) -> float:
+        """Commanded force at which the brake at rest just holds Td, N.
+
+        Fn_hat itself, unless ``normal_force_feedback`` scales the actual force at the
+        rest deflection of the caliper (theta_b = Td / kb): then Fn_hat / (1 + k theta_b).
+        """
+        if self.feedback is None:
+            return self.slip_line_n
+        return self.slip_line_n / (1.0 + self.feedback * self.rest_state(1.0)[B])
+
     def drive_torque(self, t_s):
         """Td(t), N m (scalar or array)."""
         td = self.params["Td"]

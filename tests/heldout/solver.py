@@ -39,7 +39,7 @@ RTOL = 1e-9
 #: Guard evaluations per accepted step (on the dense output).
 GUARD_SAMPLES = 8
 #: Step limit while the brake is released (s): see the module docstring.
-FINE_MAX_STEP_S = 1e-3
+FINE_MAX_STEP_S = 2e-3
 #: Step limit while the brake is fully applied (s).
 COARSE_MAX_STEP_S = 2e-2
 #: Event times are located to this, s.
