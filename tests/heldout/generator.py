@@ -45,6 +45,7 @@ from .solver import (
     GUARD_SAMPLES,
     RTOL,
     STICK,
+    SolverError,
     Trajectory,
     cycles,
     integrate,
@@ -387,16 +388,20 @@ def simulate_record(model: Model, layout: dict, rng: np.random.Generator):
             pedal.set_release(k, release)
             trajectory.truncate(slot[0])
             window = (release.start_s, release.end_s + RING_S)
-            _, y_end, phase_end = integrate(
-                model,
-                pedal,
-                t,
-                y,
-                phase,
-                slot[1],
-                trajectory=trajectory,
-                max_step_s=_step_limit(window),
-            )
+            try:
+                _, y_end, phase_end = integrate(
+                    model,
+                    pedal,
+                    t,
+                    y,
+                    phase,
+                    slot[1],
+                    trajectory=trajectory,
+                    max_step_s=_step_limit(window),
+                )
+            except SolverError as exc:  # a singular grazing case: draw the release again
+                failures.append({"solver_error": str(exc)})
+                continue
             summary = release_summary(trajectory.transitions, release, slot[1])
             early = [tr for tr in trajectory.transitions if slot[0] <= tr.time_s < release.start_s]
             # the groan must end inside the fine-step window (and so before the slot ends)
@@ -755,7 +760,7 @@ def main(
             indices=indices or None,
             progress=lambda line: click.echo(line, err=True),
         )
-    except (GenerationError, OSError, ValueError) as exc:
+    except (GenerationError, SolverError, OSError, ValueError) as exc:
         click.echo(f"Error: {out_dir}: {exc}", err=True)
         sys.exit(1)
     click.echo(

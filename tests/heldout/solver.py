@@ -12,7 +12,9 @@ end, and a sign change is located by Brent's method on the dense output to
   sign of Tb_ST (eq. 17);
 - slipping ends when v = r' - b' reaches zero; r and b then stick with their common
   (momentum-conserving) velocity if |Tb_ST| <= rb mu_s Fn (eq. 9), else the slip
-  goes on in the sign of Tb_ST (eq. 17).
+  goes on in the sign of Tb_ST (eq. 17). A slip starts at v = 0, so its guard is
+  armed only once |v| has exceeded :data:`ARM_SLIP_V` (the paper's eps_v = 0 right
+  after a breakaway, section 6, against "chatter").
 
 A grazing breakaway (the guard touching zero for less than a step) can still hide
 between guard samples; the step limit ``max_step_s`` bounds that. The largest
@@ -44,6 +46,12 @@ FINE_MAX_STEP_S = 2e-3
 COARSE_MAX_STEP_S = 2e-2
 #: Event times are located to this, s.
 EVENT_XTOL_S = 1e-13
+#: A slip's end (v back to zero) counts once |v| has exceeded this, rad/s: with a
+#: Stribeck exponent delta < 1 the friction law is not Lipschitz at v = 0 and the
+#: first samples of a slip may sit at |v| ~ 1e-6 on either side of zero.
+ARM_SLIP_V = 1e-6
+#: Before that, a slip velocity this far against the slip direction is an error, rad/s.
+DEPART_SLIP_V = 1e-4
 
 
 class SolverError(RuntimeError):
@@ -189,6 +197,8 @@ def integrate(
         g_prev = float(guard(t, y)) if phase == STICK else 0.0
         if phase == STICK and g_prev <= 0:
             raise SolverError(f"a stick phase starts beyond breakaway at t = {t:.9f} s")
+        # a slip starts at v = 0: its guard counts only once |v| has left zero (armed)
+        armed = phase == STICK
         event = None
         while solver.status == "running":
             solver.max_step = limit(solver.t)
@@ -200,15 +210,22 @@ def integrate(
             dense = solver.dense_output()
             ts = t_old + (t_new - t_old) * fractions
             g = guard(ts, dense(ts))
-            hit = np.flatnonzero(g <= 0)
+            first = 0
+            if not armed:
+                departed = np.flatnonzero(g > ARM_SLIP_V)
+                if not departed.size or np.any(g[: departed[0]] < -DEPART_SLIP_V):
+                    if np.any(g < -DEPART_SLIP_V):
+                        raise SolverError(
+                            f"the slip from t = {t:.9f} s runs backwards at once: chatter"
+                        )
+                    trajectory.add(t_old, t_new, phase, dense)
+                    continue
+                armed, first = True, int(departed[0])
+                g_prev = float(g[first])
+            hit = first + np.flatnonzero(g[first:] <= 0)
             if hit.size:
                 j = int(hit[0])
                 ta = t_old if j == 0 else float(ts[j - 1])
-                ga = g_prev if j == 0 else float(g[j - 1])
-                if ga <= 0:
-                    raise SolverError(
-                        f"phase {phase} left at once after it began (t = {t_old:.9f} s): chatter"
-                    )
                 t_ev = brentq(
                     lambda tt, dense=dense, guard=guard: float(guard(tt, dense(tt))),
                     ta,

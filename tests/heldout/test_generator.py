@@ -167,34 +167,95 @@ def test_grazing_breakaway_is_not_stepped_over():
     assert f_end_only > 80.0
 
 
+def test_a_slip_under_a_singular_stribeck_law_departs():
+    """delta < 1: mu(|v|) is not Lipschitz at v = 0 and the first dense samples of a slip
+    sit at v ~ -1e-6; that must not end the slip at once (a breakaway met in the effects
+    set: the slip lasts 7.0 ms, then sticks)."""
+    params = {
+        "Jd": 9.451820573358912,
+        "Jr": 0.6206119480977714,
+        "Jb": 0.19451975546552397,
+        "Jt": 73.38445136945562,
+        "kd": 9587.592463960083,
+        "kt": 24034.661180404633,
+        "kb": 67852.55233190785,
+        "cd": 0.9524030868691601,
+        "ct": 12.720691550131923,
+        "cb": 4.13496960415064,
+        "dt": 221.5475898510549,
+        "Td": 77.23975328907738,
+        "mu_s": 0.512541524706789,
+        "mu_k": 0.36941612828333276,
+    }
+    m = Model(
+        params, [{"name": "stribeck", "vs": 0.02680424699340734, "delta": 0.6430576138514879}]
+    )
+    t0 = 8.98544766073273
+    y0 = [
+        0.16405128831778967,
+        0.15597245113076705,
+        0.0011737607005313623,
+        0.15606364686123927,
+        0.0007587621389831859,
+        -0.0002670067596669493,
+        -0.0002670067596669493,
+        -0.0014212052103545945,
+    ]
+
+    def force(t):
+        return 1294.8533254669758 - 667.063268331276 * (t - t0)
+
+    trajectory, _, _ = integrate(m, force, t0, np.array(y0), 1, t0 + 0.05)
+    first = trajectory.transitions[0]
+    assert first.kind == "stick"
+    assert first.time_s - t0 == pytest.approx(0.0070193, abs=1e-6)
+
+
+#: name: (parameters, effects, Case I forcing, first-transition tolerance s, orbit rel. tol.).
+#: groanmeter's fast solver is exact for the linear phases and second order in a
+#: state-dependent effect (predictor-corrector), hence the looser Stribeck tolerances;
+#: delta < 1 makes the friction law singular at v = 0.
 CROSS_CHECKS = {
     "perturbed": (
         {"mu_s": 0.55, "mu_k": 0.38, "kb": 60000.0, "cb": 5.5, "dt": 300.0, "Td": 80.0},
         [],
         {"gamma_n": 250.0, "beta_per_s": 40.0, "length_s": 1.5},
+        1e-8,
+        1e-6,
     ),
-    "stribeck": (
-        {},
-        [{"name": "stribeck", "vs": 0.05, "delta": 1.0}],
-        {"gamma_n": 300.0, "beta_per_s": 50.0, "length_s": 1.5},
+    "stribeck_singular": (
+        {"dt": 220.0, "mu_s": 0.51, "mu_k": 0.37},
+        [{"name": "stribeck", "vs": 0.027, "delta": 0.64}],
+        {"gamma_n": 200.0, "beta_per_s": 40.0, "length_s": 1.5},
+        5e-5,
+        5e-4,
     ),
     "caliper_mode": (
         {"dt": 400.0},
         [{"name": "caliper_mode", "Jc": 0.06, "kc": 52000.0, "cc": 2.0}],
         {"gamma_n": 300.0, "beta_per_s": 50.0, "length_s": 1.5},
+        1e-8,
+        1e-6,
+    ),
+    "hydraulic_lag": (
+        {},
+        [{"name": "hydraulic_lag", "tau_h": 0.05}],
+        {"gamma_n": 300.0, "beta_per_s": 50.0, "length_s": 1.5},
+        1e-8,
+        1e-6,
     ),
 }
 
 
 @pytest.mark.parametrize("case", list(CROSS_CHECKS))
 def test_agrees_with_groanmeters_fast_solver(case):
-    """Two independent implementations: same transitions, first ones within 1e-5 s, same orbit."""
+    """Two independent implementations: the same transitions and orbit (Case I, 3 s)."""
     from groanmeter.effects.registry import parse_effect
     from groanmeter.model.parameters import ModelParams
     from groanmeter.model.system import ModelSystem
     from groanmeter.sim.fast import simulate_fast
 
-    params, effects, forcing = CROSS_CHECKS[case]
+    params, effects, forcing, time_tol_s, orbit_rtol = CROSS_CHECKS[case]
     m = Model(params, effects)
     mine, _ = paper_case_i(m, **forcing)
     force = case_i_force(m.slip_line_n, **forcing)
@@ -205,14 +266,14 @@ def test_agrees_with_groanmeters_fast_solver(case):
         ModelParams(**m.params), force, [parse_effect(s) for s in specs], duration_s=3.0
     )
     theirs = simulate_fast(system, fs_hz=48000.0).transitions
-    assert len(mine) == len(theirs)
+    assert len(mine) == len(theirs) > 50
     assert [t.kind for t in mine] == [t.kind for t in theirs]
     for a, b in zip(mine[:6], theirs[:6], strict=True):
-        assert a.time_s == pytest.approx(b.time_s, abs=1e-5)
+        assert a.time_s == pytest.approx(b.time_s, abs=time_tol_s)
     rows_mine, rows_theirs = cycles(mine, 0.5, 1.5), cycles(theirs, 0.5, 1.5)
     f_mine = 1 / np.median(np.diff(rows_mine[:, 0]))
     f_theirs = 1 / np.median(np.diff(rows_theirs[:, 0]))
-    assert f_mine == pytest.approx(f_theirs, rel=1e-4)
+    assert f_mine == pytest.approx(f_theirs, rel=orbit_rtol)
 
 
 # -- forcing and sensors -------------------------------------------------------------------
