@@ -372,7 +372,7 @@ def simulate_record(model: Model, layout: dict, rng: np.random.Generator):
     pedal = Pedal(slip_line * float(rng.uniform(*APPLIED_RANGE)))
     kinds = draw_kinds(rng, n)
     trajectory = Trajectory()
-    t, y, phase = 0.0, model.rest_state(pedal.first_applied_n), STICK
+    t, y, phase = 0.0, model.idle_state(pedal.first_applied_n), STICK
     releases = []
     for k in range(n):
         slot = (duration * k / n, duration * (k + 1) / n)

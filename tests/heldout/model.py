@@ -348,12 +348,12 @@ class Model:
         return acc
 
     # -- initial state (eq. 13) -----------------------------------------------------
-    def rest_state(self, command_n: float) -> np.ndarray:
-        """Sticking at rest in static equilibrium under Td (eq. 13), with Fn = ``command_n``.
+    def rest_state(self, command_n: float, *, drive_torque_nm: float | None = None) -> np.ndarray:
+        """Sticking at rest in static equilibrium (eq. 13), with Fn = ``command_n``.
 
         With r = b the static forces balance: K theta = [Td, 0, ...] with the r and b
         rows summed (the friction holds the difference); extra coordinates rest on
-        their joints.
+        their joints. ``drive_torque_nm`` defaults to the mean Td.
         """
         n = self.n
         keep = [i for i in range(n) if i != B]
@@ -363,7 +363,7 @@ class Model:
         K[R, :] += K[B, :]
         reduced = K[np.ix_(keep, keep)]
         rhs = np.zeros(n)
-        rhs[D] = self.params["Td"]
+        rhs[D] = self.params["Td"] if drive_torque_nm is None else drive_torque_nm
         q = np.linalg.solve(reduced, rhs[keep])
         theta = np.zeros(n)
         theta[keep] = q
@@ -372,6 +372,26 @@ class Model:
         y[:n] = theta
         if self.tau_h is not None:
             y[2 * n] = command_n
+        return y
+
+    def idle_state(self, command_n: float) -> np.ndarray:
+        """The stuck brake at t = 0 after a long idle: eq. 13 plus the ripple's forced motion.
+
+        Without ``torque_ripple`` this is :meth:`rest_state`. With it, the sticking
+        system (linear, eq. 14) has been driven by Td a sin(2 pi f0 t + phi) for long
+        enough to be in its periodic steady state: x = x_rest + Im(X exp(i phi)),
+        X = (i w - A_stick)^-1 b, b the ripple's unit input on theta_d''.
+        """
+        y = self.rest_state(command_n)
+        if self.ripple is None:
+            return y
+        a, phi, engine = self.ripple
+        n = self.n
+        w = 2 * np.pi * engine.f0_hz
+        b = np.zeros(2 * n)
+        b[n + D] = self.params["Td"] * a * self.inv_inertia[D]
+        X = np.linalg.solve(1j * w * np.eye(2 * n) - self.linear[0], b)
+        y[: 2 * n] += np.imag(X * np.exp(1j * phi))
         return y
 
     def describe(self) -> dict:

@@ -36,9 +36,13 @@ from .solver import STICK, cycles, integrate
 
 
 def paper_case_i(model, **forcing):
-    """Integrate the paper's Case I from rest (eq. 13) over 3 s: (transitions, trajectory)."""
+    """Integrate the paper's Case I from rest (eq. 13 under Td(0)) over 3 s.
+
+    Returns (transitions, trajectory).
+    """
     force = case_i_force(model.slip_line_n, **forcing)
-    trajectory, _, _ = integrate(model, force, 0.0, model.rest_state(force(0.0)), STICK, 3.0)
+    y0 = model.rest_state(force(0.0), drive_torque_nm=float(model.drive_torque(0.0)))
+    trajectory, _, _ = integrate(model, force, 0.0, y0, STICK, 3.0)
     return trajectory.transitions, trajectory
 
 
@@ -113,6 +117,20 @@ def test_sticking_locks_rotor_and_caliper_but_not_extra_modes():
     assert acc[R] == acc[B] != 0.0
     assert acc[4] == pytest.approx(-5e4 * 1e-4 / 0.05)
     assert acc[5] == pytest.approx(1e5 * 2e-4 / 0.1)
+
+
+def test_idle_state_is_the_rippled_steady_state():
+    """With torque ripple the record starts in the stuck brake's periodic motion, not at rest."""
+    ripple = {"name": "torque_ripple", "a": 0.3, "phase_rad": 0.5}
+    m = Model({}, [ripple], engine=EnginePhase(24.0))
+    y0 = m.idle_state(3000.0)
+    _, y1, phase = integrate(m, lambda t: 3000.0, 0.0, y0, STICK, 10 / 24.0)
+    assert phase == STICK
+    np.testing.assert_allclose(y1[: m.n], y0[: m.n], atol=1e-12)
+    rest = m.rest_state(3000.0)
+    _, y2, _ = integrate(m, lambda t: 3000.0, 0.0, rest, STICK, 10 / 24.0)
+    assert np.max(np.abs(y2[: m.n] - rest[: m.n])) > 1e-5
+    np.testing.assert_array_equal(Model({}).idle_state(3000.0), Model({}).rest_state(3000.0))
 
 
 def test_normal_force_feedback_and_lag():
@@ -237,6 +255,13 @@ CROSS_CHECKS = {
         1e-8,
         1e-6,
     ),
+    "torque_ripple": (
+        {},
+        [{"name": "torque_ripple", "a": 0.3, "phase_rad": 0.5, "f_hz": 24.0}],
+        {"gamma_n": 300.0, "beta_per_s": 50.0, "length_s": 1.5},
+        1e-8,
+        1e-6,
+    ),
     "hydraulic_lag": (
         {},
         [{"name": "hydraulic_lag", "tau_h": 0.05}],
@@ -256,7 +281,7 @@ def test_agrees_with_groanmeters_fast_solver(case):
     from groanmeter.sim.fast import simulate_fast
 
     params, effects, forcing, time_tol_s, orbit_rtol = CROSS_CHECKS[case]
-    m = Model(params, effects)
+    m = Model(params, effects, engine=EnginePhase(24.0))
     mine, _ = paper_case_i(m, **forcing)
     force = case_i_force(m.slip_line_n, **forcing)
     specs = [
