@@ -578,6 +578,20 @@ def _replace_atomically(path: Path, write) -> None:
             tmp.unlink()
 
 
+def _clear_peak_timestamp(path: Path) -> None:
+    """Zero the write time libsndfile puts in a float WAV's PEAK chunk (bit-for-bit files).
+
+    The chunk is "PEAK", its size (4 bytes), a version (4) and a time stamp (4,
+    seconds since 1970; 0 means none) near the start of the file.
+    """
+    with open(path, "r+b") as f:
+        head = f.read(256)
+        at = head.find(b"PEAK")
+        if at >= 0 and head[:4] == b"RIFF":
+            f.seek(at + 12)
+            f.write(bytes(4))
+
+
 def write_recording(recording: Recording, path: str | Path) -> dict:
     """Write ``path`` (.wav: 32-bit float, .flac: 24-bit with per-channel scale), sidecar, truth.
 
@@ -602,12 +616,12 @@ def write_recording(recording: Recording, path: str | Path) -> dict:
             c["scale"] = 1.0
     fs = recording.sample_rate_hz
     sample_rate = int(fs) if float(fs).is_integer() else fs
-    _replace_atomically(
-        path,
-        lambda tmp: soundfile.write(
-            tmp, data, sample_rate, subtype=subtype, format=suffix[1:].upper()
-        ),
-    )
+
+    def write_audio(tmp: Path) -> None:
+        soundfile.write(tmp, data, sample_rate, subtype=subtype, format=suffix[1:].upper())
+        _clear_peak_timestamp(tmp)
+
+    _replace_atomically(path, write_audio)
     sidecar = {"sample_rate": sample_rate, "channels": channels}
     for target, doc in (
         (path.with_suffix(".json"), sidecar),

@@ -420,6 +420,16 @@ def test_written_recording_reads_back_with_groanmeter(short_recording, tmp_path)
     assert fs == short_recording.sample_rate_hz and np.max(np.abs(raw)) <= 0.81
 
 
+def test_float_wav_has_no_write_time(short_recording, tmp_path):
+    """libsndfile stamps a float WAV's PEAK chunk with the time; cleared so files repeat."""
+    write_recording(short_recording, tmp_path / "rec.wav")
+    head = (tmp_path / "rec.wav").read_bytes()[:256]
+    at = head.find(b"PEAK")
+    assert at > 0 and head[at + 12 : at + 16] == bytes(4)
+    data, _ = soundfile.read(tmp_path / "rec.wav", dtype="float32")
+    np.testing.assert_array_equal(data, short_recording.data.astype(np.float32))
+
+
 def test_sets_have_the_stated_sizes():
     sizes = {name: len(specs) for name, specs in SETS.items()}
     assert sizes == {
