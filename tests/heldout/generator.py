@@ -37,7 +37,17 @@ import numpy as np
 import soundfile
 
 from .forcing import CaseIRelease, FallRelease, NoisyRelease, Pedal, Release
-from .model import EFFECT_RANGES, PAPER_PARAMS, B, EnginePhase, G, Model, R
+from .model import (
+    EFFECT_RANGES,
+    FEEDBACK_X_REF_M,
+    PAPER_PARAMS,
+    UNKNOWN_EFFECTS,
+    B,
+    EnginePhase,
+    G,
+    Model,
+    R,
+)
 from .sensors import draw_sensors, oversampling, record_channels
 from .solver import (
     COARSE_MAX_STEP_S,
@@ -221,7 +231,7 @@ def draw_effect(rng: np.random.Generator, name: str, engine: EnginePhase) -> dic
         effect["f_hz"] = engine.f0_hz
         effect["follows_engine_wander"] = True
     if name == "normal_force_feedback":
-        effect["x_ref_m"] = 1.0e-4
+        effect["x_ref_m"] = FEEDBACK_X_REF_M
     return effect
 
 
@@ -637,6 +647,7 @@ def write_recording(recording: Recording, path: str | Path) -> dict:
         "sidecar": path.with_suffix(".json").name,
         "truth": path.with_suffix(".truth.json").name,
         "effects": [e["name"] for e in truth["effects"]],
+        "not_in_groanmeter": [e["name"] for e in truth["effects"] if e["name"] in UNKNOWN_EFFECTS],
         "brake_channel": truth["brake_channel"],
         "sample_rate_hz": truth["sample_rate_hz"],
         "duration_s": truth["duration_s"],

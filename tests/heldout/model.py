@@ -229,12 +229,18 @@ class Model:
         ripple = by_name.get("torque_ripple")
         if ripple is not None and engine is None:
             raise ModelSetupError("torque_ripple needs the engine's firing phase")
+        if ripple is not None and ripple.get("f_hz", engine.f0_hz) != engine.f0_hz:
+            raise ModelSetupError(
+                f"torque_ripple f_hz={ripple['f_hz']} is not the engine's {engine.f0_hz} Hz"
+            )
         self.ripple = None if ripple is None else (ripple["a"], ripple["phase_rad"], engine)
         lag = by_name.get("hydraulic_lag")
         self.tau_h = None if lag is None else float(lag["tau_h"])
         feedback = by_name.get("normal_force_feedback")
         self.feedback = (
-            None if feedback is None else float(feedback["k_fb"]) * self.rb / FEEDBACK_X_REF_M
+            None
+            if feedback is None
+            else float(feedback["k_fb"]) * self.rb / feedback.get("x_ref_m", FEEDBACK_X_REF_M)
         )
         self.n_state = 2 * self.n + (1 if self.tau_h is not None else 0)
         self._build_phase_matrices()
@@ -393,11 +399,3 @@ class Model:
         X = np.linalg.solve(1j * w * np.eye(2 * n) - self.linear[0], b)
         y[: 2 * n] += np.imag(X * np.exp(1j * phi))
         return y
-
-    def describe(self) -> dict:
-        return {
-            "coordinates": list(self.coordinates),
-            "params": dict(self.params),
-            "effects": [dict(e) for e in self.effects],
-            "slip_line_n": self.slip_line_n,
-        }
