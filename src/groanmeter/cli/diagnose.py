@@ -153,7 +153,8 @@ def command(
 
 
 def _echo_text(result, output, next_command) -> None:
-    """The text output: baseline, events left out, candidates, verdict, next command."""
+    """The text output: baseline, events left out, each round's candidates, the verdict
+    with the path of the errors, the thresholds, the next command."""
     b = result.baseline
     click.echo(f"{result.source} ({result.channel})")
     fixed_text = f"; known: {', '.join(result.fixed)}" if result.fixed else ""
@@ -161,22 +162,30 @@ def _echo_text(result, output, next_command) -> None:
         f"baseline: error {b.error_before:.3f} -> {b.error:.3f} "
         f"({', '.join(f'{k}={v:.4g}' for k, v in b.values.items())}{fixed_text})"
     )
-    if result.refit_note:
-        click.echo(f"  {result.refit_note}")
     for a in result.measured.accounting:
         if not a.compared or a.reason:
             click.echo(
                 f"  {a.label}: {'not compared' if not a.compared else 'not in E'}: {a.reason}"
             )
-    click.echo(f"{'effect':<16}{'error':>8}{'score':>9}  tested")
-    for c in result.candidates:
-        error = "-" if c.error is None else f"{c.error:.3g}"
-        score = "-" if c.score is None else f"{c.score:+.1f}"
-        mark = "  <- explains" if c.explains else ""
-        click.echo(f"{c.effect:<16}{error:>8}{score:>9}  {c.tested}{mark}")
+    for k, r in enumerate(result.rounds, start=1):
+        effects = [e.name for e in r.baseline.spec.effects]
+        on_top = (
+            f" (baseline with {', '.join(effects)}: error {r.baseline.error:.3g})"
+            if effects
+            else ""
+        )
+        click.echo(f"round {k}{on_top}")
+        if r.baseline_refit is not None:
+            click.echo(f"  baseline {r.baseline_refit.note}")
+        click.echo(f"  {'effect':<16}{'error':>8}{'score':>9}  tested")
+        for c in r.candidates:
+            error = "-" if c.error is None else f"{c.error:.3g}"
+            score = "-" if c.score is None else f"{c.score:+.1f}"
+            mark = "  <- explains" if c.explains else ""
+            click.echo(f"  {c.effect:<16}{error:>8}{score:>9}  {c.tested}{mark}")
     for c in result.candidates:
         click.echo(f"- {c.effect}: {c.note}")
-    click.echo(f"verdict: {result.verdict}")
+    click.echo(f"verdict: {result.verdict}   ({result.path})")
     click.echo(f"reason: {result.reason}")
     s = result.settings
     click.echo(

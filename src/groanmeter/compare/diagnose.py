@@ -85,6 +85,8 @@ class Settings:
     recalibration_range : float
         A candidate stage from the calibrated baseline moves its calibrated
         values within value / this .. value * this.
+    max_effects : int
+        Rounds of the forward selection: effects named at most.
     seed : int
     """
 
@@ -96,6 +98,7 @@ class Settings:
     baseline_budget: int = 160
     candidate_budget: int = 80
     recalibration_range: float = 1.3
+    max_effects: int = 3
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -140,6 +143,7 @@ class CandidateFit:
     n_free: int
     n_evaluations: int
     wall_time_s: float
+    baseline_free: tuple[str, ...] = ()
     failed: str = ""
 
     @property
@@ -148,10 +152,11 @@ class CandidateFit:
 
     @property
     def calibration(self) -> dict[str, float]:
-        """The candidate's values of the baseline's free names."""
+        """The candidate's values of the baseline's free names (the calibrated parameters
+        and, after a first round, the effects the baseline already has)."""
         if self.fit is None:
             return {}
-        return {k: v for k, v in self.fit.values.items() if "." not in k}
+        return {k: v for k, v in self.fit.values.items() if k in self.baseline_free}
 
 
 def fit_candidate(job: CandidateJob) -> CandidateFit:
@@ -254,11 +259,11 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
         fits.append(final)
         used = sum(f.n_evaluations for f in fits)
     except GroanmeterError as exc:
-        return CandidateFit(
-            job.effect, None, len(names), used, time.perf_counter() - started, str(exc)
-        )
+        elapsed = time.perf_counter() - started
+        return CandidateFit(job.effect, None, len(names), used, elapsed, job.free, str(exc))
     best = min(fits, key=lambda f: f.error)
-    return CandidateFit(job.effect, best, len(names), used, time.perf_counter() - started)
+    elapsed = time.perf_counter() - started
+    return CandidateFit(job.effect, best, len(names), used, elapsed, job.free)
 
 
 def recalibration_bounds(values: dict[str, float], factor: float) -> dict[str, tuple[float, float]]:
@@ -348,24 +353,111 @@ class Candidate:
 
 
 @dataclass
-class Diagnosis:
-    """The outcome of :func:`diagnose`; ``to_dict`` is ``diagnose --json``."""
+class Round:
+    """One round of the greedy forward selection: a baseline and the candidates on top.
 
-    source: str
-    channel: str
-    measured: Features
+    Round 1's baseline is the calibrated paper model; each later round's is the
+    previous round's named model (its effects fitted again with the rest).
+    """
+
     baseline: FitResult
     free: list[str]
-    fixed: list[str]
     n_eff: int
     candidates: list[Candidate]
     verdict: str
     reason: str
+    baseline_refit: BaselineRefit | None = None
+
+    @property
+    def named(self) -> Candidate | None:
+        return next((c for c in self.candidates if c.effect == self.verdict), None)
+
+    def to_dict(self) -> dict:
+        b = self.baseline
+        return {
+            "baseline": {
+                "effects": [e.name for e in b.spec.effects],
+                "error": b.error,
+                "error_before": b.error_before,
+                "free": list(self.free),
+                "values": dict(b.values),
+                "model": b.spec.describe(),
+                "n_eff": self.n_eff,
+                "n_evaluations": b.n_evaluations,
+                "window": b.evaluation.window,
+                "where_it_fails": b.discrepancy.where_it_fails(),
+                "gain_ratio": b.discrepancy.gain_ratio,
+                "refit": None if self.baseline_refit is None else self.baseline_refit.to_dict(),
+            },
+            "candidates": [c.to_dict() for c in self.candidates],
+            "verdict": self.verdict,
+            "reason": self.reason,
+        }
+
+
+@dataclass
+class Diagnosis:
+    """The outcome of :func:`diagnose`; ``to_dict`` is ``diagnose --json``.
+
+    ``rounds`` holds every round of the forward selection; ``baseline``,
+    ``candidates`` and ``reason`` are the first round's (the paper model's), and
+    ``verdict`` names every effect found, in order, joined by ``+``
+    (``"caliper_mode+stribeck"``), or is ``none`` / ``unexplained``.
+    """
+
+    source: str
+    channel: str
+    measured: Features
+    rounds: list[Round]
+    fixed: list[str]
     residual_signature: list[str]
     settings: Settings
-    baseline_refit: BaselineRefit | None = None
     brake: BrakeInput | None = None
     wall_time_s: float = 0.0
+
+    @property
+    def baseline(self) -> FitResult:
+        return self.rounds[0].baseline
+
+    @property
+    def free(self) -> list[str]:
+        return self.rounds[0].free
+
+    @property
+    def n_eff(self) -> int:
+        return self.rounds[0].n_eff
+
+    @property
+    def candidates(self) -> list[Candidate]:
+        return self.rounds[0].candidates
+
+    @property
+    def baseline_refit(self) -> BaselineRefit | None:
+        return self.rounds[0].baseline_refit
+
+    @property
+    def effects(self) -> list[str]:
+        """The effects named, in the order they were found."""
+        return [r.verdict for r in self.rounds if r.named is not None]
+
+    @property
+    def verdict(self) -> str:
+        if self.effects:
+            return "+".join(self.effects)
+        return self.rounds[0].verdict
+
+    @property
+    def reason(self) -> str:
+        return " Then: ".join(r.reason for r in self.rounds)
+
+    @property
+    def path(self) -> str:
+        """The errors along the selection, e.g. ``baseline 0.31 -> +caliper_mode 0.12``."""
+        text = f"baseline {self.rounds[0].baseline.error:.3g}"
+        for r in self.rounds:
+            if r.named is not None:
+                text += f" -> +{r.named.effect} {r.named.error:.3g}"
+        return text
 
     @property
     def has_force(self) -> bool:
@@ -373,13 +465,14 @@ class Diagnosis:
 
     @property
     def named(self) -> Candidate | None:
-        """The candidate of the verdict, or None (``none``, ``unexplained``)."""
-        return next((c for c in self.candidates if c.effect == self.verdict), None)
+        """The last candidate named (its model holds every effect named), or None."""
+        named = [r.named for r in self.rounds if r.named is not None]
+        return named[-1] if named else None
 
     @property
     def fitted_spec(self) -> ModelSpec:
         """The model the verdict stands for: the calibrated baseline plus the named
-        effect (fitted), else the calibrated baseline (what ``diagnose -o`` writes)."""
+        effects (fitted), else the calibrated baseline (what ``diagnose -o`` writes)."""
         named = self.named
         if named is not None and named.spec is not None:
             return named.spec
@@ -398,26 +491,16 @@ class Diagnosis:
         return "" if self.baseline_refit is None else self.baseline_refit.note
 
     def to_dict(self) -> dict:
-        b = self.baseline
+        first = self.rounds[0].to_dict()
         return {
             "source": self.source,
             "channel": self.channel,
-            "baseline": {
-                "error": b.error,
-                "error_before": b.error_before,
-                "free": list(self.free),
-                "fixed": list(self.fixed),
-                "values": dict(b.values),
-                "model": b.spec.describe(),
-                "n_eff": self.n_eff,
-                "n_evaluations": b.n_evaluations,
-                "window": b.evaluation.window,
-                "where_it_fails": b.discrepancy.where_it_fails(),
-                "gain_ratio": b.discrepancy.gain_ratio,
-                "refit": None if self.baseline_refit is None else self.baseline_refit.to_dict(),
-            },
-            "candidates": [c.to_dict() for c in self.candidates],
+            "baseline": {**first["baseline"], "fixed": list(self.fixed)},
+            "candidates": first["candidates"],
             "verdict": self.verdict,
+            "effects": self.effects,
+            "path": self.path,
+            "rounds": [r.to_dict() for r in self.rounds],
             "reason": self.reason,
             "residual_signature": self.residual_signature,
             "fitted_error": self.fitted_error,
@@ -519,17 +602,61 @@ def diagnose(
     )
     fixed = sorted(set(fixed))
     free = [n for n in CALIBRATED if n not in fixed]
-    say(f"baseline: calibrating {', '.join(free)}")
-    baseline = _fit_baseline(measured, spec, free, settings, map_fn, say)
-    say(f"baseline: error {baseline.error_before:.3f} -> {baseline.error:.3f}")
     registry = available_effects()
     if candidates is not None:
         registry = {get_effect(n).name.lower(): get_effect(n) for n in candidates}
-    results, jobs, timing = _candidates(measured, spec, baseline, free, registry, settings)
+    say(f"baseline: calibrating {', '.join(free)}")
+    baseline = _fit_baseline(measured, spec, free, settings, map_fn, say)
+    say(f"baseline: error {baseline.error_before:.3f} -> {baseline.error:.3f}")
+    rounds = [_round(measured, recording, channel, baseline, free, registry, settings, map_fn, say)]
+    while len(rounds) < settings.max_effects:
+        named = rounds[-1].named
+        if named is None or named.tested != "features" or named.error <= settings.noise_floor:
+            break  # nothing named, a timing effect, or the named model is adequate: stop
+        cls = get_effect(named.effect)
+        free = [*rounds[-1].free, *(f"{cls.name}.{k}" for k in cls.parameters)]
+        say(f"round {len(rounds) + 1}: {named.effect} in the baseline (error {named.error:.3f})")
+        baseline = _named_baseline(measured, named, free, rounds[-1].baseline)
+        remaining = {
+            k: v for k, v in registry.items() if k not in {e.name for e in named.spec.effects}
+        }
+        rounds.append(
+            _round(measured, recording, channel, baseline, free, remaining, settings, map_fn, say)
+        )
+    return Diagnosis(
+        source=measured.source,
+        channel=measured.channel,
+        measured=measured,
+        rounds=rounds,
+        fixed=fixed,
+        residual_signature=residual_signature(rounds[-1].baseline.discrepancy),
+        settings=settings,
+        brake=measured.brake,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+def _named_baseline(measured, named: Candidate, free, previous: FitResult) -> FitResult:
+    """The next round's baseline: the named candidate's fit, as a FitResult over ``free``."""
+    values = {n: v for n, v in named.fit.values.items() if n in free}
+    return dataclasses.replace(named.fit, values=values, error_before=previous.error)
+
+
+def _round(measured, recording, channel, baseline, free, registry, settings, map_fn, say) -> Round:
+    """One round: every candidate on top of ``baseline`` (its free names ``free``),
+    the baseline polished from their calibrations, scores and the round's verdict."""
+    base_spec = baseline.spec
+    results, jobs, timing = _candidates(measured, base_spec, baseline, free, registry, settings)
+    if base_spec.effects:
+        timing = []  # force timing tests the paper model only (its first round)
+        for cand in results:
+            if cand.tested == "force timing":
+                cand.tested, cand.note = "no", "force timing is tested in the first round"
+    calibrated = [n for n in free if "." not in n]
     for job in jobs:  # the effect banks, built on the executor when not cached yet
         bank_starts(
             measured,
-            free,
+            calibrated,
             settings.bank_starts,
             effect=get_effect(job.effect),
             map_fn=map_fn,
@@ -568,22 +695,14 @@ def diagnose(
         if cand.tested == "features":
             cand.note = _feature_note(cand, settings)
     verdict, reason = _verdict(baseline, results, free, settings)
-    return Diagnosis(
-        source=measured.source,
-        channel=measured.channel,
-        measured=measured,
+    return Round(
         baseline=baseline,
-        free=free,
-        fixed=fixed,
+        free=list(free),
         n_eff=n_eff,
         candidates=sorted(results, key=lambda c: (c.score is None, c.score or 0.0)),
         verdict=verdict,
         reason=reason,
-        residual_signature=residual_signature(baseline.discrepancy),
-        settings=settings,
         baseline_refit=refit,
-        brake=measured.brake,
-        wall_time_s=time.perf_counter() - started,
     )
 
 
@@ -602,7 +721,7 @@ def _candidates(measured, spec, baseline, free, registry, settings):
                 CandidateJob(
                     measured,
                     name,
-                    spec,
+                    spec.with_values({n: baseline.values[n] for n in free if "." in n}),
                     baseline.spec,
                     {n: baseline.values[n] for n in free},
                     tuple(free),

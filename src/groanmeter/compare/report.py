@@ -241,6 +241,7 @@ def diagnosis_page(diagnosis) -> HtmlReport:
     force = "" if not dg.has_force else f", with the {dg.brake.describe()}"
     page.paragraph(f"Recording {dg.source}, channel {dg.channel}{force}.")
     page.paragraph(f"Verdict: {dg.verdict}", css="big")
+    page.paragraph(f"Error along the selection: {dg.path}.")
     page.paragraph(dg.reason)
     page.heading("Baseline (calibration only)")
     values = ", ".join(f"{k} = {v:.4g}" for k, v in b.values.items())
@@ -263,8 +264,16 @@ def diagnosis_page(diagnosis) -> HtmlReport:
                         title="phase-averaged cycle: measured, baseline, best candidate"),
         "phase-averaged cycles",
     )  # fmt: skip
-    page.heading("Candidates")
     s = dg.settings
+    for k, r in enumerate(dg.rounds[1:], start=2):
+        effects = ", ".join(e.name for e in r.baseline.spec.effects)
+        page.heading(f"Round {k}: on top of {effects} (error {r.baseline.error:.4g})", 3)
+        page.table(
+            ["effect", "error", "score", "explains"],
+            [[c.effect, c.error, c.score, c.explains] for c in r.candidates if c.score is not None],
+            row_classes=["hit" if c.explains else "" for c in r.candidates if c.score is not None],
+        )
+    page.heading("Candidates (round 1, on the calibrated paper model)")
     page.paragraph(
         f"score = BIC(candidate) - BIC(baseline); an effect explains the discrepancy when its "
         f"score is below -{s.score_margin:g} and it removes at least "
