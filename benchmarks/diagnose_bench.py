@@ -1,25 +1,28 @@
-"""Time ``diagnose`` on a 15 s, 4-event synthetic recording (target < 60 s on 2 cores).
+"""Time ``diagnose`` (target < 60 s on 2 cores) and derive its thresholds by rule.
 
 Usage::
 
+    python benchmarks/diagnose_bench.py --recording REC.wav [--jobs 2]
     python benchmarks/diagnose_bench.py [--effect caliper_mode] [--seed 1] [--jobs 2]
-    python benchmarks/diagnose_bench.py --controls 1-20 [--jobs 2]
+    python benchmarks/diagnose_bench.py --controls 1-20 [--effects 1-5] [--jobs 2] [--out dev.jsonl]
 
-``--variation`` picks synth's preset (default ``nominal``, the family the
-thresholds below were derived on; ``vehicle`` draws what real vehicles vary).
+The first two forms print one JSON line: the wall time of the diagnosis
+(baseline, banks, every candidate on ``--jobs`` processes), the time of one
+comparison simulation measured in the same process just before (so the
+figure can be read as a ratio on a loaded machine), the simulations used,
+the verdict, each candidate's error, score and reduction, and the load
+average. ``--recording`` times any file (e.g. one made outside the
+development family); otherwise a synth recording (``--variation``, default
+``vehicle``) with the hidden effect drawn from ``--seed``.
 
-The first form writes nothing and prints one JSON line: wall time of the
-synthesis and of the diagnosis (baseline fit + every candidate in
-``--jobs`` processes), the number of simulations, the verdict, every
-candidate's error, score and reduction, and the machine's load average
-(other work on the machine slows it down). The second form diagnoses the
-control recordings without any hidden effect (synth seeds in the range, the
-development seeds) and prints, per recording, the fitted baseline error and
-the best candidate, then the two thresholds of
-``groanmeter.compare.diagnose`` by their rules (docs/design/diagnose.md):
-``NOISE_FLOOR``, the largest baseline error rounded up to the next 0.01, and
-``MIN_REDUCTION``, the largest fraction of the baseline error any candidate
-removed, rounded up to the next 0.05.
+The third form diagnoses the development family: controls without a hidden
+effect (synth seeds in the range) and, with ``--effects``, the seeds of every
+feature-identifiable built-in effect; one JSON line each (also appended to
+``--out``), then the thresholds of ``groanmeter.compare.diagnose.Settings``
+by their rules (docs/design/diagnose.md): ``noise_floor``, the largest
+control baseline error rounded up to the next 0.01, and ``min_reduction``,
+the largest fraction of a control's baseline error any candidate removed,
+rounded up to the next 0.05.
 """
 
 from __future__ import annotations
@@ -29,12 +32,19 @@ import json
 import math
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
 from groanmeter.compare.diagnose import diagnose
-from groanmeter.io import ArrayRecording
+from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
+from groanmeter.executors import make_executor
+from groanmeter.io import ArrayRecording, open_recording
+from groanmeter.model.spec import ModelSpec
+from groanmeter.sim.fast import load_kernels
 from groanmeter.synth import random_effect, synthesize
+
+FEATURE_EFFECTS = ("caliper_mode", "pad_viscous", "stribeck")
 
 
 def _seeds(text: str) -> list[int]:
@@ -42,68 +52,102 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(lo), int(hi or lo) + 1))
 
 
-def _diagnose(effect: str, seed: int, jobs: int, variation: str) -> dict:
-    rng = np.random.default_rng(1000 + seed)
-    effects = [] if effect == "none" else [random_effect(effect, rng)]
+def _unit_s(n: int = 10) -> float:
+    """Seconds of one comparison simulation (a steady release and its features)."""
+    spec = ModelSpec(fs_hz=COMPARE_FS_HZ)
+    run_release(spec, 100.0)
     started = time.perf_counter()
-    data, channels, truth = synthesize(
-        effects=effects, seed=seed, n_events=4, duration_s=15, variation=variation
-    )
-    synth_s = time.perf_counter() - started
-    rec = ArrayRecording(data, truth["sample_rate_hz"], channels)
-    started = time.perf_counter()
-    result = diagnose(rec, jobs=jobs)
-    diagnose_s = time.perf_counter() - started
+    for _ in range(n):
+        run_release(spec, 100.0)
+    return (time.perf_counter() - started) / n
+
+
+def _summary(result, wall_s: float, unit_s: float, **extra) -> dict:
     scored = [c for c in result.candidates if c.score is not None]
     return {
-        "hidden": [repr(e) for e in effects],
-        "seed": seed,
-        "variation": variation,
-        "jobs": jobs,
-        "cpu_count": os.cpu_count(),
-        "load_average": os.getloadavg(),
-        "synth_s": round(synth_s, 2),
-        "diagnose_s": round(diagnose_s, 2),
-        "baseline_evaluations": result.baseline.n_evaluations,
+        **extra,
         "verdict": result.verdict,
-        "baseline_error": result.baseline.error_after,
+        "path": result.path,
+        "baseline_error": result.baseline.error,
+        "fitted_error": result.fitted_error,
+        "diagnose_s": round(wall_s, 2),
+        "simulation_s": round(unit_s, 4),
+        "diagnose_in_simulations": round(wall_s / unit_s),
+        "simulations": result.baseline.n_evaluations + sum(c.n_evaluations for c in scored),
         "candidates": {
             c.effect: {"error": c.error, "score": c.score, "reduction": c.reduction} for c in scored
         },
-        "best_reduction": max((c.reduction for c in scored), default=0.0),
+        "best_reduction": max((c.reduction or 0.0 for c in scored), default=0.0),
         "best_score": min((c.score for c in scored), default=0.0),
+        "cpu_count": os.cpu_count(),
+        "load_average": os.getloadavg(),
     }
+
+
+def _run(recording, jobs: int, **extra) -> dict:
+    load_kernels()
+    unit_s = _unit_s()
+    started = time.perf_counter()
+    with make_executor(jobs) as executor:
+        result = diagnose(recording, map_fn=lambda fn, items: executor.map(fn, items))
+    return _summary(result, time.perf_counter() - started, unit_s, jobs=jobs, **extra)
+
+
+def _synth(effect: str, seed: int, variation: str):
+    rng = np.random.default_rng(1000 + seed)
+    effects = [] if effect == "none" else [random_effect(effect, rng)]
+    data, channels, truth = synthesize(
+        effects=effects, seed=seed, n_events=4, duration_s=15, variation=variation
+    )
+    return ArrayRecording(data, truth["sample_rate_hz"], channels), [repr(e) for e in effects]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recording", type=Path, help="diagnose this file")
     parser.add_argument("--effect", default="caliper_mode", help="hidden effect ('none': none)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--variation", choices=("nominal", "vehicle"), default="vehicle")
     parser.add_argument("--controls", metavar="A-B", help="diagnose control seeds A..B")
-    parser.add_argument("--variation", choices=("nominal", "vehicle"), default="nominal")
+    parser.add_argument("--effects", metavar="A-B", help="... and effect seeds A..B")
+    parser.add_argument("--out", type=Path, help="append the JSON lines here")
     args = parser.parse_args()
 
-    if not args.controls:
-        print(json.dumps(_diagnose(args.effect, args.seed, args.jobs, args.variation)))
+    if args.recording is not None:
+        with open_recording(args.recording) as rec:
+            print(json.dumps(_run(rec, args.jobs, recording=str(args.recording))))
         return
+    if not args.controls:
+        rec, hidden = _synth(args.effect, args.seed, args.variation)
+        print(json.dumps(_run(rec, args.jobs, hidden=hidden, seed=args.seed)))
+        return
+    jobs = [("none", s) for s in _seeds(args.controls)]
+    if args.effects:
+        jobs += [(e, s) for e in FEATURE_EFFECTS for s in _seeds(args.effects)]
     runs = []
-    for seed in _seeds(args.controls):
-        run = _diagnose("none", seed, args.jobs, args.variation)
+    for effect, seed in jobs:
+        rec, hidden = _synth(effect, seed, args.variation)
+        run = _run(rec, args.jobs, effect=effect, hidden=hidden, seed=seed)
         runs.append(run)
-        print(json.dumps(run), flush=True)
-    largest_error = max(r["baseline_error"] for r in runs)
-    largest_reduction = max(r["best_reduction"] for r in runs)
+        line = json.dumps(run)
+        print(line, flush=True)
+        if args.out is not None:
+            with open(args.out, "a") as handle:
+                handle.write(line + "\n")
+    controls = [r for r in runs if r["effect"] == "none"]
+    largest_error = max(r["baseline_error"] for r in controls)
+    largest_reduction = max(r["best_reduction"] for r in controls)
     print(
         json.dumps(
             {
-                "n": len(runs),
+                "n_controls": len(controls),
                 "largest_baseline_error": largest_error,
                 "largest_best_reduction": largest_reduction,
-                "most_negative_score": min(r["best_score"] for r in runs),
-                "NOISE_FLOOR": math.ceil(largest_error * 100 - 1e-9) / 100,
-                "MIN_REDUCTION": math.ceil(largest_reduction * 20 - 1e-9) / 20,
-                "verdicts": sorted({r["verdict"] for r in runs}),
+                "most_negative_score": min(r["best_score"] for r in controls),
+                "noise_floor": math.ceil(largest_error * 100 - 1e-9) / 100,
+                "min_reduction": math.ceil(largest_reduction * 20 - 1e-9) / 20,
+                "verdicts": {f"{r['effect']} {r['seed']}": r["verdict"] for r in runs},
             }
         )
     )
