@@ -51,7 +51,7 @@ from groanmeter.model.spec import ModelSpec
 BANK_VERSION = 3
 #: Entries of a bank without an effect / with one.
 BASELINE_SIZE = 2048
-EFFECT_SIZE = 1024
+EFFECT_SIZE = 2048
 #: Entries screened in full by :func:`nearest` (the best by the vectorized residual).
 SCREEN_TOP = 64
 
