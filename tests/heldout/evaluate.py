@@ -1,0 +1,118 @@
+"""Diagnose a held-out set and tabulate the verdicts against the truth (issue 12's test).
+
+Usage (from the repository root; generate the sets first, see README.md)::
+
+    python -m tests.heldout.evaluate /tmp/heldout/controls /tmp/heldout/effects --jobs 2 \\
+        --out results.json --table confusion.md
+
+Every recording of each set directory (its ``manifest.json``) is diagnosed with
+groanmeter's defaults (``groanmeter.compare.diagnose.diagnose``, candidates on
+``--jobs`` processes) exactly as ``groanmeter diagnose REC`` would. Per recording
+the result holds the hidden effects and brake channel (from the truth), the
+verdict, the baseline error, the named model's error and its reduction, the
+wall time, and what diagnose said about effects it could not test. The table
+counts verdicts per hidden cause.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from pathlib import Path
+
+import click
+
+#: What each hidden effect must give: named (features or force timing), or reported as not
+#: identifiable (the verdict is then the calibrated baseline's: none).
+IDENTIFIABLE = {"stribeck", "caliper_mode", "pad_viscous"}
+
+
+def expected(hidden: list[str], brake_channel: str | None) -> str:
+    """The verdict a recording should get: ``none``, an effect, effects joined by ``+``."""
+    named = [e for e in hidden if e in IDENTIFIABLE or (e == "hydraulic_lag" and brake_channel)]
+    return "+".join(named) if named else "none"
+
+
+def diagnose_recording(path: Path, jobs: int = 2) -> dict:
+    """Diagnose one held-out recording (the CLI's defaults) and compare with its truth."""
+    from groanmeter.compare.diagnose import diagnose
+    from groanmeter.executors import make_executor
+    from groanmeter.io import open_recording
+    from groanmeter.sim.fast import load_kernels
+
+    truth = json.loads(path.with_name(path.stem + ".truth.json").read_text())
+    hidden = [e["name"] for e in truth["effects"]]
+    brake = truth.get("brake_channel")
+    load_kernels()
+    started = time.perf_counter()
+    with open_recording(path) as recording, make_executor(jobs) as executor:
+        result = diagnose(recording, map_fn=lambda fn, items: executor.map(fn, items))
+    named = result.named
+    not_tested = {
+        c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"
+    }
+    return {
+        "recording": path.name,
+        "hidden": hidden,
+        "brake_channel": brake,
+        "expected": expected(hidden, brake),
+        "verdict": result.verdict,
+        "effects": result.effects,
+        "path": result.path,
+        "baseline_error": result.baseline.error,
+        "fitted_error": result.fitted_error,
+        "reduction": None if named is None else 1.0 - result.fitted_error / result.baseline.error,
+        "round_reductions": [None if r.named is None else r.named.reduction for r in result.rounds],
+        "not_tested": not_tested,
+        "wall_time_s": time.perf_counter() - started,
+    }
+
+
+def recordings(set_dir: Path) -> list[Path]:
+    manifest = json.loads((set_dir / "manifest.json").read_text())
+    return [set_dir / entry["file"] for entry in manifest["recordings"]]
+
+
+def confusion_table(results: list[dict]) -> str:
+    """Markdown: per hidden cause, how many recordings got each verdict."""
+    rows: dict[str, Counter] = {}
+    for r in results:
+        cause = "+".join(r["hidden"]) or "none (control)"
+        if r["brake_channel"]:
+            cause += f" ({r['brake_channel']})"
+        rows.setdefault(cause, Counter())[r["verdict"]] += 1
+    verdicts = sorted({r["verdict"] for r in results})
+    lines = [
+        "| hidden | n | " + " | ".join(verdicts) + " |",
+        "|---|---|" + "---|" * len(verdicts),
+    ]
+    for cause, counts in sorted(rows.items()):
+        cells = " | ".join(str(counts.get(v, "")) for v in verdicts)
+        lines.append(f"| {cause} | {sum(counts.values())} | {cells} |")
+    return "\n".join(lines)
+
+
+@click.command()
+@click.argument("set_dirs", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--jobs", type=int, default=2, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="results JSON")
+@click.option("--table", type=click.Path(dir_okay=False, path_type=Path), help="markdown table")
+def main(set_dirs, jobs, out, table):
+    """Diagnose every recording of SET_DIRS; print one JSON line each, then the table."""
+    results = []
+    for set_dir in set_dirs:
+        for path in recordings(set_dir):
+            result = diagnose_recording(path, jobs)
+            results.append(result)
+            click.echo(json.dumps(result), err=False)
+    text = confusion_table(results)
+    click.echo(text)
+    if out is not None:
+        out.write_text(json.dumps(results, indent=1))
+    if table is not None:
+        table.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""diagnose on recordings made outside its development family (issue 12's test set; slow).
+
+The recordings come from this package's independent generator (another model
+implementation, solver, forcing and sensor chain than groanmeter's own
+simulator and synth; README.md), drawn across issue 12's ranges. Nothing in
+diagnose was tuned on them: its thresholds were derived by rule on synth's
+``vehicle`` family (docs/design/diagnose.md) before these tests were run.
+The confusion table is printed (``pytest -s``) and written beside the sets.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from .evaluate import IDENTIFIABLE, confusion_table, diagnose_recording, recordings
+from .generator import generate_set
+
+
+@pytest.fixture(scope="session")
+def heldout(tmp_path_factory) -> list[dict]:
+    root = tmp_path_factory.mktemp("heldout")
+    results = []
+    for name in ("controls", "effects"):
+        generate_set(name, root / name, jobs=2)
+        results += [diagnose_recording(path) for path in recordings(root / name)]
+    table = confusion_table(results)
+    (root / "confusion.md").write_text(table + "\n")
+    print(f"\n{table}\n(written to {root / 'confusion.md'})")
+    return results
+
+
+def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> list[dict]:
+    return [
+        r
+        for r in results
+        if r["hidden"] == hidden and (brake is None or bool(r["brake_channel"]) == brake)
+    ]
+
+
+@pytest.mark.slow
+def test_controls_give_none_on_95_percent(heldout):
+    controls = _of(heldout, [])
+    assert len(controls) == 20
+    wrong = [(r["recording"], r["verdict"], r["baseline_error"]) for r in controls]
+    wrong = [w for w in wrong if w[1] != "none"]
+    assert len(wrong) <= 1, wrong  # >= 95 % of 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", sorted(IDENTIFIABLE))
+def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, effect):
+    found = _of(heldout, [effect])
+    assert len(found) == 4
+    for r in found:
+        assert r["verdict"] == effect, (r["recording"], r["verdict"], r["path"])
+        assert r["reduction"] >= 0.5, (r["recording"], r["path"])
+
+
+@pytest.mark.slow
+def test_a_hydraulic_lag_with_a_force_channel_is_timed_and_named(heldout):
+    found = _of(heldout, ["hydraulic_lag"], brake=True)
+    assert len(found) == 2
+    for r in found:
+        assert r["verdict"] == "hydraulic_lag", (r["recording"], r["verdict"])
+
+
+@pytest.mark.slow
+def test_what_cannot_be_identified_is_reported_with_the_channel_that_would_show_it(heldout):
+    """A torque ripple (not seen in caliper acceleration) and a hydraulic lag without any
+    brake channel: no effect is named for them, and the report says which channel
+    would make each identifiable."""
+    ripple = _of(heldout, ["torque_ripple"])
+    lag = _of(heldout, ["hydraulic_lag"], brake=False)
+    assert len(ripple) == 2 and len(lag) == 1
+    for r in ripple:
+        assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
+        assert "drive torque or engine speed" in r["not_tested"]["torque_ripple"]
+    (r,) = lag
+    assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
+    assert "normal-force or brake-pressure channel" in r["not_tested"]["hydraulic_lag"]
