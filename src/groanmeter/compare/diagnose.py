@@ -309,9 +309,8 @@ class Candidate:
         Fitted effect parameters, and the recalibrated values under ``model``.
     explains : bool
     note : str
-    spec : ModelSpec or None
-        The fitted model (features test).
-    evaluation : Evaluation or None
+    fit : FitResult or None
+        The fit (features test): its model and its comparison.
     """
 
     effect: str
@@ -324,9 +323,17 @@ class Candidate:
     params: dict = field(default_factory=dict)
     explains: bool = False
     note: str = ""
-    spec: ModelSpec | None = field(default=None, repr=False)
-    evaluation: Evaluation | None = field(default=None, repr=False)
+    fit: FitResult | None = field(default=None, repr=False)
     n_evaluations: int = 0
+
+    @property
+    def spec(self) -> ModelSpec | None:
+        """The fitted model (features test)."""
+        return None if self.fit is None else self.fit.spec
+
+    @property
+    def evaluation(self) -> Evaluation | None:
+        return None if self.fit is None else self.fit.evaluation
 
     @property
     def reduction(self) -> float | None:
@@ -752,8 +759,7 @@ def _score_fits(fitted, by_name, baseline: FitResult, n_eff: int, n_baseline: in
         # the candidate nests the baseline: it is never worse than its vanishing limit
         better = out.error <= baseline.error
         cand.error = out.error if better else baseline.error
-        cand.spec = out.fit.spec if better else baseline.spec
-        cand.evaluation = out.fit.evaluation if better else baseline.evaluation
+        cand.fit = out.fit if better else baseline
         own = {k.split(".", 1)[1]: v for k, v in out.fit.values.items() if "." in k}
         cand.params = {**own, "model": out.calibration}
         cand.score = information_criterion(cand.error, out.n_free, n_eff) - bic_base

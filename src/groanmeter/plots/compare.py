@@ -124,10 +124,14 @@ def spectra_png(
     fig, (ax, axb) = plt.subplots(2, 1, figsize=(WIDTH_IN, 5.5))
     fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.09, hspace=0.35)
     colors = (MEASURED_COLOR, *MODEL_COLORS)
+    top = 0.0
     for (label, freqs, amplitude), color in zip(spectra, colors, strict=False):
         keep = freqs <= max_hz
         f, a = thin(freqs[keep], amplitude[keep])
+        top = max(top, float(np.max(a)) if a.size else 0.0)
         ax.semilogy(f, np.maximum(a, 1e-12), lw=0.7, color=color, label=label)
+    if top > 0:  # four decades: what the orders show (a 1e-12 floor would make it slow and empty)
+        ax.set_ylim(top * 1e-4, top * 2)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel(f"amplitude ({unit}, peak)")
     ax.set_xlim(0, max_hz)
