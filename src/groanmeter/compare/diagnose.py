@@ -459,11 +459,13 @@ class Diagnosis:
 
     @property
     def path(self) -> str:
-        """The errors along the selection, e.g. ``baseline 0.31 -> +caliper_mode 0.12``."""
+        """The errors along the selection, e.g. ``baseline 0.31 -> +caliper_mode 0.12``
+        (each named model's error after the next round recalibrated it, if one ran)."""
         text = f"baseline {self.rounds[0].baseline.error:.3g}"
-        for r in self.rounds:
+        for k, r in enumerate(self.rounds):
             if r.named is not None:
-                text += f" -> +{r.named.effect} {r.named.error:.3g}"
+                later = self.rounds[k + 1].baseline.error if k + 1 < len(self.rounds) else None
+                text += f" -> +{r.named.effect} {later if later is not None else r.named.error:.3g}"
         return text
 
     @property
@@ -477,21 +479,24 @@ class Diagnosis:
         return named[-1] if named else None
 
     @property
+    def fitted(self) -> FitResult:
+        """The model the verdict stands for: the last round's named candidate, else the
+        last round's baseline (the calibrated model with every effect named before it,
+        recalibrated in that round)."""
+        last = self.rounds[-1]
+        if last.named is not None and last.named.fit is not None:
+            return last.named.fit
+        return last.baseline
+
+    @property
     def fitted_spec(self) -> ModelSpec:
-        """The model the verdict stands for: the calibrated baseline plus the named
-        effects (fitted), else the calibrated baseline (what ``diagnose -o`` writes)."""
-        named = self.named
-        if named is not None and named.spec is not None:
-            return named.spec
-        return self.baseline.spec
+        """:attr:`fitted`'s model (what ``diagnose -o`` writes)."""
+        return self.fitted.spec
 
     @property
     def fitted_error(self) -> float:
         """E of :attr:`fitted_spec` (what ``compare --params`` of it reproduces)."""
-        named = self.named
-        if named is not None and named.spec is not None:
-            return named.error
-        return self.baseline.error
+        return self.fitted.error
 
     @property
     def refit_note(self) -> str:
