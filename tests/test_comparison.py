@@ -153,3 +153,27 @@ def _features_without_brake():
     caliper = rec.read("caliper")[:, None]
     only = ArrayRecording(caliper, FS, [Channel("caliper", "acceleration", "g")])
     return extract_features(only)
+
+
+def test_compare_takes_detects_event_ids_on_a_multichannel_recording(three_events):
+    """``detect`` numbers events over all channels (one id per release); ``compare --event``
+    and the features name the same ids (issue 13: compare refused detect's ids)."""
+    from groanmeter.analysis.events import detect_events
+
+    x = three_events.read("caliper")
+    lead = 0.5 * x  # another channel sees the same releases, and a creak of its own first
+    t = np.arange(int(0.1 * FS)) / FS
+    lead[int(0.1 * FS) : int(0.2 * FS)] += 3.0 * np.exp(-t / 0.01) * np.sin(2 * np.pi * 300 * t)
+    rec = ArrayRecording(
+        np.column_stack([lead, x]),
+        FS,
+        [Channel("strut", "acceleration", "g"), Channel("caliper", "acceleration", "g")],
+    )
+    detected = detect_events(rec)
+    caliper_ids = [e.id for e in detected.events_on("caliper")]
+    assert caliper_ids[0] == 2  # the strut's own creak is event 1
+    features = extract_features(rec)
+    assert [a.event_id for a in features.accounting] == caliper_ids
+    groan = next(a for a in features.accounting if a.kind == "groan")
+    one = entry.run(rec, steady_spec(BASE, 60.0, fs_hz=FS), event_id=groan.event_id)
+    assert [e.event_id for e in one.events] == [groan.event_id]

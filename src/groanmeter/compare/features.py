@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groanmeter.analysis.events import Event, detect_events
+from groanmeter.analysis.events import Event, default_channels, detect_events
 from groanmeter.analysis.metrics import METRIC_KEYS, q_metrics
 from groanmeter.analysis.spectra import Spectrum, band_mean_square, find_orders, narrowband
 from groanmeter.compare.cycle import SETTLED_TOLERANCE, Cycle, phase_averaged_cycle
@@ -854,7 +854,11 @@ def extract_features(
         spans = [("window", None, "window", float(window[0]), float(window[1]), "")]
     else:
         if events is None:
-            events = detect_events(recording, [info.name]).events_on(info.name)
+            # the default channels, so the events carry detect's ids (one id per event)
+            channels = default_channels(recording)
+            if info.name not in channels:
+                channels.append(info.name)
+            events = detect_events(recording, channels).events_on(info.name)
         for e in sorted(events, key=lambda e: e.start_s):
             why = "" if e.kind == "groan" else "a creak (one or two impulses), not stick-slip"
             spans.append((f"event {e.id}", e.id, e.kind, e.start_s, e.end_s, why))
