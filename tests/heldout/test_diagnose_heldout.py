@@ -78,3 +78,31 @@ def test_what_cannot_be_identified_is_reported_with_the_channel_that_would_show_
     (r,) = lag
     assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
     assert "normal-force or brake-pressure channel" in r["not_tested"]["hydraulic_lag"]
+
+
+@pytest.fixture(scope="session")
+def heldout_two(tmp_path_factory) -> list[dict]:
+    root = tmp_path_factory.mktemp("heldout_two")
+    generate_set("two_effects", root / "two_effects", jobs=2)
+    results = [diagnose_recording(path) for path in recordings(root / "two_effects")]
+    print("\n" + confusion_table(results))
+    return results
+
+
+@pytest.mark.slow
+def test_two_effects_are_found_one_after_the_other(heldout_two):
+    """Issue 14: the stronger effect first, then the second on top of it (the same BIC
+    rule), each step cutting the remaining error by at least 40 %."""
+    for r in heldout_two:
+        identifiable = [e for e in r["hidden"] if e in IDENTIFIABLE]
+        if len(identifiable) < 2:
+            continue  # caliper_mode + hydraulic_lag: the lag is timed in the first round
+        assert sorted(r["effects"]) == sorted(identifiable), (r["recording"], r["path"])
+        assert all(x >= 0.4 for x in r["round_reductions"] if x is not None), r["path"]
+
+
+@pytest.mark.slow
+def test_a_single_effect_stops_after_one_step(heldout):
+    for r in heldout:
+        if len(r["hidden"]) == 1 and r["hidden"][0] in IDENTIFIABLE:
+            assert len(r["effects"]) <= 1, (r["recording"], r["path"])
