@@ -126,10 +126,12 @@ def pairwise_error(times: np.ndarray, reference: np.ndarray) -> float:
 
 def sweep_rate(jobs: int, points: int) -> tuple[float, float]:
     """Case II runs (1 s simulated) per minute, and the wall time (s)."""
-    from groanmeter.sim.sweep import SweepSpec, run_sweep
+    from groanmeter.model.spec import ForcingSpec, ModelSpec
+    from groanmeter.sim.sweep import run_sweep
 
     gammas = np.linspace(20.0, 700.0, points)
-    result = run_sweep(SweepSpec(case="II", duration_s=1.0), {"gamma": gammas}, jobs=jobs)
+    spec = ModelSpec.load(forcing=ForcingSpec.create("case_II"), fs_hz=8000.0, duration_s=1.0)
+    result = run_sweep(spec, {"gamma": gammas}, jobs=jobs)
     return 60.0 * points / result.wall_time_s, result.wall_time_s
 
 

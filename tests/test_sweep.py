@@ -6,16 +6,28 @@ import pytest
 from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseII
 from groanmeter.model.parameters import ModelParams
+from groanmeter.model.spec import ForcingSpec, ModelSpec
 from groanmeter.model.system import ModelSystem
 from groanmeter.sim.sweep import MOTION_CODES, SweepSpec, parse_values, run_sweep
 
 GAMMAS = [30.0, 80.0, 200.0, 300.0, 700.0]
 
 
+def paper(case="II", *, effects=(), duration_s=None, **forcing):
+    """The SweepSpec of the paper's model under a Case I/II forcing, at the CLI's 8 kHz."""
+    model = ModelSpec.load(
+        forcing=ForcingSpec.create(case, **forcing),
+        effects=effects,
+        fs_hz=8000.0,
+        duration_s=duration_s,
+    )
+    return SweepSpec(model)
+
+
 @pytest.fixture(scope="module")
 def case_ii_map():
     """Case II (tau 0.4 s, dt 200), 2 s per point so the orbits have settled."""
-    return run_sweep(SweepSpec(case="II", duration_s=2.0), {"gamma": GAMMAS}, jobs=1)
+    return run_sweep(paper("II", duration_s=2.0), {"gamma": GAMMAS}, jobs=1)
 
 
 def test_case_ii_regimes(case_ii_map):
@@ -35,7 +47,7 @@ def test_case_ii_regimes(case_ii_map):
 
 
 def test_parallel_equals_serial(case_ii_map):
-    parallel = run_sweep(SweepSpec(case="II", duration_s=2.0), {"gamma": GAMMAS}, jobs=2)
+    parallel = run_sweep(paper("II", duration_s=2.0), {"gamma": GAMMAS}, jobs=2)
     assert parallel.jobs == 2
     assert list(parallel.motion) == list(case_ii_map.motion)
     np.testing.assert_array_equal(parallel.frequency_hz, case_ii_map.frequency_hz)
@@ -46,7 +58,7 @@ def test_parallel_equals_serial(case_ii_map):
 def test_two_parameter_grid_and_progress(tmp_path):
     calls = []
     result = run_sweep(
-        SweepSpec(case="II", duration_s=1.0),
+        paper("II", duration_s=1.0),
         {"gamma": [50.0, 700.0], "tau": [0.1, 0.2, 0.3]},
         jobs=1,
         progress=lambda done, total: calls.append((done, total)),
@@ -64,30 +76,49 @@ def test_two_parameter_grid_and_progress(tmp_path):
 
 
 def test_every_kind_of_parameter_reaches_the_model():
-    spec = SweepSpec(case="II", effects=("stribeck",))
+    spec = paper("II", effects=("stribeck",))
     system = spec.build({"mu_k": 0.35, "tau": 0.2, "stribeck.vs": 0.1, "kb": 60000.0})
     assert system.params.mu_k == 0.35 and system.params.kb == 60000.0
     assert system.params.dt == 200.0  # the paper's Case II damping unless given
     assert system.forcing.tau_s == 0.2
     (stribeck,) = system.effects
     assert stribeck.vs == 0.1
-    added = SweepSpec(case="II").build({"pad_viscous.c_v": 5.0})
+    added = paper("II").build({"pad_viscous.c_v": 5.0})
     assert [e.name for e in added.effects] == ["pad_viscous"]
-    beta = SweepSpec(case="II").build({"beta": 10.0})
+    beta = paper("II").build({"beta": 10.0})
     assert beta.forcing.beta == pytest.approx(10.0)
-    case_i = SweepSpec(case="I").build({"L": 1.5, "gamma": 250.0})
+    case_i = paper("I").build({"L": 1.5, "gamma": 250.0})
     assert case_i.forcing.length_s == 1.5 and case_i.params.dt == 600.0
 
 
 def test_bad_sweep_parameters():
     with pytest.raises(ModelError, match="unknown sweep parameter 'foo'"):
-        run_sweep(SweepSpec(), {"foo": [1.0]})
-    with pytest.raises(ModelError, match="tau or beta"):
-        SweepSpec(forcing={"tau": 0.2}).build({"beta": 3.0})
+        run_sweep(paper(), {"foo": [1.0]})
+    with pytest.raises(ModelError, match="tau or beta, not both"):
+        run_sweep(paper(), {"tau": [0.2], "beta": [3.0]})
     with pytest.raises(ModelError, match="jobs"):
-        run_sweep(SweepSpec(duration_s=0.1), {"gamma": [10.0]}, jobs=0)
-    with pytest.raises(ModelError, match="no parameter"):
-        SweepSpec(forcing={"length_s": 1.0}).build()
+        run_sweep(paper(duration_s=0.1), {"gamma": [10.0]}, jobs=0)
+    with pytest.raises(ModelError, match="unknown sweep parameter 'length_s' for case II"):
+        paper("II").build({"length_s": 1.0})
+    with pytest.raises(ModelError, match="measured .* cannot be swept"):
+        SweepSpec(ModelSpec.load(forcing=ForcingSpec.tabulated(_table())))
+    with pytest.raises(ModelError, match="needs a forcing"):
+        SweepSpec(ModelSpec())
+
+
+def _table():
+    from groanmeter.model.forcing import Tabulated
+
+    return Tabulated(np.array([0.0, 1.0]), np.array([1000.0, 1000.0]))
+
+
+def test_a_swept_value_replaces_the_base_value_it_stands_for():
+    """The base Case II forcing holds tau_s; sweeping beta (or Case I delay) replaces it."""
+    beta = paper("II", tau=0.2).build({"beta": 3.0})
+    assert beta.forcing.beta == pytest.approx(3.0)
+    delay = paper("I", beta=20.0).build({"delay_s": 0.5, "eps": 0.9})
+    assert delay.forcing.beta == 20.0 and delay.forcing.eps == 0.9
+    assert delay.forcing.delay_s == pytest.approx(0.5)  # from the point's eps, set first
 
 
 def test_parse_values():
@@ -173,3 +204,29 @@ def test_cli_table_and_errors(tmp_path):
                                 "--vary", "mu_k=0.4", "--duration", "0.2", "-o",
                                 str(tmp_path / "m.png")])  # fmt: skip
     assert three.exit_code == 2 and "1 or 2 swept parameters" in three.output
+
+
+def test_cli_sweeps_the_model_file_and_a_value_standing_for_another(tmp_path):
+    """--params runs its [forcing] and [simulation] (as simulate does); --vary beta on Case II
+    replaces the base tau (the sweep refused it: 'takes tau or beta, not both')."""
+    import json
+
+    from click.testing import CliRunner
+
+    from groanmeter.cli.main import cli
+
+    model = tmp_path / "model.toml"
+    model.write_text(
+        '[model]\nmu_k = 0.38\n[forcing]\nkind = "case_II"\ngamma = 30.0\n'
+        "[simulation]\nduration_s = 0.5\n"
+    )
+    runner = CliRunner()
+    args = ["sweep", "--params", str(model), "--vary", "beta=3,10", "--jobs", "1", "--json"]
+    result = runner.invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    spec = json.loads(result.stdout)["spec"]
+    assert spec["case"] == "II" and spec["forcing"]["gamma"] == 30.0
+    assert spec["params"]["mu_k"] == 0.38 and spec["params"]["dt"] == 200.0
+    assert spec["duration_s"] == 0.5 and spec["fs_hz"] == 8000.0
+    both = runner.invoke(cli, [*args[:3], "--vary", "beta=3", "--vary", "tau=0.2"])
+    assert both.exit_code == 1 and "sweep beta or tau, not both" in both.output

@@ -48,27 +48,6 @@ def _vary(ctx, param, values):
     return grid
 
 
-def _spec_from_options(opts: dict, *, fs_hz: float, solver: str):
-    """The SweepSpec of the shared model options (one ModelSpec, cli.model_options)."""
-    from groanmeter.sim.sweep import SweepSpec
-
-    if opts.get("force_from"):
-        raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
-    spec, _ = spec_from_options(opts)
-    if spec.forcing is None:  # the default: the paper's Case I (and its dt, 600)
-        spec, _ = spec_from_options({**opts, "case": "I"})
-    case = {"case_I": "I", "case_II": "II", "constant": "constant"}[spec.forcing.kind]
-    return SweepSpec(
-        case=case,
-        params=spec.params.to_dict(),
-        forcing=dict(spec.forcing.values),
-        effects=tuple(repr(e) for e in spec.effects),
-        duration_s=spec.simulated_duration_s,
-        fs_hz=fs_hz,
-        solver=solver,
-    )
-
-
 def _jobs(ctx, param, value):
     if value is not None and value < 1:
         raise click.BadParameter(f"--jobs {value} must be >= 1")
@@ -95,8 +74,8 @@ def _jobs(ctx, param, value):
     metavar="NAME=START:STOP:STEP|V1,V2,..",
     help="A swept parameter and its values (STOP included when on the grid); repeat for a "
     "2-D map. NAME: a model parameter (mu_k, mu_s, kb, dt, ...), a forcing parameter "
-    "(Case I: gamma N, beta 1/s, L s, eps; Case II: gamma N, tau s, beta 1/s, offset_n N; "
-    "constant: force_n N) or EFFECT.PARAM (e.g. stribeck.vs).",
+    "(Case I: gamma N, beta 1/s, L s, delay_s s, eps, tau_s s; Case II: gamma N, tau s, "
+    "beta 1/s, offset_n N; constant: force_n N) or EFFECT.PARAM (e.g. stribeck.vs).",
 )
 @params_options
 @forcing_options
@@ -140,7 +119,7 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
     --vary value overrides them; the slip line follows mu_s, rb and Td).
     Results go to stdout, progress to stderr.
     """
-    from groanmeter.sim.sweep import run_sweep
+    from groanmeter.sim.sweep import SweepSpec, run_sweep
 
     if output and len(grid) > 2:
         raise click.BadParameter(
@@ -159,8 +138,14 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
         from groanmeter.plots.figure import check_figure_path
 
         check_figure_path(output)  # before the run, not after it
-    spec = _spec_from_options(model, fs_hz=fs_hz, solver=solver.lower())
-    check_simulation_size(spec.duration_s, fs_hz)
+    if model.get("force_from"):
+        raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
+    options = {**model, "fs_hz": fs_hz, "solver": solver}
+    base, _ = spec_from_options(options)
+    if base.forcing is None:  # the paper's Case I sample event (and its dt, 600)
+        base, _ = spec_from_options({**options, "case": "I"})
+    spec = SweepSpec(base)
+    check_simulation_size(spec.duration_s, fs_hz, base.substeps)
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))
     if progress_enabled():

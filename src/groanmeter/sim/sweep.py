@@ -1,9 +1,11 @@
 """Parameter sweeps of the stick-slip model: motion type and stick-slip frequency maps.
 
-A sweep is a *description* (:class:`SweepSpec`: base parameters, forcing,
-effects, duration, solver; plus a grid of values) separate from how it runs
-(serially or in local processes, STYLE.md 10). Every grid point builds its
-:class:`~groanmeter.model.system.ModelSystem`, simulates it, and measures
+A sweep is a *description* (:class:`SweepSpec`: the
+:class:`~groanmeter.model.spec.ModelSpec` every point starts from, plus a
+grid of values) separate from how it runs (serially or in local processes,
+STYLE.md 10). Every grid point is the spec with the point's values set by
+:meth:`ModelSpec.with_values <groanmeter.model.spec.ModelSpec.with_values>`;
+it is simulated with the spec's solver, sample rate and substeps, and measured:
 
 - the motion type (:func:`groanmeter.sim.orbit.classify_motion`): "stuck",
   "steady sliding", "stick-slip" (with its stick phases per period) or
@@ -18,10 +20,12 @@ Grid parameter names (case-sensitive):
 
 - any :class:`~groanmeter.model.parameters.ModelParams` field (``mu_k``,
   ``mu_s``, ``kb``, ``dt``, ...);
-- forcing parameters: Case I ``gamma`` (N), ``beta`` (1/s), ``length_s``
-  (alias ``L``, s), ``eps``; Case II ``gamma`` (N), ``tau_s`` (alias ``tau``,
-  s), ``offset_n`` (N), or ``beta`` (1/s, sets tau_s = atanh(0.995)/beta);
-  constant ``force_n`` (N);
+- a value of the spec's forcing (:class:`~groanmeter.model.spec.ForcingSpec`,
+  set as ``forcing.<name>``): Case I ``gamma`` (N), ``beta`` (1/s),
+  ``length_s`` (alias ``L``, s), ``delay_s`` (s, sets ``length_s``), ``eps``,
+  ``tau_s`` (s, sets ``beta``); Case II ``gamma`` (N), ``tau_s`` (alias
+  ``tau``, s), ``offset_n`` (N), or ``beta`` (1/s, sets tau_s =
+  atanh(0.995)/beta); constant ``force_n`` (N);
 - effect parameters as ``effect.param`` (e.g. ``stribeck.vs``); an effect
   named in the grid but not in the spec is added with its defaults.
 
@@ -45,11 +49,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from groanmeter.effects.registry import parse_effect
+from groanmeter.effects.registry import get_effect
 from groanmeter.errors import ModelError
 from groanmeter.executors import make_executor
-from groanmeter.model.forcing import CaseI, CaseII, Constant
 from groanmeter.model.parameters import ModelParams
+from groanmeter.model.spec import FORCING_ALIASES, FORCING_DEFAULTS, ModelSpec
 from groanmeter.model.system import ModelSystem
 from groanmeter.sim.result import TRANSITION_DTYPE
 
@@ -58,21 +62,14 @@ log = logging.getLogger(__name__)
 #: Motion types and their integer codes in the HDF5 map.
 MOTION_CODES = {"stuck": 0, "steady sliding": 1, "stick-slip": 2, "irregular": 3}
 
-#: Forcing parameters by case, with aliases.
-FORCING_KEYS = {
-    "I": {"gamma": "gamma", "beta": "beta", "length_s": "length_s", "L": "length_s", "eps": "eps"},
-    "II": {"gamma": "gamma", "tau_s": "tau_s", "tau": "tau_s", "offset_n": "offset_n", "beta": ""},
-    "constant": {"force_n": "force_n"},
-}
-
-#: Units of the forcing parameters.
+#: Units of the forcing values and their aliases.
 FORCING_UNITS = {
-    "gamma": "N", "beta": "1/s", "length_s": "s", "L": "s", "eps": "-",
+    "gamma": "N", "beta": "1/s", "length_s": "s", "L": "s", "delay_s": "s", "eps": "-",
     "tau_s": "s", "tau": "s", "offset_n": "N", "force_n": "N",
 }  # fmt: skip
 
-#: Tire/vehicle damping dt (N m s/rad) the paper uses per case, unless given.
-CASE_DT = {"I": 600.0, "II": 200.0}
+#: The forcing's case as the sweep's description (and HDF5 ``spec``) names it.
+CASE_NAMES = {"case_I": "I", "case_II": "II", "constant": "constant"}
 
 #: Grid points per process task: enough to amortize pickling and scheduling.
 MIN_CHUNK = 4
@@ -84,36 +81,40 @@ class SweepSpec:
 
     Parameters
     ----------
-    case : {"I", "II", "constant"}
-        Brake normal force history (MODEL.md section 2).
-    params : mapping
-        ModelParams overrides; ``dt`` defaults to 600 (Case I) / 200 (Case II).
-    forcing : mapping
-        Forcing parameters (names as in the module docstring).
-    effects : tuple of str
-        Effect specs, e.g. ``("stribeck:vs=0.05",)``.
-    duration_s : float
-        Simulated time per point (s).
-    fs_hz : float
-        Output rate (Hz); the fast solver locates events exactly at any rate,
-        so the default 8 kHz only bounds the effects' step.
-    solver : str
-        ``"fast"``, ``"paper-rk23"`` or ``"paper-rk45"``.
+    model : ModelSpec
+        Parameters, effects, forcing (Case I, Case II or constant; a measured
+        force history cannot be swept), duration and solver settings (solver,
+        ``fs_hz``, ``substeps``) of every point. The fast solver locates
+        events exactly at any rate, so the sample rate only bounds the
+        effects' step (the CLI's default is 8 kHz).
     """
 
-    case: str = "II"
-    params: Mapping[str, float] = field(default_factory=dict)
-    forcing: Mapping[str, float] = field(default_factory=dict)
-    effects: tuple[str, ...] = ()
-    duration_s: float = 1.0
-    fs_hz: float = 8000.0
-    solver: str = "fast"
+    model: ModelSpec
 
     def __post_init__(self) -> None:
-        if self.case not in FORCING_KEYS:
-            raise ModelError(f"unknown case {self.case!r}; choose from {', '.join(FORCING_KEYS)}")
-        if not self.duration_s > 0 or not self.fs_hz > 0:
-            raise ModelError(f"sweep needs duration_s > 0 and fs_hz > 0 (got {self.duration_s=})")
+        forcing = self.model.forcing
+        if forcing is None:
+            raise ModelError("a sweep needs a forcing: case_I, case_II or constant")
+        if forcing.kind not in CASE_NAMES:
+            raise ModelError(
+                "a measured (tabulated) force history cannot be swept; "
+                "use a case_I, case_II or constant forcing"
+            )
+
+    @property
+    def case(self) -> str:
+        """The forcing case: ``"I"``, ``"II"`` or ``"constant"``."""
+        return CASE_NAMES[self.model.forcing.kind]
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated time per point, s."""
+        return self.model.simulated_duration_s
+
+    def _forcing_names(self) -> list[str]:
+        kind = self.model.forcing.kind
+        extra = ["force_n"] if kind == "constant" else []
+        return [*FORCING_DEFAULTS[kind], *FORCING_ALIASES[kind], *extra]
 
     def parameter_kind(self, name: str) -> str:
         """'model', 'forcing' or 'effect' for a grid parameter name; unknown names raise."""
@@ -121,13 +122,17 @@ class SweepSpec:
             return "effect"
         if name in ModelParams.names():
             return "model"
-        if name in FORCING_KEYS[self.case]:
+        if name in self._forcing_names():
             return "forcing"
         raise ModelError(
             f"unknown sweep parameter {name!r} for case {self.case}; use a model parameter "
             f"({', '.join(ModelParams.names())}), a forcing parameter "
-            f"({', '.join(FORCING_KEYS[self.case])}) or effect.param"
+            f"({', '.join(self._forcing_names())}) or effect.param"
         )
+
+    def value_name(self, name: str) -> str:
+        """The :meth:`ModelSpec.with_values` name of a grid parameter (``forcing.gamma``)."""
+        return f"forcing.{name}" if self.parameter_kind(name) == "forcing" else name
 
     def parameter_unit(self, name: str) -> str:
         """The unit of a grid parameter ('' when unknown)."""
@@ -137,76 +142,51 @@ class SweepSpec:
         if kind == "forcing":
             return FORCING_UNITS[name]
         effect, _, key = name.partition(".")
-        spec = type(parse_effect(effect)).parameters.get(key)
+        spec = get_effect(effect).parameters.get(key)
         return spec.unit if spec else ""
 
-    def build(self, overrides: Mapping[str, float] | None = None) -> ModelSystem:
-        """The ModelSystem of one grid point: the spec with ``overrides`` applied."""
+    def check_grid(self, names: Sequence[str]) -> None:
+        """Refuse unknown names and two names for one forcing value (``tau`` and ``beta``)."""
+        aliases = FORCING_ALIASES[self.model.forcing.kind]
+        owner: dict[str, str] = {}
+        for name in names:
+            if self.parameter_kind(name) != "forcing":
+                continue
+            target = aliases.get(name, name)
+            if target in owner:
+                raise ModelError(
+                    f"case {self.case} forcing: sweep {owner[target]} or {name}, not both "
+                    f"(both set {target})"
+                )
+            owner[target] = name
+
+    def point(self, overrides: Mapping[str, float] | None = None) -> ModelSpec:
+        """The ModelSpec of one grid point: the spec with ``overrides`` set.
+
+        Forcing aliases are set last, so that one derived from other values
+        (Case I ``delay_s`` from ``beta`` and ``eps``) sees the point's values.
+        """
         overrides = dict(overrides or {})
-        model, forcing, effect_values = dict(self.params), dict(self.forcing), {}
-        for name, value in overrides.items():
-            kind = self.parameter_kind(name)
-            if kind == "model":
-                model[name] = value
-            elif kind == "forcing":
-                forcing[name] = value
-            else:
-                effect, _, key = name.partition(".")
-                effect_values.setdefault(effect.lower(), {})[key] = value
-        if self.case in CASE_DT:
-            model.setdefault("dt", CASE_DT[self.case])
-        params = ModelParams().replace(**model)
-        return ModelSystem(
-            params,
-            self._forcing(params, forcing),
-            effects=self._effects(effect_values),
-            duration_s=self.duration_s,
-        )
+        self.check_grid(list(overrides))
+        aliases = FORCING_ALIASES[self.model.forcing.kind]
+        ordered = sorted(overrides, key=lambda n: n in aliases and "." not in n)
+        return self.model.with_values({self.value_name(n): overrides[n] for n in ordered})
 
-    def _forcing(self, params: ModelParams, values: dict[str, float]):
-        keys = FORCING_KEYS[self.case]
-        unknown = sorted(set(values) - set(keys))
-        if unknown:
-            raise ModelError(
-                f"case {self.case} forcing has no parameter(s) {', '.join(unknown)}; "
-                f"it has {', '.join(keys)}"
-            )
-        if self.case == "constant":
-            return Constant(float(values.get("force_n", params.slip_line_force_n)))
-        kwargs = {keys[k]: float(v) for k, v in values.items() if keys[k]}
-        if self.case == "I":
-            return CaseI(params.slip_line_force_n, **kwargs)
-        if "beta" in values:
-            if "tau_s" in kwargs:
-                raise ModelError("Case II takes tau or beta, not both")
-            if not values["beta"] > 0:
-                raise ModelError(f"Case II needs beta > 0 (got beta={values['beta']:g})")
-            kwargs["tau_s"] = math.atanh(0.995) / float(values["beta"])
-        return CaseII(params.slip_line_force_n, **kwargs)
-
-    def _effects(self, values: dict[str, dict[str, float]]):
-        effects, seen = [], set()
-        for spec in self.effects:
-            effect = parse_effect(spec)
-            name = effect.name.lower()
-            seen.add(name)
-            if name in values:
-                effect = type(effect)(**{**effect.values, **values[name]})
-            effects.append(effect)
-        for name, extra in values.items():
-            if name not in seen:
-                effects.append(parse_effect(name).__class__(**extra))
-        return effects
+    def build(self, overrides: Mapping[str, float] | None = None) -> ModelSystem:
+        """The ModelSystem of one grid point (:meth:`point`)."""
+        return self.point(overrides).system()
 
     def describe(self) -> dict:
+        model = self.model
         return {
             "case": self.case,
-            "params": dict(self.params),
-            "forcing": dict(self.forcing),
-            "effects": list(self.effects),
+            "params": model.params.to_dict(),
+            "forcing": dict(model.forcing.values),
+            "effects": [repr(e) for e in model.effects],
             "duration_s": self.duration_s,
-            "fs_hz": self.fs_hz,
-            "solver": self.solver,
+            "fs_hz": model.fs_hz,
+            "solver": model.solver,
+            "substeps": model.substeps,
         }
 
 
@@ -300,12 +280,18 @@ class SweepResult:
         return flat.astype(TRANSITION_DTYPE), offsets.astype(np.int64)
 
 
-def measure_point(system: ModelSystem, solver: str = "fast", fs_hz: float = 8000.0) -> PointResult:
-    """Simulate one system and classify its motion (the work of one grid point)."""
+def measure_point(
+    system: ModelSystem, solver: str = "fast", fs_hz: float = 8000.0, substeps: int = 1
+) -> PointResult:
+    """Simulate one system and classify its motion (the work of one grid point).
+
+    ``substeps``: the fast solver's internal steps per output sample.
+    """
     from groanmeter.sim import orbit, simulate
 
     started = time.perf_counter()
-    result = simulate(system, fs_hz=fs_hz, solver=solver)
+    options = {"substeps": substeps} if solver == "fast" else {}
+    result = simulate(system, fs_hz=fs_hz, solver=solver, **options)
     motion = orbit.classify_motion(result)
     frequency = motion["frequency_hz"]
     transitions = result.transition_table()
@@ -323,7 +309,8 @@ def _run_point(task: tuple) -> PointResult:
     """Worker: one grid point ``(spec, overrides)``."""
     spec, overrides = task
     if isinstance(spec, SweepSpec):
-        return measure_point(spec.build(overrides), spec.solver, spec.fs_hz)
+        point = spec.point(overrides)
+        return measure_point(point.system(), point.solver, point.fs_hz, point.substeps)
     return measure_point(spec(overrides), "fast", 8000.0)
 
 
@@ -346,7 +333,7 @@ def parse_values(text: str) -> np.ndarray:
 
 
 def run_sweep(
-    spec: SweepSpec | Callable[[dict[str, float]], ModelSystem],
+    spec: SweepSpec | ModelSpec | Callable[[dict[str, float]], ModelSystem],
     grid: Mapping[str, Sequence[float]],
     *,
     jobs: int | None = None,
@@ -356,10 +343,10 @@ def run_sweep(
 
     Parameters
     ----------
-    spec : SweepSpec or callable
-        The base model; or a picklable (module-level) function mapping a
-        point's ``{name: value}`` to a ModelSystem (then solved by the fast
-        solver at 8 kHz).
+    spec : SweepSpec, ModelSpec or callable
+        The base model (a ModelSpec is taken as ``SweepSpec(spec)``); or a
+        picklable (module-level) function mapping a point's ``{name: value}``
+        to a ModelSystem (then solved by the fast solver at 8 kHz).
     grid : mapping name -> values
         Swept parameters (module docstring) and their values, in axis order.
     jobs : int, optional
@@ -374,13 +361,14 @@ def run_sweep(
     """
     if not grid:
         raise ModelError("a sweep needs at least one parameter to vary")
+    if isinstance(spec, ModelSpec):
+        spec = SweepSpec(spec)
     names = list(grid)
     axes = [np.asarray(grid[n], dtype=float).ravel() for n in names]
     if any(a.size == 0 for a in axes):
         raise ModelError("every swept parameter needs at least one value")
     if isinstance(spec, SweepSpec):
-        for name in names:
-            spec.parameter_kind(name)
+        spec.check_grid(names)
         spec.build({n: a[0] for n, a in zip(names, axes, strict=True)})  # fail early, here
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
@@ -390,7 +378,7 @@ def run_sweep(
         for values in itertools.product(*axes)
     ]
     chunk = 1 if jobs == 1 else max(MIN_CHUNK, math.ceil(len(points) / (4 * jobs)))
-    if not isinstance(spec, SweepSpec) or spec.solver == "fast":
+    if not isinstance(spec, SweepSpec) or spec.model.solver == "fast":
         from groanmeter.sim.fast import load_kernels
 
         load_kernels()  # here, once: forked workers inherit the compiled kernels
