@@ -268,7 +268,6 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         raise ModelError(f"{substeps=} must be a whole number >= 1")
     setup_s = load_kernels()
     start = time.perf_counter()
-    n = system.n_dof
     n_out = int(round(system.duration_s * fs_hz))
     if n_out < 1:
         raise ModelError(f"duration {system.duration_s:g} s is shorter than one sample")
@@ -276,15 +275,51 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     # changes are not missed (a slip lasts >= a few ms) and the input stays smooth
     substeps = max(int(substeps), math.ceil(1.0 / (fs_hz * MAX_STEP_S) - 1e-9))
     h = 1.0 / (fs_hz * substeps)
-    n_steps = n_out * substeps
-    A, B = phase_matrices(system)
-    G, Gw = step_matrices(A, B, h, effects=bool(system.state_effects))
+    fn_half, td_half = _half_step_inputs(system, h, n_out * substeps)
+    has_effects = bool(system.state_effects)
+    out, transitions, path = _march(system, h, n_out, substeps, fn_half, td_half)
+    quality = {
+        "internal_step_s": h,
+        "substeps": int(substeps),
+        "effects_path": path if has_effects else "none",
+        "input_interp_error_n": _interp_error(fn_half),
+        "kernel_setup_s": setup_s,
+    }
+    return SimResult(
+        system=system,
+        time_s=np.arange(n_out + 1) / fs_hz,
+        theta=out["theta"],
+        omega=out["omega"],
+        accel=out["accel"],
+        sticking=out["sticking"],
+        normal_force_n=fn_half[:: 2 * substeps].copy(),
+        transitions=transitions,
+        solver="fast",
+        wall_time_s=time.perf_counter() - start,
+        quality=quality,
+    )
+
+
+def _half_step_inputs(system: ModelSystem, h: float, n_steps: int) -> tuple:
+    """Normal force (N) and drive torque (N m) at every half internal step."""
     t_half = np.arange(2 * n_steps + 1) * (0.5 * h)
     fn_half = np.ascontiguousarray(system.normal_force(t_half), dtype=float)
     td_half = np.ascontiguousarray(system.drive_torque(t_half), dtype=float)
     if not (np.all(np.isfinite(fn_half)) and np.all(np.isfinite(td_half))):
         raise ModelError("the normal force or drive torque is not finite over the run")
+    return fn_half, td_half
 
+
+def _march(system, h, n_out, substeps, fn_half, td_half) -> tuple[dict, list[Transition], str]:
+    """Run the compiled (or, for uncompiled effects, Python) march over the whole run.
+
+    Returns the output arrays (``theta``, ``omega``, ``accel``, ``sticking``),
+    the transitions and which effects path ran (``"compiled"``/``"python"``).
+    """
+    n = system.n_dof
+    n_steps = n_out * substeps
+    A, B = phase_matrices(system)
+    G, Gw = step_matrices(A, B, h, effects=bool(system.state_effects))
     compiled = _compiled_effects(system)
     has_effects = bool(system.state_effects)
     if compiled is not None or not has_effects:
@@ -293,11 +328,12 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     else:
         codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))
         march, path = _python_march(system), "python"
-
-    theta = np.empty((n_out + 1, n))
-    omega = np.empty((n_out + 1, n))
-    accel = np.empty((n_out + 1, n))
-    sticking = np.empty(n_out + 1, dtype=np.bool_)
+    out = {
+        "theta": np.empty((n_out + 1, n)),
+        "omega": np.empty((n_out + 1, n)),
+        "accel": np.empty((n_out + 1, n)),
+        "sticking": np.empty(n_out + 1, dtype=np.bool_),
+    }
     capacity = n_steps + 64
     ev_time = np.empty(capacity)
     ev_kind = np.empty(capacity, dtype=np.int8)
@@ -324,10 +360,10 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         has_effects,
         codes,
         params,
-        theta,
-        omega,
-        accel,
-        sticking,
+        out["theta"],
+        out["omega"],
+        out["accel"],
+        out["sticking"],
         ev_time,
         ev_kind,
         ev_dir,
@@ -350,27 +386,7 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
         Transition(float(ev_time[i]), "slip" if ev_kind[i] == 1 else "stick", int(ev_dir[i]))
         for i in range(n_events)
     ]
-    time_s = np.arange(n_out + 1) / fs_hz
-    quality = {
-        "internal_step_s": h,
-        "substeps": int(substeps),
-        "effects_path": path if has_effects else "none",
-        "input_interp_error_n": _interp_error(fn_half),
-        "kernel_setup_s": setup_s,
-    }
-    return SimResult(
-        system=system,
-        time_s=time_s,
-        theta=theta,
-        omega=omega,
-        accel=accel,
-        sticking=sticking,
-        normal_force_n=fn_half[:: 2 * substeps].copy(),
-        transitions=transitions,
-        solver="fast",
-        wall_time_s=time.perf_counter() - start,
-        quality=quality,
-    )
+    return out, transitions, path
 
 
 def _interp_error(fn_half: np.ndarray) -> float:

@@ -129,141 +129,25 @@ def simulate_paper(
         described in the module docstring.
     """
     method = method.upper()
-    c, a, b, e, q = _tableau(method)
+    tableau = _tableau(method)
     if not fs_hz > 0:
         raise ModelError(f"{fs_hz=} must be > 0")
     if not (rtol > 0 and atol_rad > 0 and atol_rad_s > 0 and max_step_s > 0):
         raise ModelError(f"tolerances and {max_step_s=} must be > 0")
     started = time.perf_counter()
-    n = system.n_dof
-    end_s = system.duration_s
-    n_stages = len(c)
-    exponent = -1.0 / (q + 1)
-    atol = np.concatenate([np.full(n, atol_rad), np.full(n, atol_rad_s)])
-    ir, ib = n + ROTOR, n + CALIPER
-    accel = system.acceleration
-    evaluations = 0
-
-    def rhs(t_s: float, y: np.ndarray, sticking: bool, direction: float, out: np.ndarray):
-        nonlocal evaluations
-        evaluations += 1
-        out[:n] = y[n:]
-        out[n:] = accel(t_s, y[:n], y[n:], sticking, direction)
-
-    stages = np.empty((n_stages + 1, 2 * n))
-    stage_y = np.empty(2 * n)
-
-    t = 0.0
-    y = system.initial_state()
-    sticking, direction = True, 1.0
-    f = np.empty(2 * n)
-    rhs(t, y, sticking, direction, f)
-    tolerance_on = False  # eps_v > 0 only after the switch S = -1 (section 6.2)
-    rel_accel_prev = 0.0
-    v_prev = y[ir] - y[ib]
-
-    starts, sizes, y_start, f_start, y_end, f_end, phase = [], [], [], [], [], [], []
-    transitions: list[Transition] = []
-    overshoot: list[float] = []
-    residual: list[float] = []
-    accepted = rejected = 0
-    h = max_step_s
-    just_rejected = False
-    while t < end_s * (1 - 1e-15):
-        h = min(h, end_s - t)
-        stages[0] = f
-        for s in range(1, n_stages):
-            np.dot(a[s, :s], stages[:s], out=stage_y)
-            stage_y *= h
-            stage_y += y
-            rhs(t + c[s] * h, stage_y, sticking, direction, stages[s])
-        y_new = y + h * (b @ stages[:n_stages])
-        rhs(t + h, y_new, sticking, direction, stages[n_stages])
-        error = h * (e @ stages)
-        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
-        error_norm = float(np.sqrt(np.mean((error / scale) ** 2)))
-        if error_norm > 1.0:
-            h *= max(MIN_FACTOR, SAFETY * error_norm**exponent)
-            rejected += 1
-            just_rejected = True
-            continue
-        # -- accepted step [t, t + h] ------------------------------------------
-        f_new = stages[n_stages].copy()
-        starts.append(t)
-        sizes.append(h)
-        y_start.append(y)
-        f_start.append(f)
-        y_end.append(y_new)
-        f_end.append(f_new)
-        phase.append(sticking)
-        accepted += 1
-        factor = MAX_FACTOR if error_norm == 0 else min(MAX_FACTOR, SAFETY * error_norm**exponent)
-        if just_rejected:
-            factor = min(factor, 1.0)
-        just_rejected = False
-        t, y, f = t + h, y_new, f_new
-        h = min(h * factor, max_step_s)
-
-        # -- stick/slip logic on the accepted step end t_n (held to the next step)
-        v = y[ir] - y[ib]
-        if sticking:
-            tb_st = system.sticking_torque(t, y[:n], y[n:])
-            tb_b = float(system.breakaway_torque(t))
-            if abs(tb_st) > tb_b:  # eq. 7
-                sticking, direction = False, float(np.sign(tb_st))  # eq. 17
-                overshoot.append(abs(tb_st) / tb_b - 1.0)
-                transitions.append(Transition(t, "slip", int(direction)))
-                tolerance_on = False
-                f = np.empty(2 * n)
-                rhs(t, y, sticking, direction, f)
-                rel_accel_prev = f[ir] - f[ib]
-        else:
-            rel_accel = f[ir] - f[ib]
-            if not tolerance_on:
-                if rel_accel * rel_accel_prev < 0:  # S(t_n) = -1
-                    tolerance_on = True
-                rel_accel_prev = rel_accel
-            if tolerance_on:
-                if abs(v) <= 0.5 * abs(v_prev - v):  # |v| <= eps_v(t_n), eq. 9a
-                    tb_st = system.sticking_torque(t, y[:n], y[n:])
-                    if abs(tb_st) <= float(system.breakaway_torque(t)):  # eq. 9c
-                        sticking = True
-                        transitions.append(Transition(t, "stick", int(direction)))
-                        residual.append(abs(v))
-                        f = np.empty(2 * n)
-                        rhs(t, y, sticking, direction, f)
-                if not sticking and v != 0.0:
-                    direction = float(np.sign(v))  # eq. 6
-        v_prev = v
-
-    result_time = np.arange(int(np.floor(end_s * fs_hz + 1e-9)) + 1) / fs_hz
-    theta, omega, acc, stuck = _hermite_sample(
-        result_time,
-        np.array(starts),
-        np.array(sizes),
-        np.array(y_start),
-        np.array(f_start),
-        np.array(y_end),
-        np.array(f_end),
-        np.array(phase),
-        n,
+    march = _PaperMarch(
+        system, tableau, rtol=rtol, atol_rad=atol_rad, atol_rad_s=atol_rad_s, max_step_s=max_step_s
     )
+    march.run()
+    result_time = np.arange(int(np.floor(system.duration_s * fs_hz + 1e-9)) + 1) / fs_hz
+    theta, omega, acc, stuck = march.sample(result_time)
     quality = {
         "method": method,
         "rtol": rtol,
         "atol_rad": atol_rad,
         "atol_rad_s": atol_rad_s,
         "max_step_s": max_step_s,
-        "steps_accepted": accepted,
-        "steps_rejected": rejected,
-        "rhs_evaluations": evaluations,
-        "min_step_s": float(min(sizes)) if sizes else 0.0,
-        "breakaway_overshoot": overshoot,
-        "breakaway_overshoot_max_percent": 100 * max(overshoot) if overshoot else 0.0,
-        "breakaway_overshoot_mean_percent": 100 * float(np.mean(overshoot)) if overshoot else 0.0,
-        "residual_slip_velocity_rad_s": residual,
-        "residual_slip_velocity_max_rad_s": float(max(residual)) if residual else 0.0,
-        "residual_slip_velocity_mean_rad_s": float(np.mean(residual)) if residual else 0.0,
+        **march.quality(),
     }
     return SimResult(
         system=system,
@@ -273,11 +157,164 @@ def simulate_paper(
         accel=acc,
         sticking=stuck,
         normal_force_n=np.asarray(system.normal_force(result_time), dtype=float),
-        transitions=transitions,
+        transitions=march.transitions,
         solver=f"paper-{method.lower()}",
         wall_time_s=time.perf_counter() - started,
         quality=quality,
     )
+
+
+class _PaperMarch:
+    """The adaptive embedded RK march with the paper's stick/slip logic (module docstring).
+
+    State between accepted steps: time ``t``, state ``y = [theta, omega]``,
+    its derivative ``f`` (FSAL), the phase (``sticking``, slip ``direction``)
+    and the zero-velocity tolerance's switch. Every accepted step is logged
+    for the Hermite output (:meth:`sample`).
+    """
+
+    def __init__(self, system, tableau, *, rtol, atol_rad, atol_rad_s, max_step_s):
+        self.system = system
+        self.c, self.a, self.b, self.e, q = tableau
+        self.exponent = -1.0 / (q + 1)
+        self.rtol, self.max_step_s = rtol, max_step_s
+        n = self.n = system.n_dof
+        self.atol = np.concatenate([np.full(n, atol_rad), np.full(n, atol_rad_s)])
+        self.ir, self.ib = n + ROTOR, n + CALIPER
+        self.evaluations = 0
+        self.stages = np.empty((len(self.c) + 1, 2 * n))
+        self.stage_y = np.empty(2 * n)
+        self.t = 0.0
+        self.y = system.initial_state()
+        self.sticking, self.direction = True, 1.0
+        self.f = np.empty(2 * n)
+        self.rhs(self.t, self.y, self.f)
+        self.tolerance_on = False  # eps_v > 0 only after the switch S = -1 (section 6.2)
+        self.rel_accel_prev = 0.0
+        self.v_prev = self.y[self.ir] - self.y[self.ib]
+        #: accepted steps: start time, size, end states and derivatives, phase
+        self.steps: dict[str, list] = {k: [] for k in ("t", "h", "y0", "f0", "y1", "f1", "stick")}
+        self.transitions: list[Transition] = []
+        self.overshoot: list[float] = []
+        self.residual: list[float] = []
+        self.accepted = self.rejected = 0
+
+    def rhs(self, t_s: float, y: np.ndarray, out: np.ndarray) -> None:
+        """``out`` = dy/dt at (t_s, y) in the current phase (eqs. 3-17)."""
+        n = self.n
+        self.evaluations += 1
+        out[:n] = y[n:]
+        out[n:] = self.system.acceleration(t_s, y[:n], y[n:], self.sticking, self.direction)
+
+    def run(self) -> None:
+        """March to the system's duration: trial steps, error control, switching."""
+        end_s = self.system.duration_s
+        h = self.max_step_s
+        just_rejected = False
+        while self.t < end_s * (1 - 1e-15):
+            h = min(h, end_s - self.t)
+            y_new, error_norm = self._trial_step(h)
+            if error_norm > 1.0:
+                h *= max(MIN_FACTOR, SAFETY * error_norm**self.exponent)
+                self.rejected += 1
+                just_rejected = True
+                continue
+            self._accept(h, y_new)
+            factor = (
+                MAX_FACTOR
+                if error_norm == 0
+                else min(MAX_FACTOR, SAFETY * error_norm**self.exponent)
+            )
+            if just_rejected:
+                factor = min(factor, 1.0)
+            just_rejected = False
+            h = min(h * factor, self.max_step_s)
+            self._switch()  # on the accepted step end t_n, held to the next step
+
+    def _trial_step(self, h: float) -> tuple[np.ndarray, float]:
+        """The step's new state and its error norm (rms of error / scale)."""
+        stages, stage_y, t, y = self.stages, self.stage_y, self.t, self.y
+        n_stages = len(self.c)
+        stages[0] = self.f
+        for s in range(1, n_stages):
+            np.dot(self.a[s, :s], stages[:s], out=stage_y)
+            stage_y *= h
+            stage_y += y
+            self.rhs(t + self.c[s] * h, stage_y, stages[s])
+        y_new = y + h * (self.b @ stages[:n_stages])
+        self.rhs(t + h, y_new, stages[n_stages])
+        error = h * (self.e @ stages)
+        scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
+        return y_new, float(np.sqrt(np.mean((error / scale) ** 2)))
+
+    def _accept(self, h: float, y_new: np.ndarray) -> None:
+        f_new = self.stages[len(self.c)].copy()
+        for key, value in zip(
+            self.steps, (self.t, h, self.y, self.f, y_new, f_new, self.sticking), strict=True
+        ):
+            self.steps[key].append(value)
+        self.accepted += 1
+        self.t, self.y, self.f = self.t + h, y_new, f_new
+
+    def _switch(self) -> None:
+        """Stick -> slip (eq. 7) or slip -> stick (eq. 9) at t_n; the slip direction."""
+        t, y, n, system = self.t, self.y, self.n, self.system
+        v = y[self.ir] - y[self.ib]
+        if self.sticking:
+            tb_st = system.sticking_torque(t, y[:n], y[n:])
+            tb_b = float(system.breakaway_torque(t))
+            if abs(tb_st) > tb_b:  # eq. 7
+                self.sticking, self.direction = False, float(np.sign(tb_st))  # eq. 17
+                self.overshoot.append(abs(tb_st) / tb_b - 1.0)
+                self.transitions.append(Transition(t, "slip", int(self.direction)))
+                self.tolerance_on = False
+                self._restart_phase()
+                self.rel_accel_prev = self.f[self.ir] - self.f[self.ib]
+        else:
+            rel_accel = self.f[self.ir] - self.f[self.ib]
+            if not self.tolerance_on:
+                if rel_accel * self.rel_accel_prev < 0:  # S(t_n) = -1
+                    self.tolerance_on = True
+                self.rel_accel_prev = rel_accel
+            if self.tolerance_on:
+                if abs(v) <= 0.5 * abs(self.v_prev - v):  # |v| <= eps_v(t_n), eq. 9a
+                    tb_st = system.sticking_torque(t, y[:n], y[n:])
+                    if abs(tb_st) <= float(system.breakaway_torque(t)):  # eq. 9c
+                        self.sticking = True
+                        self.transitions.append(Transition(t, "stick", int(self.direction)))
+                        self.residual.append(abs(v))
+                        self._restart_phase()
+                if not self.sticking and v != 0.0:
+                    self.direction = float(np.sign(v))  # eq. 6
+        self.v_prev = v
+
+    def _restart_phase(self) -> None:
+        """The derivative at t_n in the new phase (a new array: the log keeps the old)."""
+        self.f = np.empty(2 * self.n)
+        self.rhs(self.t, self.y, self.f)
+
+    def sample(self, times: np.ndarray):
+        """theta, omega, acceleration and sticking at ``times`` (:func:`_hermite_sample`)."""
+        arrays = [np.array(self.steps[k]) for k in self.steps]
+        return _hermite_sample(times, *arrays, self.n)
+
+    def quality(self) -> dict:
+        """Step counts and the paper's quality indices (section 6.6)."""
+        overshoot, residual, sizes = self.overshoot, self.residual, self.steps["h"]
+        return {
+            "steps_accepted": self.accepted,
+            "steps_rejected": self.rejected,
+            "rhs_evaluations": self.evaluations,
+            "min_step_s": float(min(sizes)) if sizes else 0.0,
+            "breakaway_overshoot": overshoot,
+            "breakaway_overshoot_max_percent": 100 * max(overshoot) if overshoot else 0.0,
+            "breakaway_overshoot_mean_percent": (
+                100 * float(np.mean(overshoot)) if overshoot else 0.0
+            ),
+            "residual_slip_velocity_rad_s": residual,
+            "residual_slip_velocity_max_rad_s": float(max(residual)) if residual else 0.0,
+            "residual_slip_velocity_mean_rad_s": float(np.mean(residual)) if residual else 0.0,
+        }
 
 
 def _hermite_sample(times, starts, sizes, y0, f0, y1, f1, phase, n):
