@@ -1241,7 +1241,11 @@ def synthesize(
         return _synthesize_nominal(
             seed, hidden, duration_s, 48000.0 if fs_hz is None else fs_hz, brake, ripple, common, kw
         )
+    return _synthesize_vehicle(seed, hidden, duration_s, fs_hz, brake, ripple, common, kw)
 
+
+def _synthesize_vehicle(seed, hidden, duration_s, fs_hz, brake, ripple, common, kw):
+    """The ``vehicle`` variation of :func:`synthesize`: drawn model, releases and rig."""
     model_seq, release_seq, rig_seq, noise_seq = np.random.SeedSequence(seed).spawn(4)
     params, param_draws = draw_vehicle_params(np.random.default_rng(model_seq))
     rig = draw_rig(np.random.default_rng(rig_seq), fs_hz=fs_hz, firing_hz=ripple)
@@ -1250,7 +1254,7 @@ def synthesize(
         np.random.default_rng(release_seq),
         params,
         hidden,
-        variation=variation,
+        variation="vehicle",
         n=n * rig.oversampling,
         sim_hz=rig.render_hz,
         **kw,

@@ -867,26 +867,15 @@ def detect_events(
     -------
     Detection
     """
-    if not 0 < cutoff_fraction <= 1:
-        raise GroanmeterError(f"{cutoff_fraction=} must be in (0, 1]")
-    for name, value in (("max_gap_s", max_gap_s), ("impulse_spacing_s", impulse_spacing_s)):
-        if not value > 0:
-            raise GroanmeterError(f"{name}={value!r} must be > 0 s")
-    if not 0 < impulse_ratio <= 1:
-        raise GroanmeterError(f"{impulse_ratio=} must be in (0, 1]")
-    if not false_alarm_interval_s > 0:
-        raise GroanmeterError(f"{false_alarm_interval_s=} must be > 0 s")
-    if block_samples < 1:
-        raise GroanmeterError(f"{block_samples=} must be >= 1")
-    if channels is None or len(channels) == 0:
-        names = default_channels(recording)
-        if not names:
-            raise GroanmeterError(
-                f"{recording.label}: no acceleration or sound_pressure channel to detect on; "
-                f"name one (channels are {', '.join(recording.channel_names)})"
-            )
-    else:
-        names = [recording.channels[recording.channel_index(c)].name for c in channels]
+    _check_detection_settings(
+        cutoff_fraction=cutoff_fraction,
+        max_gap_s=max_gap_s,
+        impulse_spacing_s=impulse_spacing_s,
+        impulse_ratio=impulse_ratio,
+        false_alarm_interval_s=false_alarm_interval_s,
+        block_samples=block_samples,
+    )
+    names = _detection_channels(recording, channels)
     fs = recording.sample_rate_hz
     given_cutoff = [_per_channel(cutoff, n, "cutoff") for n in names]
     given_ref = [_per_channel(reference_range, n, "reference range") for n in names]
@@ -895,80 +884,30 @@ def detect_events(
     guards: list[NoiseGuard | None] = [None] * len(names)
     auto_ref: list[float | None] = [None] * len(names)
     if any(c is None for c in given_cutoff):
-        window = max(2, round(WINDOW_S * fs))
-        stats = _WindowStats(len(names), window)
-        for _, block in _blocks(recording, names, band_hz, block_samples):
-            stats.feed(block)
-        ranges, peaks = stats.finish()
-        rank = min(REFERENCE_RANK, len(ranges))
-        for j in range(len(names)):
-            guards[j] = noise_guard(peaks[:, j], window / fs, interval_s=false_alarm_interval_s)
-            auto_ref[j] = float(np.sort(ranges[:, j])[-rank])
-
-    cutoffs, sources, refs, ref_sources = [], [], [], []
-    for j in range(len(names)):
-        if given_cutoff[j] is not None:
-            cutoffs.append(given_cutoff[j])
-            sources.append("given")
-            refs.append(given_ref[j])
-            ref_sources.append("given" if given_ref[j] is not None else None)
-            continue
-        if given_ref[j] is not None:
-            cutoffs.append(cutoff_fraction * given_ref[j])
-            sources.append("fraction of given reference")
-            refs.append(given_ref[j])
-            ref_sources.append("given")
-            continue
-        from_ref = cutoff_fraction * auto_ref[j]
-        guard = guards[j].cutoff
-        refs.append(auto_ref[j])
-        ref_sources.append("automatic")
-        if guard > from_ref:
-            cutoffs.append(guard)
-            sources.append("noise-floor guard")
-        else:
-            cutoffs.append(from_ref)
-            sources.append("fraction of automatic reference")
-        if cutoffs[-1] <= 0:
-            cutoffs[-1] = math.ulp(1.0)  # an all-zero channel: any sample != 0 is a spike
+        guards, auto_ref = _background(
+            recording, names, band_hz, block_samples, false_alarm_interval_s
+        )
+    choices = [
+        _channel_cutoff(given_cutoff[j], given_ref[j], guards[j], auto_ref[j], cutoff_fraction)
+        for j in range(len(names))
+    ]
 
     # pass 2: spikes, events, impulses
     detectors = [
         _ChannelDetector(
-            c,
+            choice.cutoff,
             max_gap=max(1, round(max_gap_s * fs)),
             spacing=max(1, round(impulse_spacing_s * fs)),
             ratio=impulse_ratio,
         )
-        for c in cutoffs
+        for choice in choices
     ]
-    for first, block in _blocks(recording, names, band_hz, block_samples):
-        for j, det in enumerate(detectors):
-            det.feed(first, block[:, j])
-
-    detections: list[Event] = []
-    for name, det in zip(names, detectors, strict=True):
-        for s, e, peak, impulses, magnitudes in det.finish():
-            times = tuple(float(i) / fs for i in impulses)
-            kind, rate = classify(times, magnitudes)
-            detections.append(Event(0, name, s / fs, e / fs, len(times), kind, times, rate, peak))
+    detections = _channel_events(recording, names, detectors, band_hz, block_samples)
     events = merge_events(detections, max_gap_s=max_gap_s, channel_order=names)
 
     channel_info = [
-        ChannelDetection(
-            name=name,
-            quantity=recording.channel(name).quantity,
-            unit=recording.channel(name).unit,
-            cutoff=cutoffs[j],
-            cutoff_source=sources[j],
-            reference_range=refs[j],
-            reference_source=ref_sources[j],
-            noise_floor=None if guards[j] is None else guards[j].typical_peak,
-            noise_cutoff=None if guards[j] is None else guards[j].cutoff,
-            background_fraction=None if guards[j] is None else guards[j].background_fraction,
-            n_events=sum(len(e.on(name)) for e in events),
-        )
-        for j, name in enumerate(names)
+        _channel_detection(recording, name, choice, guard, events)
+        for name, choice, guard in zip(names, choices, guards, strict=True)
     ]
     settings = {
         "cutoff": dict(cutoff) if isinstance(cutoff, Mapping) else cutoff,
@@ -995,6 +934,149 @@ def detect_events(
         sample_rate_hz=fs,
         duration_s=recording.duration_s,
     )
+
+
+def _channel_events(
+    recording: Recording,
+    names: Sequence[str],
+    detectors: Sequence[_ChannelDetector],
+    band_hz: tuple[float, float] | None,
+    block_samples: int,
+) -> list[Event]:
+    """Pass 2 over the record: each channel's events (spikes, impulses, kind)."""
+    fs = recording.sample_rate_hz
+    for first, block in _blocks(recording, names, band_hz, block_samples):
+        for j, det in enumerate(detectors):
+            det.feed(first, block[:, j])
+    detections: list[Event] = []
+    for name, det in zip(names, detectors, strict=True):
+        for s, e, peak, impulses, magnitudes in det.finish():
+            times = tuple(float(i) / fs for i in impulses)
+            kind, rate = classify(times, magnitudes)
+            detections.append(Event(0, name, s / fs, e / fs, len(times), kind, times, rate, peak))
+    return detections
+
+
+def _channel_detection(
+    recording: Recording,
+    name: str,
+    choice: _CutoffChoice,
+    guard: NoiseGuard | None,
+    events: Sequence[Event],
+) -> ChannelDetection:
+    return ChannelDetection(
+        name=name,
+        quantity=recording.channel(name).quantity,
+        unit=recording.channel(name).unit,
+        cutoff=choice.cutoff,
+        cutoff_source=choice.cutoff_source,
+        reference_range=choice.reference_range,
+        reference_source=choice.reference_source,
+        noise_floor=None if guard is None else guard.typical_peak,
+        noise_cutoff=None if guard is None else guard.cutoff,
+        background_fraction=None if guard is None else guard.background_fraction,
+        n_events=sum(len(e.on(name)) for e in events),
+    )
+
+
+def _check_detection_settings(
+    *,
+    cutoff_fraction,
+    max_gap_s,
+    impulse_spacing_s,
+    impulse_ratio,
+    false_alarm_interval_s,
+    block_samples,
+) -> None:
+    if not 0 < cutoff_fraction <= 1:
+        raise GroanmeterError(f"{cutoff_fraction=} must be in (0, 1]")
+    for name, value in (("max_gap_s", max_gap_s), ("impulse_spacing_s", impulse_spacing_s)):
+        if not value > 0:
+            raise GroanmeterError(f"{name}={value!r} must be > 0 s")
+    if not 0 < impulse_ratio <= 1:
+        raise GroanmeterError(f"{impulse_ratio=} must be in (0, 1]")
+    if not false_alarm_interval_s > 0:
+        raise GroanmeterError(f"{false_alarm_interval_s=} must be > 0 s")
+    if block_samples < 1:
+        raise GroanmeterError(f"{block_samples=} must be >= 1")
+
+
+def _detection_channels(recording: Recording, channels: Sequence[str | int] | None) -> list[str]:
+    """The names of the channels to detect on: ``channels``, else :func:`default_channels`."""
+    if channels is not None and len(channels) > 0:
+        return [recording.channels[recording.channel_index(c)].name for c in channels]
+    names = default_channels(recording)
+    if not names:
+        raise GroanmeterError(
+            f"{recording.label}: no acceleration or sound_pressure channel to detect on; "
+            f"name one (channels are {', '.join(recording.channel_names)})"
+        )
+    return names
+
+
+def _background(
+    recording: Recording,
+    names: Sequence[str],
+    band_hz: tuple[float, float] | None,
+    block_samples: int,
+    interval_s: float,
+) -> tuple[list[NoiseGuard], list[float]]:
+    """Pass 1 over the record: each channel's noise guard and automatic reference range.
+
+    The reference range is the :data:`REFERENCE_RANK`-th largest window range
+    (of :data:`WINDOW_S` windows); the guard is :func:`noise_guard` of the
+    windows' peaks.
+    """
+    fs = recording.sample_rate_hz
+    window = max(2, round(WINDOW_S * fs))
+    stats = _WindowStats(len(names), window)
+    for _, block in _blocks(recording, names, band_hz, block_samples):
+        stats.feed(block)
+    ranges, peaks = stats.finish()
+    rank = min(REFERENCE_RANK, len(ranges))
+    guards = [
+        noise_guard(peaks[:, j], window / fs, interval_s=interval_s) for j in range(len(names))
+    ]
+    refs = [float(np.sort(ranges[:, j])[-rank]) for j in range(len(names))]
+    return guards, refs
+
+
+@dataclass(frozen=True)
+class _CutoffChoice:
+    cutoff: float
+    cutoff_source: str
+    reference_range: float | None
+    reference_source: str | None
+
+
+def _channel_cutoff(
+    given_cutoff: float | None,
+    given_ref: float | None,
+    guard: NoiseGuard | None,
+    auto_ref: float | None,
+    fraction: float,
+) -> _CutoffChoice:
+    """One channel's spike cutoff and where it came from (module docstring).
+
+    A given cutoff wins; else the fraction of a given reference range; else
+    the larger of the fraction of the automatic reference and the noise guard.
+    """
+    if given_cutoff is not None:
+        return _CutoffChoice(
+            given_cutoff, "given", given_ref, "given" if given_ref is not None else None
+        )
+    if given_ref is not None:
+        return _CutoffChoice(
+            fraction * given_ref, "fraction of given reference", given_ref, "given"
+        )
+    from_ref = fraction * auto_ref
+    if guard.cutoff > from_ref:
+        cutoff, source = guard.cutoff, "noise-floor guard"
+    else:
+        cutoff, source = from_ref, "fraction of automatic reference"
+    if cutoff <= 0:
+        cutoff = math.ulp(1.0)  # an all-zero channel: any sample != 0 is a spike
+    return _CutoffChoice(cutoff, source, auto_ref, "automatic")
 
 
 def _lead_key(event: Event) -> tuple:

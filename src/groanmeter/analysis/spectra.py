@@ -656,85 +656,24 @@ def find_orders(
         raise ParameterError(f"{search_hz=} needs 0 < lo < hi")
     if n_orders < 1 or n_score < 1:
         raise ParameterError(f"{n_orders=} and {n_score=} must be >= 1")
-    df = spectrum.df_hz
+    df, unit = spectrum.df_hz, spectrum.unit
     f_top = max(n_orders, n_score) * hi * 1.05 + floor_hz
-    n_bins = min(spectrum.amplitude.size, int(f_top / df) + 2)
-    amp = spectrum.amplitude[:n_bins]
-    tiny = max(float(np.max(amp)), 1e-300) * 1e-12
-    log_a = np.log(np.maximum(amp, tiny))
-    floor_bins = max(3, int(round(floor_hz / df)) | 1)
-    log_floor = np.log(
-        np.maximum(ndimage.median_filter(amp, size=floor_bins, mode="nearest"), tiny)
-    )
-    log_p = log_a - log_floor
-    unit = spectrum.unit
-
+    searched = spectrum.amplitude[: min(spectrum.amplitude.size, int(f_top / df) + 2)]
+    tiny = max(float(np.max(searched)), 1e-300) * 1e-12  # log floor of the searched bins
     if fundamental_hz is not None:
         if not fundamental_hz > 0:
-            raise ValueError(f"{fundamental_hz=} must be > 0 Hz")
-        f_top = n_orders * float(fundamental_hz) * 1.05 + floor_hz
-        n_bins = min(spectrum.amplitude.size, int(f_top / df) + 2)
-        amp = spectrum.amplitude[:n_bins]
-        log_a = np.log(np.maximum(amp, tiny))
-        log_floor = np.log(
-            np.maximum(ndimage.median_filter(amp, size=floor_bins, mode="nearest"), tiny)
-        )
-        log_p = log_a - log_floor
-        candidates = np.zeros(0, dtype=int)
-    else:
-        candidates = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1)
-        if candidates.size == 0 or candidates[-1] * n_score >= n_bins:
-            return Orders(None, [], (lo, hi), "", unit)
-    score = np.zeros(candidates.size)
-    # Slot widths scale with k f0: score the candidates in sub-ranges of <= 20 %.
-    first_bin = candidates[:1].max(initial=1)  # (no candidates for a given f0)
-    group_of = np.floor(np.log(candidates / first_bin) / np.log(1.2)).astype(int)
-    for group in np.unique(group_of):
-        sel = group_of == group
-        f_mid = float(np.mean(candidates[sel])) * df
-        for k in range(1, n_score + 1):
-            half = max(1, int(round(_slot_half_width_hz(k * f_mid, df, f_mid) / df)))
-            centres = candidates[sel] * k
-            i0, i1 = max(centres[0] - half, 0), min(centres[-1] + half + 1, n_bins)
-            slot_max = ndimage.maximum_filter1d(log_p[i0:i1], size=2 * half + 1, mode="nearest")
-            score[sel] += np.maximum(slot_max[centres - i0], 0.0)
-    f0 = float(fundamental_hz) if candidates.size == 0 else float(candidates[np.argmax(score)] * df)
-
-    def prominence(nominal: float) -> tuple[int, float]:
-        half = _slot_half_width_hz(nominal, df, f0)
-        i_lo = max(int(math.floor((nominal - half) / df)), 1)
-        i_hi = min(int(math.ceil((nominal + half) / df)), n_bins - 2)
-        if i_hi < i_lo:
-            return -1, -np.inf
-        i = i_lo + int(np.argmax(log_a[i_lo : i_hi + 1]))
-        return i, float(20.0 / np.log(10.0) * log_p[i])
-
-    def discernible(multiples: list[float]) -> list[bool]:
-        return [prominence(m * f0)[1] >= DISCERNIBLE_DB for m in multiples]
-
-    for _ in range(0 if fundamental_hz is not None else 3):
-        if f0 / 2 >= subharmonic_min_hz and sum(discernible([0.5, 1.5, 2.5])) >= 2:
-            f0 /= 2
-        elif 2 * f0 <= hi and not any(discernible([1, 3, 5])) and all(discernible([2, 4])):
-            f0 *= 2
-        else:
-            break
-
-    def peak(k: int) -> Order:
-        nominal = k * f0
-        i, prom = prominence(nominal)
-        if i < 0:
-            return Order(k, nominal, float("nan"), float("nan"), float("nan"), False)
-        offset, log_peak = parabolic_peak(log_a, i)
-        value = float(np.exp(log_peak))
-        level = None
-        if spectrum.is_sound_pressure:
-            level = float(level_db(value**2 / 2.0))
-        return Order(k, nominal, (i + offset) * df, value, prom, prom >= DISCERNIBLE_DB, level)
-
-    if fundamental_hz is not None:
-        return Orders(f0, [peak(k) for k in range(1, n_orders + 1)], (lo, hi), "given", unit)
-    first = [peak(k) for k in range(1, n_score + 1)]
+            raise ParameterError(f"{fundamental_hz=} must be > 0 Hz")
+        f0 = float(fundamental_hz)
+        slots = _OrderSlots.of(spectrum, n_orders * f0 * 1.05 + floor_hz, floor_hz, tiny)
+        orders = [slots.order(k, f0) for k in range(1, n_orders + 1)]
+        return Orders(f0, orders, (lo, hi), "given", unit)
+    slots = _OrderSlots.of(spectrum, f_top, floor_hz, tiny)
+    candidates = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1)
+    if candidates.size == 0 or candidates[-1] * n_score >= slots.n_bins:
+        return Orders(None, [], (lo, hi), "", unit)
+    score = slots.harmonic_scores(candidates, n_score)
+    f0 = slots.octave_checked(float(candidates[np.argmax(score)] * df), hi, subharmonic_min_hz)
+    first = [slots.order(k, f0) for k in range(1, n_score + 1)]
     if np.median([o.prominence_db for o in first]) < DISCERNIBLE_DB:
         return Orders(None, [], (lo, hi), "", unit)
     if first[0].discernible:
@@ -746,8 +685,103 @@ def find_orders(
         fs = np.array([o.frequency_hz for o in used])
         f0 = float(np.sum(ks * fs) / np.sum(ks**2))
         method = "harmonic fit"
-    orders = [peak(k) for k in range(1, n_orders + 1)]
+    orders = [slots.order(k, f0) for k in range(1, n_orders + 1)]
     return Orders(f0, orders, (lo, hi), method, unit)
+
+
+@dataclass(frozen=True)
+class _OrderSlots:
+    """A spectrum's log amplitude and prominence over the floor, read in order slots.
+
+    Attributes
+    ----------
+    log_a : array
+        log amplitude of the first ``n_bins`` bins (floored at ``tiny``).
+    log_p : array
+        log prominence: ``log_a`` minus the log of the running-median floor.
+    df : float
+        Bin spacing, Hz.
+    sound_pressure : bool
+        Orders get a level in dB re 20 uPa.
+    """
+
+    log_a: np.ndarray
+    log_p: np.ndarray
+    df: float
+    sound_pressure: bool
+
+    @classmethod
+    def of(cls, spectrum: Spectrum, f_top: float, floor_hz: float, tiny: float) -> _OrderSlots:
+        """The slots of ``spectrum`` up to ``f_top`` Hz, its floor ``floor_hz`` wide."""
+        df = spectrum.df_hz
+        amp = spectrum.amplitude[: min(spectrum.amplitude.size, int(f_top / df) + 2)]
+        floor_bins = max(3, int(round(floor_hz / df)) | 1)
+        log_a = np.log(np.maximum(amp, tiny))
+        log_floor = np.log(
+            np.maximum(ndimage.median_filter(amp, size=floor_bins, mode="nearest"), tiny)
+        )
+        return cls(log_a, log_a - log_floor, df, spectrum.is_sound_pressure)
+
+    @property
+    def n_bins(self) -> int:
+        return self.log_a.size
+
+    def harmonic_scores(self, candidates: np.ndarray, n_score: int) -> np.ndarray:
+        """Each candidate bin's harmonic-product score over orders 1..``n_score``."""
+        df, log_p, n_bins = self.df, self.log_p, self.n_bins
+        score = np.zeros(candidates.size)
+        # Slot widths scale with k f0: score the candidates in sub-ranges of <= 20 %.
+        group_of = np.floor(np.log(candidates / candidates[0]) / np.log(1.2)).astype(int)
+        for group in np.unique(group_of):
+            sel = group_of == group
+            f_mid = float(np.mean(candidates[sel])) * df
+            for k in range(1, n_score + 1):
+                half = max(1, int(round(_slot_half_width_hz(k * f_mid, df, f_mid) / df)))
+                centres = candidates[sel] * k
+                i0, i1 = max(centres[0] - half, 0), min(centres[-1] + half + 1, n_bins)
+                slot_max = ndimage.maximum_filter1d(log_p[i0:i1], size=2 * half + 1, mode="nearest")
+                score[sel] += np.maximum(slot_max[centres - i0], 0.0)
+        return score
+
+    def prominence(self, nominal: float, f0: float) -> tuple[int, float]:
+        """(bin, prominence dB) of the largest bin in the slot around ``nominal`` Hz."""
+        df = self.df
+        half = _slot_half_width_hz(nominal, df, f0)
+        i_lo = max(int(math.floor((nominal - half) / df)), 1)
+        i_hi = min(int(math.ceil((nominal + half) / df)), self.n_bins - 2)
+        if i_hi < i_lo:
+            return -1, -np.inf
+        i = i_lo + int(np.argmax(self.log_a[i_lo : i_hi + 1]))
+        return i, float(20.0 / np.log(10.0) * self.log_p[i])
+
+    def discernible(self, multiples: list[float], f0: float) -> list[bool]:
+        return [self.prominence(m * f0, f0)[1] >= DISCERNIBLE_DB for m in multiples]
+
+    def octave_checked(self, f0: float, hi: float, subharmonic_min_hz: float) -> float:
+        """``f0`` after the subharmonic and octave checks (:func:`find_orders`)."""
+        for _ in range(3):
+            if f0 / 2 >= subharmonic_min_hz and sum(self.discernible([0.5, 1.5, 2.5], f0)) >= 2:
+                f0 /= 2
+            elif (
+                2 * f0 <= hi
+                and not any(self.discernible([1, 3, 5], f0))
+                and all(self.discernible([2, 4], f0))
+            ):
+                f0 *= 2
+            else:
+                break
+        return f0
+
+    def order(self, k: int, f0: float) -> Order:
+        """Order ``k`` of ``f0``: the slot's peak, interpolated."""
+        nominal = k * f0
+        i, prom = self.prominence(nominal, f0)
+        if i < 0:
+            return Order(k, nominal, float("nan"), float("nan"), float("nan"), False)
+        offset, log_peak = parabolic_peak(self.log_a, i)
+        value = float(np.exp(log_peak))
+        level = float(level_db(value**2 / 2.0)) if self.sound_pressure else None
+        return Order(k, nominal, (i + offset) * self.df, value, prom, prom >= DISCERNIBLE_DB, level)
 
 
 # -- the stick-slip fundamental: narrowband lines or the impulse train ------------

@@ -192,6 +192,44 @@ def waterfall(
     i_hi = min(int(np.floor(max_hz / df + 1e-9)), n_fft // 2)
     if i_hi <= i_lo:
         raise ParameterError(f"no bins between {low_cut_hz=} and {max_hz=} Hz")
+    amplitude, fundamental_hz = _frames(
+        x,
+        fs_hz,
+        starts,
+        n_rec,
+        n_fft,
+        (i_lo, i_hi),
+        unit=unit,
+        search_hz=search_hz,
+        rate_hz=rate_hz,
+    )
+    freqs = np.arange(i_lo, i_hi + 1) * df
+    dominant_hz, dominant_amp = _dominant_lines(amplitude, freqs, df)
+    return Waterfall(
+        times_s=start_s + (starts + n_rec / 2) / fs_hz,
+        freqs_hz=freqs,
+        amplitude=amplitude,
+        fundamental_hz=fundamental_hz,
+        dominant_line_hz=dominant_hz,
+        dominant_line_amplitude=dominant_amp,
+        fs_hz=float(fs_hz),
+        record_s=n_rec / fs_hz,
+        overlap=float(overlap),
+        low_cut_hz=float(low_cut_hz),
+        n_fft=n_fft,
+        unit=unit,
+        channel=channel,
+    )
+
+
+def _frames(x, fs_hz, starts, n_rec, n_fft, bins, *, unit, search_hz, rate_hz):
+    """Each frame's amplitude spectrum over ``bins`` (i_lo..i_hi) and its fundamental (Hz).
+
+    The frames' FFTs (and their envelopes' FFTs) come in batches of frames,
+    reused for each frame's :func:`stick_slip_orders`; NaN where a frame has
+    no fundamental.
+    """
+    i_lo, i_hi = bins
     window = signal.get_window("hann", n_rec, fftbins=False)
     gain = 2.0 / float(np.sum(window))
     amplitude = np.empty((starts.size, i_hi - i_lo + 1))
@@ -224,30 +262,20 @@ def waterfall(
             )
             if orders.fundamental_hz is not None:
                 fundamental_hz[j] = orders.fundamental_hz
-    freqs = np.arange(i_lo, i_hi + 1) * df
-    dominant_hz = np.empty(starts.size)
-    dominant_amp = np.empty(starts.size)
+    return amplitude, fundamental_hz
+
+
+def _dominant_lines(amplitude: np.ndarray, freqs: np.ndarray, df: float) -> tuple:
+    """Each frame's largest line: frequency (Hz, interpolated) and amplitude."""
+    dominant_hz = np.empty(len(amplitude))
+    dominant_amp = np.empty(len(amplitude))
     tiny = 1e-300
     for j, row in enumerate(amplitude):
         i = int(np.argmax(row))
         offset, log_peak = parabolic_peak(np.log(np.maximum(row, tiny)), i)
         dominant_hz[j] = freqs[i] + offset * df
         dominant_amp[j] = np.exp(log_peak)
-    return Waterfall(
-        times_s=start_s + (starts + n_rec / 2) / fs_hz,
-        freqs_hz=freqs,
-        amplitude=amplitude,
-        fundamental_hz=fundamental_hz,
-        dominant_line_hz=dominant_hz,
-        dominant_line_amplitude=dominant_amp,
-        fs_hz=float(fs_hz),
-        record_s=n_rec / fs_hz,
-        overlap=float(overlap),
-        low_cut_hz=float(low_cut_hz),
-        n_fft=n_fft,
-        unit=unit,
-        channel=channel,
-    )
+    return dominant_hz, dominant_amp
 
 
 def recording_waterfall(

@@ -180,14 +180,7 @@ def campaign_stats(
         raise GroanmeterError(
             f"unknown severity metric {metric!r}; known: {', '.join(known_names(rows))}"
         )
-    if channel is not None:
-        matches = [r["channel"] for r in rows if r["channel"].lower() == channel.lower()]
-        if rows and not matches:
-            channels = sorted({r["channel"] for r in rows})
-            raise GroanmeterError(f"no event rows on channel {channel!r}; have {channels}")
-        channel = matches[0] if matches else channel
-    else:
-        channel = severity_channel(rows, metric)
+    channel = _rated_channel(rows, metric, channel)
     # Each event is rated on every channel: rating only the events detected on the
     # severity channel, on that channel, counts every event seen there once.
     rated = [
@@ -195,49 +188,21 @@ def campaign_stats(
         for r in rows
         if r["channel"] == channel and detected_on(r, channel) and r.get(metric) is not None
     ]
-
-    per_recording, history = [], []
-    n_releases = n_groan_releases = 0
-    for rec in campaign.recordings:
-        rec_releases = releases(rec) if rec.status == "ok" else []
-        groan_releases = sum(r.kind == "groan" for r in rec_releases)
-        n_releases += len(rec_releases)
-        n_groan_releases += groan_releases
-        severities = [r[metric] for r in rated if r["recording_index"] == rec.index]
-        rates = [
-            r.get("fundamental_hz")
-            for r in rows
-            if r["recording_index"] == rec.index and r.get("kind") == "groan"
-        ]
-        rates = [v for v in rates if v is not None]
-        per_recording.append(
-            {
-                "index": rec.index,
-                "recording": rec.path,
-                "status": rec.status,
-                "error": rec.error,
-                "n_events": len(rec_releases),
-                "n_groan": groan_releases,
-                "n_creak": sum(e.kind == "creak" for e in rec_releases),
-                "n_releases": len(rec_releases),
-                "n_groan_releases": groan_releases,
-                "has_groan": groan_releases > 0,
-                f"max_{metric}": max(severities) if severities else None,
-                "median_fundamental_hz": float(np.median(rates)) if rates else None,
-            }
-        )
-    for r in rated:
-        history.append(
-            {
-                "recording_index": r["recording_index"],
-                "recording": r["recording"],
-                "event_id": r["event_id"],
-                "start_s": r.get("start_s"),
-                "kind": r.get("kind"),
-                "severity": r[metric],
-                "fundamental_hz": r.get("fundamental_hz"),
-            }
-        )
+    per_recording = [_recording_summary(rec, rows, rated, metric) for rec in campaign.recordings]
+    n_releases = sum(p["n_releases"] for p in per_recording)
+    n_groan_releases = sum(p["n_groan_releases"] for p in per_recording)
+    history = [
+        {
+            "recording_index": r["recording_index"],
+            "recording": r["recording"],
+            "event_id": r["event_id"],
+            "start_s": r.get("start_s"),
+            "kind": r.get("kind"),
+            "severity": r[metric],
+            "fundamental_hz": r.get("fundamental_hz"),
+        }
+        for r in rated
+    ]
 
     ok = [p for p in per_recording if p["status"] == "ok"]
     n_ok = len(ok)
@@ -279,6 +244,47 @@ def campaign_stats(
         severity={"metric": metric, "channel": channel, "unit": metric_unit(metric, rated)},
         history=history,
     )
+
+
+def _rated_channel(rows: Sequence[dict], metric: str, channel: str | None) -> str | None:
+    """The severity channel: ``channel`` as the rows spell it, else the most rated one."""
+    if channel is None:
+        return severity_channel(rows, metric)
+    matches = [r["channel"] for r in rows if r["channel"].lower() == channel.lower()]
+    if rows and not matches:
+        channels = sorted({r["channel"] for r in rows})
+        raise GroanmeterError(f"no event rows on channel {channel!r}; have {channels}")
+    return matches[0] if matches else channel
+
+
+def _recording_summary(
+    rec: StoredRecording, rows: Sequence[dict], rated: Sequence[dict], metric: str
+) -> dict:
+    """One recording's line: status, event and release counts, its worst severity, its
+    median groan fundamental (Hz)."""
+    rec_releases = releases(rec) if rec.status == "ok" else []
+    groan_releases = sum(r.kind == "groan" for r in rec_releases)
+    severities = [r[metric] for r in rated if r["recording_index"] == rec.index]
+    rates = [
+        r.get("fundamental_hz")
+        for r in rows
+        if r["recording_index"] == rec.index and r.get("kind") == "groan"
+    ]
+    rates = [v for v in rates if v is not None]
+    return {
+        "index": rec.index,
+        "recording": rec.path,
+        "status": rec.status,
+        "error": rec.error,
+        "n_events": len(rec_releases),
+        "n_groan": groan_releases,
+        "n_creak": sum(e.kind == "creak" for e in rec_releases),
+        "n_releases": len(rec_releases),
+        "n_groan_releases": groan_releases,
+        "has_groan": groan_releases > 0,
+        f"max_{metric}": max(severities) if severities else None,
+        "median_fundamental_hz": float(np.median(rates)) if rates else None,
+    }
 
 
 #: Unit of each Q metric given the channel unit ``u`` (paper Table 1: g, g^2, s, g^2 s).

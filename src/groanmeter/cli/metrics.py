@@ -248,23 +248,7 @@ def command(
     """
     if reference_path is not None and reference_window is not None:
         raise click.UsageError("give --reference or --reference-window, not both")
-    detection = None
-    if events_source is None and recording is None:
-        if sys.stdin is None or sys.stdin.isatty():
-            raise click.UsageError(
-                "no RECORDING and no events: give RECORDING, --events FILE.json, or pipe "
-                "'groanmeter detect REC --json' into this command"
-            )
-        events_source = "-"
-    if events_source is not None:
-        detection = load_detection(events_source)
-        if recording is None:
-            if not detection.recording:
-                raise GroanmeterError(
-                    "the events name no recording (detected in memory); give RECORDING"
-                )
-            recording = Path(detection.recording)
-
+    recording, events_source, detection = _events_source(recording, events_source)
     check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
     rec = open_recording(recording)
     with rec:
@@ -275,14 +259,7 @@ def command(
             detection = ev.detect_events(rec)
         else:
             check_detection_recording(detection, rec)
-        events = list(detection.events)
-        if event_ids:
-            known = {e.id: e for e in events}
-            missing = [i for i in event_ids if i not in known]
-            if missing:
-                ids = ", ".join(str(i) for i in known) or "none"
-                raise GroanmeterError(f"no event {missing[0]}; events are {ids}")
-            events = [known[i] for i in event_ids]
+        events = _chosen_events(detection, event_ids)
         names = [rec.channels[rec.channel_index(c)].name for c in channels] or None
         if band is not None:
             warn_band_removes_fundamental(events, band)
@@ -291,22 +268,9 @@ def command(
         table = None
         if reference_path is not None or reference_window is not None:
             target = table1_event(events, event_ids)
-            if reference_path is not None:
-                with open_recording(reference_path) as quiet:
-                    quiet.check_samples()
-                    table = mt.table1(
-                        rec, (target.start_s, target.end_s), quiet, channels=names, band_hz=band
-                    )
-                ref_label = str(reference_path)
-            else:
-                table = mt.table1(
-                    rec,
-                    (target.start_s, target.end_s),
-                    reference_window,
-                    channels=names,
-                    band_hz=band,
-                )
-                ref_label = "window"
+            table, ref_label = _table1(
+                rec, target, reference_path, reference_window, channels=names, band=band
+            )
         label = rec.label
 
     if plot_path is not None and not rows:
@@ -339,3 +303,52 @@ def command(
     if table is not None:
         click.echo("")
         click.echo(format_table1(table, target, ref_label, band))
+
+
+def _events_source(recording: Path | None, events_source: str | None) -> tuple:
+    """``(recording, events source, detection)``: the recording to measure, and detect's
+    events when given (--events FILE, or ``"-"``: stdin; the recording then defaults to
+    the one they name)."""
+    if events_source is None and recording is None:
+        if sys.stdin is None or sys.stdin.isatty():
+            raise click.UsageError(
+                "no RECORDING and no events: give RECORDING, --events FILE.json, or pipe "
+                "'groanmeter detect REC --json' into this command"
+            )
+        events_source = "-"
+    if events_source is None:
+        return recording, None, None
+    detection = load_detection(events_source)
+    if recording is None:
+        if not detection.recording:
+            raise GroanmeterError(
+                "the events name no recording (detected in memory); give RECORDING"
+            )
+        recording = Path(detection.recording)
+    return recording, events_source, detection
+
+
+def _chosen_events(detection: ev.Detection, event_ids: tuple[int, ...]) -> list[ev.Event]:
+    """The events with ``event_ids`` (all when none), in that order; an unknown id raises."""
+    events = list(detection.events)
+    if not event_ids:
+        return events
+    known = {e.id: e for e in events}
+    missing = [i for i in event_ids if i not in known]
+    if missing:
+        ids = ", ".join(str(i) for i in known) or "none"
+        raise GroanmeterError(f"no event {missing[0]}; events are {ids}")
+    return [known[i] for i in event_ids]
+
+
+def _table1(rec, target: ev.Event, reference_path, reference_window, *, channels, band):
+    """``(rows, reference label)`` of paper Table 1 for ``target`` against the quiet
+    reference: another recording, or a window of this one."""
+    window = (target.start_s, target.end_s)
+    if reference_path is not None:
+        with open_recording(reference_path) as quiet:
+            quiet.check_samples()
+            table = mt.table1(rec, window, quiet, channels=channels, band_hz=band)
+        return table, str(reference_path)
+    table = mt.table1(rec, window, reference_window, channels=channels, band_hz=band)
+    return table, "window"
