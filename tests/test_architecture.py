@@ -7,9 +7,9 @@ never reads or writes files; plots imports nothing above it (it draws data it
 is handed).
 
 The rules for the model-vs-measurement half (``compare``, ``plots/compare.py``,
-``cli/{compare,fit,diagnose}.py``) are stated here too, but are expected to fail
-until its redesign lands: those checks are ``xfail(strict=False)``; remove the
-marks to enforce them.
+``cli/{compare,fit,diagnose}.py``) are checked in tests of their own, so a
+failure says which half broke. No function outside the numba kernels is
+:data:`MAX_FUNCTION_LINES` lines or longer.
 """
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ from __future__ import annotations
 import ast
 from functools import cache
 from pathlib import Path
-
-import pytest
 
 import groanmeter
 
@@ -47,10 +45,14 @@ ALLOWED: dict[str, set[str]] = {
     "__main__": {"cli"},
 }
 
-#: Modules of the model-vs-measurement half, being redesigned (their checks are xfail).
+#: Modules of the model-vs-measurement half (checked in tests of their own).
 COMPARE_MODULES = ("groanmeter.compare", "groanmeter.plots.compare", "groanmeter.cli.compare",
                    "groanmeter.cli.fit", "groanmeter.cli.diagnose")  # fmt: skip
-REDESIGN = pytest.mark.xfail(reason="compare redesign in progress", strict=False)
+
+#: A function this long (def line to last line, decorators left out) is split into steps.
+MAX_FUNCTION_LINES = 120
+#: Modules exempt from the length rule: the numba kernels, one loop each by design.
+LONG_FUNCTIONS_ALLOWED = {"groanmeter.sim._kernels"}
 
 #: CLI modules a command module may import (shared options), besides the library.
 CLI_SHARED = {"groanmeter.cli.options", "groanmeter.cli.model_options"}
@@ -255,3 +257,43 @@ def test_cli_commands_share_only_the_options_modules():
 
 def test_compare_commands_share_only_the_options_modules():
     assert _cli_cross_imports(compare=True) == []
+
+
+def _function_lengths(source: str) -> list[tuple[int, str, int]]:
+    """(lines, qualified name, first line) of every function and method in ``source``."""
+    found = []
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef):
+                name = prefix + child.name
+                found.append((child.end_lineno - child.lineno + 1, name, child.lineno))
+                visit(child, name + ".")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, prefix + child.name + ".")
+            else:
+                visit(child, prefix)
+
+    visit(ast.parse(source), "")
+    return found
+
+
+def test_no_function_is_too_long():
+    """Every function outside the numba kernels reads as named steps: under 120 lines."""
+    too_long = [
+        f"{module}.{name} (line {line}): {length} lines"
+        for module, path in _modules().items()
+        if module not in LONG_FUNCTIONS_ALLOWED
+        for length, name, line in _function_lengths(path.read_text())
+        if length >= MAX_FUNCTION_LINES
+    ]
+    assert too_long == []
+
+
+def test_the_length_rule_measures_def_to_last_line():
+    """The checker itself: nested functions and methods are measured, decorators are not."""
+    body = "\n".join(f"    x{i} = {i}" for i in range(118))
+    source = f"@dec\ndef short():\n{body}\n\nclass A:\n    def m(self):\n        def inner():\n"
+    source += "\n".join(f"            y{i} = {i}" for i in range(119)) + "\n"
+    lengths = {name: length for length, name, _ in _function_lengths(source)}
+    assert lengths == {"short": 119, "A.m": 121, "A.m.inner": 120}
