@@ -23,8 +23,8 @@ Detection, per channel (:func:`detect_events`):
    the guard is the level the background alone exceeds less than once per
    :data:`FALSE_ALARM_INTERVAL_S` (10 h) of record; the cutoff is never
    below it. A record without groan (engine idle, white, pink or brown
-   noise, an idling car's microphone) therefore gives no events (measured:
-   none in 2 h of each at 4 kHz, nor at 16 and 48 kHz); a record that groans
+   noise, an idling car's microphone) therefore gives no events
+   (docs/design/analysis.md has the measured false alarms); a record that groans
    from start to end looks like background (give ``cutoff`` or
    ``reference_range`` for it).
 2. **Spikes and events.** Samples with ``|x| > cutoff`` are spikes; spikes
@@ -44,8 +44,8 @@ Detection, per channel (:func:`detect_events`):
 4. **Kind** by the stick-slip train (:func:`classify`): the train's
    fundamental period P is the best-scoring cycle length over the impulse
    times, a cycle being allowed one extra impulse of the same polarity (the
-   model's caliper shows a re-stick jump in some cycles, lags 11 + 19.5 ms
-   in a 30.5 ms cycle); ``groan`` when the event holds a run of at least
+   model's caliper shows a re-stick jump in some cycles, docs/design/analysis.md);
+   ``groan`` when the event holds a run of at least
    :data:`GROAN_SUSTAINED_CYCLES` consecutive cycles at P (within
    :data:`PERIOD_TOLERANCE`), or shorter runs of at least
    :data:`GROAN_MIN_CYCLES` cycles covering :data:`GROAN_MIN_COVERAGE` of

@@ -25,8 +25,8 @@ log = logging.getLogger("groanmeter.batch")
 CHECKPOINT_S = 60.0
 
 #: A checkpoint waits at least this many times the duration of the last
-#: rebuild (about 12 ms per recording), so rebuilding a large store never
-#: takes more than ~1/10 of the run.
+#: rebuild, so rebuilding a large store never takes more than ~1/10 of the run
+#: (rebuild times: docs/design/batch.md).
 CHECKPOINT_COST_FACTOR = 10.0
 
 

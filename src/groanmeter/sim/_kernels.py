@@ -27,8 +27,8 @@ The effect kernels of the built-in effects are :func:`effect_forces` codes
 
 Every kernel has one explicit signature and is compiled when this module is
 imported (:func:`groanmeter.sim.fast.load_kernels` imports it at the first
-simulation): once after installing, about 5-10 s; later processes load the
-machine code from numba's cache in a fraction of a second. The kernels use
+simulation) once after installing; later processes load the machine code
+from numba's cache (docs/design/fast-solver.md has both times). The kernels use
 plain loops, not array expressions or slice assignments, whose numba
 implementations (broadcasting checks with formatted error messages) cost
 more to compile than the solver itself. A call with other argument types

@@ -27,7 +27,7 @@ predictor-corrector (exact in the linear part, second order in the effect
 forces). Built-in effects run compiled through the kernel protocol of
 :class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
 any other effect runs through its Python hooks in the same march, uncompiled
-(measured ~18x slower than a compiled kernel, see docs/design/fast-solver.md).
+and so much slower (docs/design/fast-solver.md has the measured times).
 
 The kernels are compiled once after installing (:func:`load_kernels` says so
 on the log) and loaded from numba's cache by later processes; that set-up
