@@ -308,7 +308,7 @@ def spec_from_options(opts: dict, *, default_fs_hz: float = 48000.0, forcing: bo
     """``(ModelSpec, fixed names)`` from the options of the decorators above.
 
     One loader for every command (:meth:`groanmeter.model.spec.ModelSpec.load`):
-    paper defaults (dt by the forcing case: 600 Case I, 200 otherwise) <
+    paper defaults (dt by the forcing: 200 for Case II and without a forcing, 600 else) <
     ``--params`` file < ``--set`` < one-parameter flags; ``--effect`` adds or
     replaces effects; forcing and solver options override the file's
     ``[forcing]`` and ``[simulation]``. ``fixed`` names what the user set

@@ -49,9 +49,11 @@ from groanmeter.model.spec import ModelSpec
 
 #: Changes whenever what an entry holds or how it is simulated changes.
 BANK_VERSION = 3
-#: Entries of a bank without an effect / with one.
+#: Entries of a bank without an effect / with a built-in effect / with a user's effect (its
+#: Python hooks simulate slower, so its bank, built on first use, is smaller).
 BASELINE_SIZE = 2048
 EFFECT_SIZE = 2048
+USER_EFFECT_SIZE = 256
 #: Entries screened in full by :func:`nearest` (the best by the vectorized residual).
 SCREEN_TOP = 64
 
@@ -229,8 +231,10 @@ def load(
     *,
     map_fn: Callable = map,
     progress: Callable[[int, int], None] | None = None,
-) -> Bank:
-    """The bank of ``spec``: shipped, cached, or built (and cached) now."""
+    build_missing: bool = True,
+) -> Bank | None:
+    """The bank of ``spec``: shipped, cached, or built (and cached) now; None when it is
+    neither shipped nor cached and ``build_missing`` is False."""
     shipped = SHIPPED_DIR / file_name(spec)
     if shipped.is_file():
         return Bank.read(shipped)
@@ -240,6 +244,8 @@ def load(
             return Bank.read(path)
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
             path.unlink(missing_ok=True)  # a damaged cache file is rebuilt
+    if not build_missing:
+        return None
     bank = build(spec, map_fn=map_fn, progress=progress)
     try:
         bank.save(path)

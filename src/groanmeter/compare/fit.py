@@ -378,15 +378,13 @@ def calibrate(
     if mode == "steady":
         calibrated = [n for n in free if "." not in n]
         effect = effects[0] if len(effects) == 1 else None
-        bank_names = [f"{effect.name}.{k}" for k in effect.parameters] if effect else []
-        if set(free) <= set(calibrated) | set(bank_names) and calibrated:
+        if effect is not None:  # its bank when there is one (a user's is built by diagnose)
             points += start_points.bank_starts(
-                measured,
-                free,
-                bank_starts,
-                effect=effect,
-                map_fn=map_fn,
-                progress=bank_progress,
+                measured, free, bank_starts, effect=effect, build_missing=False
+            )
+        if calibrated and not points:
+            points += start_points.bank_starts(
+                measured, free, bank_starts, map_fn=map_fn, progress=bank_progress
             )
         points += start_points.hint_starts(measured, spec, effects, free, levels_n=level_line_n())
     return fit(

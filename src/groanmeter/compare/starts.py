@@ -72,7 +72,8 @@ def bank_spec(effect: type[Effect] | None = None) -> bank.BankSpec:
     model = model.with_effects([neutral_effect(effect)])
     own = [f"{effect.name}.{k}" for k in effect.parameters]
     space = ParameterSpace.create(model, [*CALIBRATED, *own], bounds=search_bounds(effect))
-    return bank.BankSpec(model, space, bank.EFFECT_SIZE)
+    built_in = effect.__module__.startswith("groanmeter.effects.")
+    return bank.BankSpec(model, space, bank.EFFECT_SIZE if built_in else bank.USER_EFFECT_SIZE)
 
 
 def bank_starts(
@@ -83,16 +84,20 @@ def bank_starts(
     effect: type[Effect] | None = None,
     map_fn: Callable = map,
     progress: Callable[[int, int], None] | None = None,
+    build_missing: bool = True,
 ) -> list[dict[str, float]]:
     """The ``k`` bank entries nearest ``measured`` (distinct), as start points of
-    ``names`` (values of other names, e.g. ones the user fixed, are dropped).
+    ``names`` (values of other names, e.g. ones the user fixed, are dropped); none when
+    the bank is not there and ``build_missing`` is False.
 
     The bank samples the calibrated parameters around the paper's model, so a
     start is where a model that looks like the measurement lies; the fit then
     moves from there with the user's fixed values in place.
     """
     spec = bank_spec(effect)
-    loaded = bank.load(spec, map_fn=map_fn, progress=progress)
+    loaded = bank.load(spec, map_fn=map_fn, progress=progress, build_missing=build_missing)
+    if loaded is None:
+        return []
     nearest = bank.nearest(loaded, measured.overall, k, space=spec.space)
     return [{n: v for n, v in point.items() if n in names} for point in nearest]
 

@@ -434,8 +434,9 @@ class ModelSpec:
                 f"key(s) {', '.join(loose)} outside every table (model values go under [model])"
             )
         plugins = tables.get("plugins", {})
-        files = [str(base_dir / f) for f in plugins.get("effect_files", [])]
-        files += [str(f) for f in effect_files]
+        # absolute, so a file written elsewhere (fit -o out/f.toml) finds them again
+        files = [str((base_dir / f).resolve()) for f in plugins.get("effect_files", [])]
+        files += [str(Path(f).resolve()) for f in effect_files]
         for path in files:
             load_effect_file(path)
         if forcing is None and "forcing" in tables:
