@@ -16,10 +16,10 @@ then takes each slip onset as the sharpest kink (second difference) between
 two re-stick jumps (:func:`_kink_onsets`), so the phase convention stays the
 same. How much of the two transitions' jumps the breakaway carries,
 ``jump_slip / (jump_slip + jump_restick)`` per cycle
-(:attr:`Cycle.breakaway_share`), tells the two friction laws apart: about 0.6
-with the paper's law, 0.02-0.07 with a Stribeck decay over vs = 0.02-0.2
-rad/s (synth recordings, dev seeds 1-5), while the phase-averaged cycle
-carries the missing step only as a few of its 200 points.
+(:attr:`Cycle.breakaway_share`), tells the two friction laws apart: large
+with the paper's law, small with a Stribeck decay (docs/design/compare.md has
+the measured values), while the phase-averaged cycle carries the missing
+step only as a few of its 200 points.
 
 :func:`phase_averaged_cycle` finds those impulses, cuts the record at the
 slip-onset impulses, resamples every cycle to a fixed number of points over

@@ -31,9 +31,8 @@ of one orbit, ``compare.cycle.SETTLED_TOLERANCE``), weighted by their number
 of cycles. Events on another orbit would blur the pooled cycle, and events on
 the same orbit type at other brake-force levels (each release holds its own
 level; 80-94 Hz for 100-400 N below the slip line) smear the pooled band
-spectrum in a way no single steady model reproduces: with the earlier 10 %
-the fitted baseline of control recordings (dev seeds 1-20) kept errors up to 0.21, with 3 %
-up to 0.14 (docs/design/diagnose.md).
+spectrum in a way no single steady model reproduces (docs/design/diagnose.md
+has what a wider tolerance cost).
 
 Each measured event also carries its groan onset (:func:`groan_onset_index`:
 where the growing groan first reaches a quarter of its steady peak, chained
@@ -681,11 +680,8 @@ def lowpassed_force_n(
     The driver's pedal moves the force within tens of milliseconds at the
     fastest (a re-application over 50 ms has little above 40 Hz), while the
     sensor adds broadband noise. Fed to the model unfiltered, that noise
-    decides which of the coexisting stick-slip orbits a release reaches: on
-    synth recordings driven by their own true force (2 N RMS sensor noise),
-    one event in six landed on another orbit (event errors 0.8-1.2 against
-    0.02-0.05); low-passed at 50 Hz none did, and the other events' errors
-    fell by about 20 % (docs/design/compare.md).
+    decides which of the coexisting stick-slip orbits a release reaches
+    (measured in docs/design/compare.md).
     """
     from scipy.signal import sosfiltfilt
 

@@ -42,8 +42,7 @@ class Backlash(Effect):
         "Not identifiable from caliper/strut acceleration under creep torque: the idle drive "
         "torque (~77 N m) keeps the driveline wound up far beyond plausible clearances "
         "(0.002-0.02 rad), the clearance never opens during stick-slip and the recording "
-        "equals one without backlash (measured: same baseline error as the same synth seed "
-        "without it)"
+        "equals one without backlash"
     )
     identifiable_from_acceleration = False
     identifiable_with = (

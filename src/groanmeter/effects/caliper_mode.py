@@ -82,8 +82,8 @@ class CaliperMode(Effect):
 
         While slipping the caliper rings at the (b, c) pair's modes; the baseline
         (one brake mode) leaves that ringing in its residual, whose slipping-phase
-        peak lies within 2 % of the upper mode on synth recordings (dev seeds 2-5:
-        180/178, 187/184, 190/189, 279/288 Hz). Solving the frequency equation of
+        peak lies near the upper mode (docs/design/diagnose.md). Solving the
+        frequency equation of
         :meth:`slip_frequencies_hz` for kc at w = 2 pi f:
 
             kc = Jc w^2 (Jb w^2 - kb) / ((Jb + Jc) w^2 - kb),
