@@ -13,11 +13,11 @@ feeds energy into the slip. Since mu is continuous at breakaway, the
 caliper acceleration has no jump there (the paper's law gives one of
 rb^2 (mu_s - mu_k) Fn / (Jb g), about 1.5 g), only a kink: the breakaway
 share of the transition jumps (``compare.cycle.Cycle.breakaway_share``)
-falls from about 0.6 to 0.02-0.07 for vs = 0.02-0.2 rad/s. The paper's law
-is the limit vs -> 0 (the drop is instantaneous); a large vs keeps mu near
-mu_s through the whole slip. The lower bound vs = 1e-6 rad/s is that limit
-for diagnose's nested baseline: 1e-5 still moved a calibrated model near
-the slip line from the 33 Hz to the 89 Hz orbit (E 1.5 against it).
+falls from its large value with the paper's law to a small one. The paper's
+law is the limit vs -> 0 (the drop is instantaneous); a large vs keeps mu
+near mu_s through the whole slip. The lower bound vs = 1e-6 rad/s is that
+limit for diagnose's nested baseline: a larger floor still moves a model near
+the slip line onto another orbit (docs/design/diagnose.md).
 """
 
 from __future__ import annotations
