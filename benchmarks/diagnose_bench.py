@@ -84,12 +84,12 @@ def _summary(result, wall_s: float, unit_s: float, **extra) -> dict:
     }
 
 
-def _run(recording, jobs: int, **extra) -> dict:
+def _run(rec, jobs: int, **extra) -> dict:
     load_kernels()
     unit_s = _unit_s()
     started = time.perf_counter()
     with make_executor(jobs) as executor:
-        result = diagnose(recording, map_fn=lambda fn, items: executor.map(fn, items))
+        result = diagnose(rec, map_fn=lambda fn, items: executor.map(fn, items))
     return _summary(result, time.perf_counter() - started, unit_s, jobs=jobs, **extra)
 
 
