@@ -32,6 +32,7 @@ from groanmeter.sim import simulate
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_effect.py"
 load_effect_file(EXAMPLE)
+load_effect_file(EXAMPLE.with_name("rotor_mode.py"))  # the guide's effect (unknown-effect.md)
 EFFECTS = sorted(available_effects())
 SOLVER = "fast"
 FS_HZ = 8192.0

@@ -13,8 +13,10 @@ Built-ins and entry points are found once, at the first lookup
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import inspect
+import sys
 from pathlib import Path
 
 from groanmeter.effects.base import Effect
@@ -87,18 +89,32 @@ def parse_effect(spec: str) -> Effect:
 
 
 def load_effect_file(path: str | Path) -> list[type[Effect]]:
-    """Import a Python file and register every Effect subclass it defines."""
+    """Import a Python file and register every Effect subclass it defines.
+
+    A file is imported once per process (a second load registers the same classes
+    again), as a module in ``sys.modules``, so its effects pickle to worker processes
+    forked after the load.
+    """
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: no such effect file")
-    spec = importlib.util.spec_from_file_location(f"groanmeter_user_effect_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(module)
-    except Exception as exc:
-        raise ModelError(
-            f"{path}: effect file failed to import ({type(exc).__name__}: {exc})"
-        ) from None
+    # one module per file, kept in sys.modules: pickle finds its classes by module name, so
+    # a spec holding the effect reaches worker processes (forked after the load), and a
+    # second load of the same file keeps the classes that specs already hold
+    digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
+    module_name = f"groanmeter_user_effect_{path.stem}_{digest}"
+    module = sys.modules.get(module_name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[module_name] = module
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:
+            del sys.modules[module_name]
+            raise ModelError(
+                f"{path}: effect file failed to import ({type(exc).__name__}: {exc})"
+            ) from None
     classes = _effect_classes(module)
     if not classes:
         raise ModelError(f"{path}: defines no Effect subclass with a name")

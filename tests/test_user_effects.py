@@ -1,0 +1,66 @@
+"""A user's own effect: loaded from a file, carried to worker processes, and the worked
+example of docs/guide/unknown-effect.md (examples/rotor_mode.py)."""
+
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groanmeter.effects.registry import load_effect_file, parse_effect
+from groanmeter.model.forcing import CaseII
+from groanmeter.model.matrices import modes
+from groanmeter.model.parameters import ModelParams
+from groanmeter.model.system import ModelSystem
+from groanmeter.sim import simulate
+
+ROTOR_MODE = Path(__file__).parent.parent / "examples" / "rotor_mode.py"
+
+
+def _rotor_mode_name(effect):
+    return type(effect).__module__, effect.name
+
+
+def test_effect_from_a_file_pickles_to_worker_processes():
+    load_effect_file(ROTOR_MODE)
+    effect = parse_effect("rotor_mode:Je=0.12,ke=90000,ce=1.5")
+    again = pickle.loads(pickle.dumps(effect))
+    assert type(again) is type(effect) and again == effect
+    with ProcessPoolExecutor(max_workers=1) as pool:  # forked after the load
+        module, name = pool.submit(_rotor_mode_name, effect).result()
+    assert (module, name) == (type(effect).__module__, "rotor_mode")
+
+
+def test_loading_a_file_twice_keeps_its_classes():
+    first = load_effect_file(ROTOR_MODE)
+    assert load_effect_file(ROTOR_MODE) == first
+
+
+def test_rotor_mode_frequencies_match_the_slipping_system():
+    (cls,) = load_effect_file(ROTOR_MODE)
+    p = ModelParams()
+    effect = cls(Je=0.12, ke=90000.0, ce=0.0)
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=200), [effect])
+    assert system.coordinates == ("d", "r", "b", "t", "e")
+    found = sorted(m.natural_frequency_hz for m in modes(system.J, 0 * system.C, system.K))
+    for f in effect.slip_frequencies_hz(p):  # d and t held: within 1 % of the full system
+        assert min(abs(g / f - 1) for g in found) < 0.01, (f, found)
+    # the search starts put the upper slipping mode where the residual peaks
+    for start in cls.search_starts(p, 160.0):
+        assert cls(**start).slip_frequencies_hz(p)[1] == pytest.approx(160.0, rel=1e-9)
+
+
+def test_rotor_mode_runs_on_the_exact_linear_path_and_changes_the_groan():
+    (cls,) = load_effect_file(ROTOR_MODE)
+    p = ModelParams(dt=200)
+    plain = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), duration_s=0.6)
+    extra = ModelSystem(
+        p, CaseII(p.slip_line_force_n, gamma=300), [cls(Je=0.12, ke=90000.0)], duration_s=0.6
+    )
+    assert extra.linear_phases and not extra.state_effects
+    a, b = simulate(plain, fs_hz=16000), simulate(extra, fs_hz=16000)
+    assert b.quality["effects_path"] == "none"
+    n = min(len(a.transitions), len(b.transitions))
+    assert n > 10
+    assert np.max(np.abs(a.transition_times()[:n] - b.transition_times()[:n])) > 1e-4
