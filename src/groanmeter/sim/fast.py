@@ -50,6 +50,7 @@ from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
 from groanmeter.sim.result import SimResult, Transition
+from groanmeter.sim.user_kernels import march_for
 
 log = logging.getLogger(__name__)
 
@@ -290,6 +291,8 @@ def simulate_fast(system: ModelSystem, *, fs_hz: float = 48000.0, substeps: int 
     if compiled is not None or not has_effects:
         codes, params = compiled or (np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH)))
         march, path = _kernels.march, "compiled"
+    elif (user := march_for(system)) is not None:
+        (march, codes, params), path = user, "compiled-user"
     else:
         codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))
         march, path = _python_march(system), "python"
