@@ -46,7 +46,7 @@ from numba import int64 as i8
 
 ROTOR, CALIPER = 1, 2
 #: Kernel name -> code understood by :func:`effect_forces`.
-KERNELS = {"stribeck": 1, "pad_viscous": 2, "backlash": 3}
+KERNELS = {"stribeck": 1, "pad_viscous": 2, "backlash": 3, "slip_friction_term": 4}
 #: Power-series terms at most, and the relative size of the last term kept.
 MAX_TERMS = 80
 SERIES_TOL = 1e-18
@@ -124,6 +124,10 @@ def effect_forces(t, x, fn, direction, sticking, n, codes, params, out):
             correction = p[0] * (wind - contact)  # the linear spring's excess force
             out[1 + i_d] += correction
             out[1 + i_r] -= correction
+        elif code == 4:  # slip_friction_term: p = [a, q_mean, quantity (0 |v|, 1 theta_b)]
+            if not sticking:
+                q = speed if p[2] == 0.0 else x[CALIPER]
+                out[0] += direction * p[0] * (q - p[1])
 
 
 @numba.njit(i8(A2, A2, A1, A1, A1, A1, A1, A1, f8, A2), cache=True)

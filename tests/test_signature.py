@@ -1,0 +1,127 @@
+"""The residual signature (compare.signature) on constructed cases whose answer is known:
+a "measured" model is the paper's model plus a known extra term, the baseline is the
+paper's model calibrated to it, and the signature must point at the term."""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from groanmeter.compare.fit import fit
+from groanmeter.compare.signature import (
+    QUANTITIES,
+    TERM_QUANTITIES,
+    phase_averaged_quantities,
+    residual_signature,
+)
+from groanmeter.compare.simulation import compare_run, run_release
+from groanmeter.compare.space import LEVEL
+from groanmeter.effects.base import Effect, EffectParam
+from groanmeter.effects.registry import parse_effect
+from groanmeter.model.spec import ModelSpec
+from groanmeter.model.system import CALIPER, ROTOR
+
+LEVEL_N = 100.0
+SPEC = ModelSpec(fs_hz=16000.0)
+#: Normal force of the steady release at LEVEL_N below the slip line, N.
+FN_N = SPEC.params.slip_line_force_n - LEVEL_N
+#: The caliper displacement that doubles the normal force in DisplacementFriction, m.
+X_REF_M = 1e-4
+
+
+class DisplacementFriction(Effect):
+    """Test physics: the slipping friction of a normal force that grows with the caliper
+    displacement at a constant command, rb mu_k Fn (1 + gain rb theta_b / x_ref), as a
+    force pair on r and b while slipping (|v| > 1e-6 rad/s)."""
+
+    name = "displacement_friction"
+    parameters = {
+        "gain": EffectParam(0.1, 0.0, 1.0, "-", "relative Fn change per x_ref"),
+        "fn_n": EffectParam(FN_N, 0.0, 1e4, "N", "normal force"),
+    }
+    signature = "test physics"
+
+    def nonlinear_force(self, theta, omega, params):
+        force = np.zeros(theta.size)
+        v = omega[ROTOR] - omega[CALIPER]
+        if abs(v) > 1e-6:
+            extra = params.rb * params.mu_k * self.fn_n * self.gain * params.rb
+            torque = np.sign(v) * extra * theta[CALIPER] / X_REF_M
+            force[ROTOR], force[CALIPER] = -torque, torque
+        return force
+
+
+@functools.cache
+def case(name):
+    """(measured features, calibrated baseline, signature) of one constructed case."""
+    extra = {
+        "viscous": parse_effect("pad_viscous:c_v=3"),
+        "displacement": DisplacementFriction(gain=0.1),
+        "caliper_mode": parse_effect("caliper_mode"),
+    }[name]
+    measured = run_release(SPEC.with_effects([extra]), LEVEL_N).features
+    baseline = fit(measured, SPEC, free=["mu_k", "kb", LEVEL], budget=40, refine=(0.08,))
+    return measured, baseline, residual_signature(measured, baseline)
+
+
+def test_friction_growing_with_slip_speed_is_found():
+    _, baseline, sig = case("viscous")
+    best = sig.grows_with
+    assert best is not None and best.quantity == "slip_speed", sig.lines()
+    assert best.amplitude == pytest.approx(3.0, rel=0.25)  # the hidden c_v, N m s/rad
+    assert best.reduction >= 0.5 and best.r > 0.9
+    other = next(t for t in sig.terms if t.quantity == "caliper_displacement")
+    assert other.reduction < 0.2
+    assert sig.part == "slip" and sig.near == "re-stick"  # friction ~ |v| peaks late in the slip
+    assert 0 < sig.near_distance_ms < 1e3 * sig.period_s * sig.slip_fraction
+    assert sig.error == baseline.error
+    assert any("slip speed |v|" in line for line in sig.lines())
+
+
+def test_friction_growing_with_caliper_displacement_is_found():
+    _, _, sig = case("displacement")
+    best = sig.grows_with
+    assert best is not None and best.quantity == "caliper_displacement", sig.lines()
+    assert best.amplitude > 0 and best.reduction >= 0.25 and best.r > 0.8
+    # as a normal-force gain: the hidden one is gain / x_ref = 100 % per mm; the calibration
+    # takes up part of it, the order of magnitude stays
+    assert 0.05 < best.per_mm < 2.0
+    other = next(t for t in sig.terms if t.quantity == "slip_speed")
+    assert other.reduction < 0.2
+
+
+def test_a_mode_is_no_friction_term():
+    _, _, sig = case("caliper_mode")
+    assert sig.grows_with is None
+    assert all(t.reduction < 0.2 for t in sig.terms) and len(sig.terms) == len(TERM_QUANTITIES)
+    assert "no slipping friction term" in sig.growth()
+    assert 100 < sig.peak_hz < 300  # the (b, c) pair's upper mode rings while slipping
+    assert sig.carriers and sig.carriers[0].share >= sig.carriers[-1].share
+
+
+def test_quantities_are_on_the_residual_phase_axis():
+    extra = parse_effect("pad_viscous:c_v=3")
+    measured = run_release(SPEC.with_effects([extra]), LEVEL_N).features
+    evaluation = compare_run(measured, run_release(SPEC, LEVEL_N))
+    quantities, reconstruction_r = phase_averaged_quantities(evaluation)
+    assert set(quantities) == set(QUANTITIES)
+    assert reconstruction_r > 0.99  # the model's own cycle, averaged the same way
+    v = quantities["slip_velocity"]
+    phase = evaluation.pooled.cycle_phase
+    slip = phase < evaluation.simulated.overall.slip_fraction
+    # sticking: r and b locked; slipping: in the creep direction
+    assert np.max(np.abs(v[~slip][5:-5])) < 1e-6 * np.max(np.abs(v))
+    assert np.median(v[slip]) > 0
+    fn = quantities["normal_force"]
+    assert np.ptp(fn) < 1e-6 * fn.mean()  # a settled steady release
+
+
+def test_signature_to_dict_is_complete():
+    _, _, sig = case("viscous")
+    d = sig.to_dict()
+    assert d["grows_with"] == "slip_speed" and d["part"] == "slip"
+    assert {c["quantity"] for c in d["correlations"]} == set(QUANTITIES)
+    normal = next(c for c in d["correlations"] if c["quantity"] == "normal_force")
+    assert normal["r_part"] is None  # constant under the steady release
+    assert d["lines"] == sig.lines() and math.isfinite(d["reconstruction_r"])
