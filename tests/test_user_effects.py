@@ -64,3 +64,26 @@ def test_rotor_mode_runs_on_the_exact_linear_path_and_changes_the_groan():
     n = min(len(a.transitions), len(b.transitions))
     assert n > 10
     assert np.max(np.abs(a.transition_times()[:n] - b.transition_times()[:n])) > 1e-4
+
+
+def test_rotor_mode_agrees_with_the_held_out_generators_independent_one():
+    """tests/heldout writes its rotor_mode from the physics on its own (DOP853 with dense
+    guards): Case I over 3 s, the same transitions to 1e-9 s and the same orbit."""
+    from tests.heldout.forcing import case_i_force
+    from tests.heldout.model import EnginePhase, Model
+    from tests.heldout.solver import STICK, cycles, integrate
+
+    (cls,) = load_effect_file(ROTOR_MODE)
+    values = {"Je": 0.2, "ke": 80000.0, "ce": 1.0}
+    model = Model({"dt": 400.0}, [{"name": "rotor_mode", **values}], engine=EnginePhase(24.0))
+    force = case_i_force(model.slip_line_n, gamma_n=300.0, beta_per_s=50.0, length_s=1.5)
+    y0 = model.rest_state(force(0.0), drive_torque_nm=float(model.drive_torque(0.0)))
+    theirs = integrate(model, force, 0.0, y0, STICK, 3.0)[0].transitions
+    system = ModelSystem(ModelParams(**model.params), force, [cls(**values)], duration_s=3.0)
+    ours = simulate(system, fs_hz=48000.0).transitions
+    assert len(ours) == len(theirs) > 50
+    assert [t.kind for t in ours] == [t.kind for t in theirs]
+    assert max(abs(a.time_s - b.time_s) for a, b in zip(ours, theirs, strict=True)) < 1e-8
+    f_ours = 1 / np.median(np.diff(cycles(ours, 0.5, 1.5)[:, 0]))
+    f_theirs = 1 / np.median(np.diff(cycles(theirs, 0.5, 1.5)[:, 0]))
+    assert f_ours == pytest.approx(f_theirs, rel=1e-6)

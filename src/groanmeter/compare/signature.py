@@ -669,14 +669,17 @@ def friction_terms(
         if v > 0
     }
     options = dict(mode=mode, budget=TERM_BUDGET, refine=TERM_REFINE, seed=seed, level_line=False)
-    control = fit(
-        measured,
-        spec,
-        free=list(bounds),
-        bounds=bounds,
-        start_values={k: baseline.values[k] for k in bounds},
-        **options,
-    )
+    try:
+        control = fit(
+            measured,
+            spec,
+            free=list(bounds),
+            bounds=bounds,
+            start_values={k: baseline.values[k] for k in bounds},
+            **options,
+        )
+    except (GroanmeterError, ModelError):
+        return []
     d_control = control.evaluation.pooled.cycle_difference
     terms = []
     for name, (code, unit) in TERM_QUANTITIES.items():
