@@ -25,9 +25,11 @@ State-dependent effects (friction law, extra friction torque, nonlinear
 forces) enter as an extra input linear over each step, by a
 predictor-corrector (exact in the linear part, second order in the effect
 forces). Built-in effects run compiled through the kernel protocol of
-:class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
-any other effect runs through its Python hooks in the same march, uncompiled
-(measured ~18x slower than a compiled kernel, see docs/design/fast-solver.md).
+:class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``); a
+user effect whose ``kernel`` is a numba function runs compiled too
+(:mod:`groanmeter.sim.user_kernels`); any other effect runs through its
+Python hooks in the same march, uncompiled (measured 23x slower than a
+compiled kernel, see docs/design/fast-solver.md).
 
 The kernels are compiled once after installing (:func:`load_kernels` says so
 on the log) and loaded from numba's cache by later processes; that set-up

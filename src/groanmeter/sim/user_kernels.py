@@ -134,17 +134,13 @@ def _row(effect: Effect, system: ModelSystem) -> np.ndarray:
     return row
 
 
+@functools.cache
 def compiled_march(slots: tuple[tuple[int, object], ...]):
     """The march with user kernels ``slots`` ((row, kernel), ...) after the built-ins.
 
     Compiled once per process and set of kernels (numba's dispatchers compare by
     identity, so one loaded effect file gives one march).
     """
-    return _compiled_march(tuple((i, k) for i, k in slots))
-
-
-@functools.cache
-def _compiled_march(slots):
     from groanmeter.sim import fast
 
     kernels_module = fast._kernels
