@@ -657,7 +657,8 @@ def friction_terms(
     within / and * :data:`RECALIBRATION_RANGE` of the calibrated ones,
     :data:`TERM_BUDGET` simulations and one refinement stage; each term is that
     fit with its amplitude free too (within +-a_ref 2^:data:`TERM_MAX_OCTAVE`),
-    so what the term removes is not what a further calibration would remove.
+    started from the control's optimum with a = 0, so what the term removes is not
+    what a further calibration would remove (and never less than nothing).
     """
     spec, mode = baseline.spec, baseline.mode
     p = spec.params
@@ -696,7 +697,7 @@ def friction_terms(
                 dataclasses.replace(spec, effects=(*spec.effects, probe)),
                 free=[*bounds, amplitude],
                 bounds={**bounds, amplitude: (-limit, limit)},
-                start_values={**{k: baseline.values[k] for k in bounds}, amplitude: 0.0},
+                start_values={**{k: control.values[k] for k in bounds}, amplitude: 0.0},
                 **options,
             )
         except (GroanmeterError, ModelError):
