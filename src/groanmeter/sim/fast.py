@@ -25,9 +25,11 @@ State-dependent effects (friction law, extra friction torque, nonlinear
 forces) enter as an extra input linear over each step, by a
 predictor-corrector (exact in the linear part, second order in the effect
 forces). Built-in effects run compiled through the kernel protocol of
-:class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``);
-any other effect runs through its Python hooks in the same march, uncompiled
-and so much slower (docs/design/fast-solver.md has the measured times).
+:class:`groanmeter.effects.base.Effect` (``kernel`` + ``kernel_params``); a
+user effect whose ``kernel`` is a numba function runs compiled too
+(:mod:`groanmeter.sim.user_kernels`); any other effect runs through its
+Python hooks in the same march, uncompiled and so much slower
+(docs/design/fast-solver.md has the measured times).
 
 The kernels are compiled once after installing (:func:`load_kernels` says so
 on the log) and loaded from numba's cache by later processes; that set-up
@@ -50,6 +52,7 @@ from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
 from groanmeter.sim.result import SimResult, Transition
+from groanmeter.sim.user_kernels import march_for
 
 log = logging.getLogger(__name__)
 
@@ -325,6 +328,8 @@ def _march(system, h, n_out, substeps, fn_half, td_half) -> tuple[dict, list[Tra
     if compiled is not None or not has_effects:
         codes, params = compiled or (np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH)))
         march, path = _kernels.march, "compiled"
+    elif (user := march_for(system)) is not None:
+        (march, codes, params), path = user, "compiled-user"
     else:
         codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))
         march, path = _python_march(system), "python"
