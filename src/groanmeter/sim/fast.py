@@ -328,7 +328,7 @@ def _march(system, h, n_out, substeps, fn_half, td_half) -> tuple[dict, list[Tra
     if compiled is not None or not has_effects:
         codes, params = compiled or (np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH)))
         march, path = _kernels.march, "compiled"
-    elif (user := march_for(system)) is not None:
+    elif (user := march_for(system, _kernels)) is not None:
         (march, codes, params), path = user, "compiled-user"
     else:
         codes, params = np.zeros(0, np.int64), np.zeros((0, KERNEL_PARAM_WIDTH))

@@ -85,8 +85,11 @@ def user_kernel(effect: Effect):
     return kernel if isinstance(kernel, numba.core.registry.CPUDispatcher) else None
 
 
-def march_for(system: ModelSystem):
+def march_for(system: ModelSystem, kernels_module: types.ModuleType):
     """``(march, codes, params)`` running every state effect compiled, or None.
+
+    ``kernels_module`` is the loaded built-in kernels module
+    (:data:`groanmeter.sim.fast._kernels`), whose march is recompiled.
 
     None when some state-dependent effect has neither a built-in kernel nor a
     user kernel (the march then runs uncompiled). ``codes`` and ``params`` are
@@ -99,10 +102,6 @@ def march_for(system: ModelSystem):
         A user kernel disagrees with its effect's Python hooks, or its parameter
         row is not a finite 1-D float array.
     """
-    from groanmeter.sim import fast
-
-    fast.load_kernels()
-    kernels_module = fast._kernels
     effects = system.state_effects
     user = [user_kernel(e) for e in effects]
     if not any(k is not None for k in user):
@@ -122,7 +121,7 @@ def march_for(system: ModelSystem):
     slots = tuple((i, k) for i, k in enumerate(user) if k is not None)
     for i, kernel in slots:
         check_kernel(effects[i], system, kernel, params[i])
-    return compiled_march(slots), codes, params
+    return compiled_march(slots, kernels_module), codes, params
 
 
 def _row(effect: Effect, system: ModelSystem) -> np.ndarray:
@@ -135,15 +134,12 @@ def _row(effect: Effect, system: ModelSystem) -> np.ndarray:
 
 
 @functools.cache
-def compiled_march(slots: tuple[tuple[int, object], ...]):
+def compiled_march(slots: tuple[tuple[int, object], ...], kernels_module: types.ModuleType):
     """The march with user kernels ``slots`` ((row, kernel), ...) after the built-ins.
 
     Compiled once per process and set of kernels (numba's dispatchers compare by
     identity, so one loaded effect file gives one march).
     """
-    from groanmeter.sim import fast
-
-    kernels_module = fast._kernels
     started = time.perf_counter()
     names = {f"_user_kernel_{j}": kernel for j, (_, kernel) in enumerate(slots)}
     calls = "".join(
