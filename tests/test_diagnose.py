@@ -14,6 +14,7 @@ tmp cache, a few simulations per stage): they test what it reports, not how well
 calibrates.
 """
 
+import dataclasses
 import functools
 import json
 import math
@@ -34,6 +35,7 @@ from groanmeter.compare.diagnose import (
 from groanmeter.compare.discrepancy import compare_features
 from groanmeter.compare.features import brake_input
 from groanmeter.compare.fit import LEVEL_LINE_POINTS, fit, level_line_n
+from groanmeter.compare.report import diagnosis_page
 from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
 from groanmeter.compare.space import LEVEL, LEVEL_BOUNDS_N
 from groanmeter.compare.starts import SEARCH_FACTOR, hint_starts, neutral_effect, search_bounds
@@ -200,6 +202,35 @@ def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
     assert "not identifiable from these channels" in lash.note
     assert "unloads the driveline" in lash.note
     assert "never opens" in lash.signature
+
+
+def test_an_unexplained_residual_gets_its_signature(short_drive, tiny_calibration, monkeypatch):
+    """Noise floor 0 and only an unidentifiable candidate: nothing can explain the
+    residual, so diagnose probes its signature (text, JSON, report)."""
+    from groanmeter.compare import signature
+
+    monkeypatch.setattr(signature, "TERM_BUDGET", 4)
+    monkeypatch.setattr(signature, "TERM_REFINE", ())
+    settings = dataclasses.replace(tiny_calibration, noise_floor=0.0)
+    result = diagnose(short_drive, candidates=["backlash"], settings=settings)
+    assert result.verdict == "unexplained"
+    sig = result.residual_signature
+    assert sig is not None and sig.part in ("slip", "stick", "cycle")
+    assert sig.error == pytest.approx(result.baseline.error)
+    lines = sig.lines()
+    assert lines[0].startswith("where: ") and any(x.startswith("grows with: ") for x in lines)
+    payload = result.to_dict()["residual_signature"]
+    assert payload["part"] == sig.part and payload["lines"] == lines
+    assert "residual signature says where" in result.reason
+    page = diagnosis_page(result).text()
+    assert "Residual signature" in page and lines[0].split(" (")[0] in page
+
+
+def test_the_signature_is_probed_only_for_an_unexplained_residual(short_drive, tiny_calibration):
+    settings = dataclasses.replace(tiny_calibration, noise_floor=1.0)  # everything adequate
+    result = diagnose(short_drive, candidates=["backlash"], settings=settings)
+    assert result.verdict == "none"
+    assert result.residual_signature is None and result.to_dict()["residual_signature"] is None
 
 
 def test_known_values_are_not_calibrated(short_drive, tiny_calibration):

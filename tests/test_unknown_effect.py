@@ -58,6 +58,9 @@ def test_the_library_does_not_explain_a_rotor_mode(runs):
     # unexplained, or a built-in named whose error stays above the noise floor
     assert library["verdict"] == "unexplained" or library["fitted_error"] > Settings.noise_floor
     assert library["baseline"]["error"] > Settings.noise_floor
+    if library["verdict"] == "unexplained":  # where the model fails: a mode while sticking
+        signature = library["residual_signature"]
+        assert signature["lines"][0].startswith("where: ") and signature["part"] != "slip"
 
 
 @pytest.mark.slow

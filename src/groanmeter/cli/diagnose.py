@@ -187,6 +187,10 @@ def _echo_text(result, output, next_command) -> None:
         click.echo(f"- {c.effect}: {c.note}")
     click.echo(f"verdict: {result.verdict}   ({result.path})")
     click.echo(f"reason: {result.reason}")
+    if result.residual_signature is not None:
+        click.echo("residual signature:")
+        for line in result.residual_signature.lines():
+            click.echo(f"  {line}")
     s = result.settings
     click.echo(
         f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g}, "

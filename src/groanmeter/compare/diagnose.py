@@ -43,11 +43,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from groanmeter.compare.discrepancy import WEIGHTS, Discrepancy
 from groanmeter.compare.features import BrakeInput, Features, extract_features
 from groanmeter.compare.fit import FitResult, fit
+from groanmeter.compare.signature import Signature, residual_signature
 from groanmeter.compare.simulation import COMPARE_FS_HZ, Evaluation
 from groanmeter.compare.space import CALIBRATED, LEVEL, ParameterSpace
 from groanmeter.compare.starts import (
@@ -417,8 +416,8 @@ class Diagnosis:
     measured: Features
     rounds: list[Round]
     fixed: list[str]
-    residual_signature: list[str]
     settings: Settings
+    residual_signature: Signature | None = None
     brake: BrakeInput | None = None
     wall_time_s: float = 0.0
 
@@ -514,7 +513,9 @@ class Diagnosis:
             "path": self.path,
             "rounds": [r.to_dict() for r in self.rounds],
             "reason": self.reason,
-            "residual_signature": self.residual_signature,
+            "residual_signature": (
+                None if self.residual_signature is None else self.residual_signature.to_dict()
+            ),
             "fitted_error": self.fitted_error,
             "has_force": self.has_force,
             "brake_input": None if self.brake is None else self.brake.to_dict(),
@@ -542,26 +543,6 @@ def identifiability_note(cls: type[Effect], brake: BrakeInput | None) -> str:
     else:
         needs = "needs a channel that sees its input directly (e.g. drive torque or engine speed)"
     return f"not identifiable from these channels: {needs}. It would show as: {cls.signature}"
-
-
-def residual_signature(discrepancy: Discrepancy) -> list[str]:
-    """Where the residual lives, in words: cycle part with its peak, worst bands."""
-    part = discrepancy.failing_part
-    lines = []
-    if part == "unknown":
-        info = discrepancy.cycle_parts["stick"]
-        if np.isfinite(info["peak_hz"]):
-            lines.append(f"residual peak at {info['peak_hz']:.0f} Hz over the whole cycle")
-    else:
-        info = discrepancy.cycle_parts[part]
-        gerund = {"slip": "slipping", "stick": "sticking"}[part]
-        if np.isfinite(info["peak_hz"]):
-            lines.append(
-                f"residual peak at {info['peak_hz']:.0f} Hz while {gerund} "
-                f"({100 * info['share']:.0f} % of the cycle residual)"
-            )
-    lines += [line for line in discrepancy.where_it_fails() if not line.startswith("cycle ")]
-    return lines
 
 
 # -- the diagnosis ------------------------------------------------------------------
@@ -635,13 +616,17 @@ def diagnose(
         rounds.append(
             _round(measured, recording, channel, baseline, free, remaining, settings, map_fn, say)
         )
+    signature = None
+    if rounds[-1].verdict == "unexplained":
+        say("residual signature: probing where and how the last baseline fails")
+        signature = residual_signature(measured, rounds[-1].baseline)
     return Diagnosis(
         source=measured.source,
         channel=measured.channel,
         measured=measured,
         rounds=rounds,
         fixed=fixed,
-        residual_signature=residual_signature(rounds[-1].baseline.discrepancy),
+        residual_signature=signature,
         settings=settings,
         brake=measured.brake,
         wall_time_s=time.perf_counter() - started,
@@ -899,6 +884,6 @@ def _verdict(
         )
     return "unexplained", (
         f"the calibrated baseline leaves error {error:.3f} (noise floor "
-        f"{settings.noise_floor:g}) and no candidate explains it; residual: "
-        f"{'; '.join(residual_signature(baseline.discrepancy))}"
+        f"{settings.noise_floor:g}) and no candidate explains it (the residual signature "
+        "says where and how the model fails)"
     )

@@ -243,6 +243,9 @@ def diagnosis_page(diagnosis) -> HtmlReport:
     page.paragraph(f"Verdict: {dg.verdict}", css="big")
     page.paragraph(f"Error along the selection: {dg.path}.")
     page.paragraph(dg.reason)
+    if dg.residual_signature is not None:
+        page.heading("Residual signature: where and how the last baseline fails")
+        page.bullets(dg.residual_signature.lines())
     page.heading("Baseline (calibration only)")
     values = ", ".join(f"{k} = {v:.4g}" for k, v in b.values.items())
     fixed = f"; known (not calibrated): {', '.join(dg.fixed)}" if dg.fixed else ""
