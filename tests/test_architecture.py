@@ -40,7 +40,8 @@ ALLOWED: dict[str, set[str]] = {
     "analysis": {"io"},  # never the model or the simulator
     "plots": {"groanmeter.io.atomic"},  # draws data it is handed; writes atomically
     "htmlreport": {"groanmeter.io.atomic"},  # the one HTML report builder
-    "batch": {"analysis", "io", "plots", "htmlreport"},
+    # batch --diagnose runs compare.diagnose per recording (sim: the kernels before forking)
+    "batch": {"analysis", "io", "plots", "htmlreport", "compare", "sim", "effects"},
     "compare": {"analysis", "sim", "model", "effects", "io", "plots", "htmlreport"},
     "synth": {"sim", "model", "effects", "io"},
     "cli": {"*"},

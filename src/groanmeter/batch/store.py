@@ -32,8 +32,23 @@ Layout of ``campaign.h5``::
         metrics/           a table
         spectrum/          a table
         <arrays>           e.g. spectrum_band_ms (n_rows, n_bands)
+        diagnosis/         only in a ``batch --diagnose`` run, for a recording analysed
+                           ok: attrs status ('ok' | 'no groan' | 'failed' | 'pending'),
+                           verdict, reason, key, fitted_error, baseline_error
+            summary        (status ok) a string: Diagnosis.to_dict() as JSON
 
-Failed recordings are not cached (no part file): a rerun retries them.
+A ``batch --diagnose`` run adds the root attrs diagnose_settings (JSON),
+diagnose_settings_hash, diagnosis_schema_version and n_diagnosis_<status>.
+Its diagnoses are part files too, ``<store>.parts/diagnosis/<key>.h5``
+(root attrs format, status, verdict, reason, key, content_hash,
+settings_hash, groanmeter_version; dataset ``summary``), keyed by content
+hash + diagnosis settings hash (``diagnosis.py``). The additions are
+optional groups and attributes: a store written before them reads as a
+campaign without diagnoses, and the analysis' ``schema_version`` is
+unchanged.
+
+Failed recordings and failed diagnoses are not cached (no part file): a
+rerun retries them.
 """
 
 from __future__ import annotations
@@ -49,12 +64,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from groanmeter.batch.diagnosis import DIAGNOSIS_SCHEMA_VERSION, STATUSES, DiagnoseOutcome
 from groanmeter.batch.job import SCHEMA_VERSION, RecordingResult, TaskOutcome
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.atomic import atomic_path
 
 STORE_FORMAT = "groanmeter-campaign"
 PART_FORMAT = "groanmeter-campaign-part"
+DIAGNOSIS_PART_FORMAT = "groanmeter-campaign-diagnosis-part"
+#: Group of a recording's diagnosis, in the store and under parts/.
+DIAGNOSIS = "diagnosis"
 _STR = h5py.string_dtype()
 _TABLE = "table"
 _NULL = "_null"
@@ -176,6 +195,9 @@ class StoredRecording:
         Everything stored on the recording's group (path, key, hashes, sample rate...).
     tables : dict of str -> list of dict
     arrays : dict of str -> ndarray
+    diagnosis : DiagnoseOutcome or None
+        Its diagnosis (``batch --diagnose``), None when the run did not diagnose
+        or the analysis did not succeed.
     """
 
     index: int
@@ -185,6 +207,7 @@ class StoredRecording:
     attrs: dict = field(default_factory=dict)
     tables: dict[str, list[dict]] = field(default_factory=dict)
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    diagnosis: DiagnoseOutcome | None = None
 
     def table(self, name: str) -> list[dict]:
         return self.tables.get(name, [])
@@ -210,10 +233,18 @@ class Campaign:
     def failed(self) -> list[StoredRecording]:
         return [r for r in self.recordings if r.status == "failed"]
 
+    @property
+    def diagnose_settings(self) -> dict | None:
+        """The diagnosis settings of the run that wrote the store, None without ``--diagnose``."""
+        text = self.attrs.get("diagnose_settings")
+        return None if text is None else json.loads(text)
+
 
 def _read_group(group: h5py.Group, prefix: str = "") -> tuple[dict, dict]:
     tables, arrays = {}, {}
     for name, item in group.items():
+        if not prefix and name == DIAGNOSIS:
+            continue  # read by _read_diagnosis
         if isinstance(item, h5py.Group):
             if item.attrs.get("kind") == _TABLE:
                 tables[prefix + name] = read_table(item)
@@ -224,6 +255,38 @@ def _read_group(group: h5py.Group, prefix: str = "") -> tuple[dict, dict]:
         else:
             arrays[prefix + name] = item[()]
     return tables, arrays
+
+
+def _read_diagnosis(group: h5py.Group, path: str) -> DiagnoseOutcome:
+    """A diagnosis group of the store or a diagnosis part file (root group)."""
+    attrs = {k: _attr(v) for k, v in group.attrs.items()}
+    summary = {}
+    if "summary" in group:
+        text = group["summary"][()]
+        summary = json.loads(text.decode() if isinstance(text, bytes) else text)
+    return DiagnoseOutcome(
+        path=path,
+        key=str(attrs.get("key", "")),
+        content_hash=str(attrs.get("content_hash", "")),
+        status=str(attrs.get("status", "")),
+        verdict=str(attrs.get("verdict", "")),
+        reason=str(attrs.get("reason", "")),
+        summary=summary,
+    )
+
+
+def _write_diagnosis(group: h5py.Group, outcome: DiagnoseOutcome) -> None:
+    group.attrs["status"] = outcome.status
+    group.attrs["verdict"] = outcome.verdict
+    group.attrs["reason"] = outcome.reason
+    group.attrs["key"] = outcome.key
+    group.attrs["content_hash"] = outcome.content_hash
+    for name in ("fitted_error", "baseline_error"):
+        value = getattr(outcome, name)
+        group.attrs[name] = np.nan if value is None else float(value)
+    if outcome.summary:
+        text = json.dumps(outcome.summary, sort_keys=True, allow_nan=False)
+        group.create_dataset("summary", data=text, dtype=_STR)
 
 
 def open_campaign(path: str | Path) -> Campaign:
@@ -249,15 +312,19 @@ def open_campaign(path: str | Path) -> Campaign:
             item = group[name]
             rec_attrs = {k: _attr(v) for k, v in item.attrs.items()}
             tables, arrays = _read_group(item)
+            path_text = str(rec_attrs.get("path", ""))
             recordings.append(
                 StoredRecording(
                     index=int(name),
-                    path=str(rec_attrs.get("path", "")),
+                    path=path_text,
                     status=str(rec_attrs.get("status", "")),
                     error=str(rec_attrs.get("error", "")),
                     attrs=rec_attrs,
                     tables=tables,
                     arrays=arrays,
+                    diagnosis=(
+                        _read_diagnosis(item[DIAGNOSIS], path_text) if DIAGNOSIS in item else None
+                    ),
                 )
             )
     return Campaign(path=path, attrs=attrs, recordings=recordings)
@@ -334,14 +401,64 @@ class CampaignStore:
         are not stale.
         """
         stale = list(self.path.parent.glob(f".{self.path.name}.*.part"))
-        if self.parts_dir.is_dir():
-            stale += list(self.parts_dir.glob(".*.part"))
+        for folder in (self.parts_dir, self.diagnosis_dir):
+            if folder.is_dir():
+                stale += list(folder.glob(".*.part"))
         for path in stale:
             path.unlink(missing_ok=True)
         return stale
 
     def part_path(self, key: str) -> Path:
         return self.parts_dir / f"{key}.h5"
+
+    @property
+    def diagnosis_dir(self) -> Path:
+        return self.parts_dir / DIAGNOSIS
+
+    def diagnosis_part_path(self, key: str) -> Path:
+        return self.diagnosis_dir / f"{key}.h5"
+
+    def part_table(self, key: str, name: str) -> list[dict]:
+        """Table ``name`` of the analysis part ``key`` (e.g. its events), [] if it has none."""
+        part = self.part_path(key)
+        try:
+            with h5py.File(part, "r") as fh:
+                group = fh["result"].get(name)
+                return [] if group is None else read_table(group)
+        except (OSError, KeyError) as exc:
+            raise GroanmeterError(
+                f"{part}: unreadable result part ({exc}); delete it and rerun"
+            ) from None
+
+    def read_diagnosis_part(self, key: str, path: str) -> DiagnoseOutcome | None:
+        """The cached diagnosis ``key`` (for recording ``path``), None when there is none.
+
+        A damaged part file (it cannot be: parts appear whole) is treated as absent.
+        """
+        part = self.diagnosis_part_path(key)
+        if not part.is_file():
+            return None
+        try:
+            with h5py.File(part, "r") as fh:
+                return _read_diagnosis(fh, path)
+        except (OSError, KeyError, ValueError):
+            return None
+
+    def write_diagnosis_part(self, outcome: DiagnoseOutcome, *, settings_hash: str) -> Path:
+        """Write one diagnosis (``ok`` or ``no groan``) atomically to its part file."""
+        from groanmeter import __version__
+
+        if not outcome.cached:
+            raise ValueError(f"only finished diagnoses are cached, not {outcome.path!r}")
+        target = self.diagnosis_part_path(outcome.key)
+        with atomic_path(target) as tmp:
+            with h5py.File(tmp, "w") as fh:
+                fh.attrs["format"] = DIAGNOSIS_PART_FORMAT
+                fh.attrs["diagnosis_schema_version"] = DIAGNOSIS_SCHEMA_VERSION
+                fh.attrs["settings_hash"] = settings_hash
+                fh.attrs["groanmeter_version"] = __version__
+                _write_diagnosis(fh, outcome)
+        return target
 
     def is_done(self, key: str) -> bool:
         """A complete result for ``key`` exists (parts only appear whole)."""
@@ -362,9 +479,24 @@ class CampaignStore:
                 _write_result(fh.create_group("result"), outcome.result)
         return target
 
-    def write(self, entries: list[StoreEntry], *, settings: dict, settings_hash: str) -> None:
-        """Rebuild the store from ``entries`` (in campaign order) and rename it into place."""
+    def write(
+        self,
+        entries: list[StoreEntry],
+        *,
+        settings: dict,
+        settings_hash: str,
+        diagnoses: list[DiagnoseOutcome | None] | None = None,
+        diagnose_settings: dict | None = None,
+        diagnose_settings_hash: str = "",
+    ) -> None:
+        """Rebuild the store from ``entries`` (in campaign order) and rename it into place.
+
+        ``diagnoses`` (one per entry, None where there is none) and their
+        settings are written when the run diagnoses (``batch --diagnose``).
+        """
         counts = {s: sum(e.status == s for e in entries) for s in ("ok", "failed", "pending")}
+        if diagnoses is not None and len(diagnoses) != len(entries):
+            raise ValueError(f"{len(diagnoses)} diagnoses for {len(entries)} recordings")
         with atomic_path(self.path) as tmp:
             with h5py.File(tmp, "w") as fh:
                 fh.attrs["format"] = STORE_FORMAT
@@ -375,6 +507,13 @@ class CampaignStore:
                 settings_json = json.dumps(settings, sort_keys=True)
                 for status, count in counts.items():
                     fh.attrs[f"n_{status}"] = count
+                if diagnoses is not None:
+                    fh.attrs["diagnose_settings"] = json.dumps(diagnose_settings, sort_keys=True)
+                    fh.attrs["diagnose_settings_hash"] = diagnose_settings_hash
+                    fh.attrs["diagnosis_schema_version"] = DIAGNOSIS_SCHEMA_VERSION
+                    for status in STATUSES:
+                        count = sum(d is not None and d.status == status for d in diagnoses)
+                        fh.attrs[f"n_diagnosis_{status.replace(' ', '_')}"] = count
                 recordings = fh.create_group("recordings")
                 width = max(5, len(str(len(entries))))
                 for index, entry in enumerate(entries):
@@ -389,6 +528,8 @@ class CampaignStore:
                     group.attrs["settings"] = settings_json
                     group.attrs["status"] = entry.status
                     group.attrs["error"] = entry.error
+                    if diagnoses is not None and diagnoses[index] is not None:
+                        _write_diagnosis(group.create_group(DIAGNOSIS), diagnoses[index])
 
     def _copy_part(self, entry: StoreEntry, group: h5py.Group) -> None:
         part = self.part_path(entry.key)
