@@ -114,9 +114,7 @@ class DiagnoseSettings:
         known = ["channel", "candidates", *fields]
         unknown = sorted(set(table) - set(known))
         if unknown:
-            raise GroanmeterError(
-                f"unknown [diagnose] key(s) {unknown}; known: {', '.join(known)}"
-            )
+            raise GroanmeterError(f"unknown [diagnose] key(s) {unknown}; known: {', '.join(known)}")
         base = default_settings()
         changes = {}
         for name, value in table.items():

@@ -130,11 +130,13 @@ class _Progress:
         if self.diagnoses is not None:
             return self.diagnoses
         return [
-            DiagnoseOutcome(e.path, diagnosis_key(e.content_hash, self.diagnose_hash),
-                            e.content_hash, "pending")
-            if e.status == "ok" else None
+            DiagnoseOutcome(
+                e.path, diagnosis_key(e.content_hash, self.diagnose_hash), e.content_hash, "pending"
+            )
+            if e.status == "ok"
+            else None
             for e in entries
-        ]  # fmt: skip
+        ]
 
     def write(self) -> list[StoreEntry]:
         entries = self.entries()
@@ -218,12 +220,20 @@ def run_batch(
     state = _Progress(store, tasks, job, diagnose, checkpoint_s)
     run = BatchRun(store_path=store.path, entries=[])
     try:
-        _analyse(state, run, executor, fail_fast=fail_fast, on_outcome=on_outcome,
-                 on_skipped=on_skipped)  # fmt: skip
+        _analyse(
+            state, run, executor, fail_fast=fail_fast, on_outcome=on_outcome, on_skipped=on_skipped
+        )
         if diagnose is not None:
             diagnose_started = time.perf_counter()
-            _diagnose(state, run, executor, fail_fast=fail_fast, on_start=on_diagnose_start,
-                      on_diagnosis=on_diagnosis, on_bank=on_bank)  # fmt: skip
+            _diagnose(
+                state,
+                run,
+                executor,
+                fail_fast=fail_fast,
+                on_start=on_diagnose_start,
+                on_diagnosis=on_diagnosis,
+                on_bank=on_bank,
+            )
             run.diagnose_elapsed_s = time.perf_counter() - diagnose_started
     finally:
         # also when a worker died or the user pressed Ctrl-C: keep what is done
@@ -233,8 +243,9 @@ def run_batch(
     return run
 
 
-def _analyse(state: _Progress, run: BatchRun, executor: Executor, *, fail_fast, on_outcome,
-             on_skipped) -> None:  # fmt: skip
+def _analyse(
+    state: _Progress, run: BatchRun, executor: Executor, *, fail_fast, on_outcome, on_skipped
+) -> None:
     """The analysis stage: every recording not in the store yet."""
     tasks, store = state.tasks, state.store
     todo = []
@@ -261,9 +272,7 @@ def _analyse(state: _Progress, run: BatchRun, executor: Executor, *, fail_fast, 
         if outcome.ok:
             store.write_part(outcome)
             state.events[index] = outcome.result.tables.get("events", [])
-            state.status[index] = StoreEntry(
-                outcome.path, outcome.key, outcome.content_hash, "ok"
-            )
+            state.status[index] = StoreEntry(outcome.path, outcome.key, outcome.content_hash, "ok")
         else:
             log.warning("%s", outcome.error)
             state.status[index] = StoreEntry(
@@ -278,8 +287,16 @@ def _analyse(state: _Progress, run: BatchRun, executor: Executor, *, fail_fast, 
         state.checkpoint()
 
 
-def _diagnose(state: _Progress, run: BatchRun, executor: Executor, *, fail_fast, on_start,
-              on_diagnosis, on_bank) -> None:  # fmt: skip
+def _diagnose(
+    state: _Progress,
+    run: BatchRun,
+    executor: Executor,
+    *,
+    fail_fast,
+    on_start,
+    on_diagnosis,
+    on_bank,
+) -> None:
     """The diagnosis stage: every recording with a groan event not diagnosed yet."""
     settings, digest = state.diagnose, state.diagnose_hash
     diagnoses: list[DiagnoseOutcome | None] = []
@@ -296,9 +313,10 @@ def _diagnose(state: _Progress, run: BatchRun, executor: Executor, *, fail_fast,
             events = state.store.part_table(task.key, "events")
         if not has_groan(events):
             diagnoses.append(
-                DiagnoseOutcome(task.path, key, task.content_hash, "no groan",
-                                reason=NO_GROAN_EVENT)
-            )  # fmt: skip
+                DiagnoseOutcome(
+                    task.path, key, task.content_hash, "no groan", reason=NO_GROAN_EVENT
+                )
+            )
             continue
         n_groan += 1
         cached = state.store.read_diagnosis_part(key, task.path)
