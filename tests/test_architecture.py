@@ -41,7 +41,7 @@ ALLOWED: dict[str, set[str]] = {
     "plots": {"groanmeter.io.atomic"},  # draws data it is handed; writes atomically
     "htmlreport": {"groanmeter.io.atomic"},  # the one HTML report builder
     # batch --diagnose runs compare.diagnose per recording (sim: the kernels before forking)
-    "batch": {"analysis", "io", "plots", "htmlreport", "compare", "sim", "effects"},
+    "batch": {"analysis", "io", "plots", "htmlreport", "compare", "sim", "model", "effects"},
     "compare": {"analysis", "sim", "model", "effects", "io", "plots", "htmlreport"},
     "synth": {"sim", "model", "effects", "io"},
     "cli": {"*"},

@@ -39,6 +39,7 @@ _CONFIG_BATCH_KEYS = {
     "output",
     "summary",
     "keep_going",
+    "diagnose",
 }
 
 
@@ -112,9 +113,11 @@ def load_config(path: Path) -> dict:
         data = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise GroanmeterError(f"{path}: unreadable config ({exc})") from None
-    unknown_tables = sorted(set(data) - {"batch", "gate"})
+    unknown_tables = sorted(set(data) - {"batch", "gate", "diagnose"})
     if unknown_tables:
-        raise GroanmeterError(f"{path}: unknown table(s) {unknown_tables}; known: batch, gate")
+        raise GroanmeterError(
+            f"{path}: unknown table(s) {unknown_tables}; known: batch, gate, diagnose"
+        )
     batch = data.get("batch", {})
     unknown = sorted(set(batch) - _CONFIG_BATCH_KEYS)
     if unknown:
@@ -127,7 +130,28 @@ def load_config(path: Path) -> dict:
     fail_if = gate.get("fail_if", [])
     if isinstance(fail_if, str):
         fail_if = [fail_if]
-    return {"batch": batch, "fail_if": list(fail_if)}
+    diagnose = data.get("diagnose", {})
+    if not isinstance(diagnose, dict):
+        raise GroanmeterError(f"{path}: diagnose must be a table ([diagnose])")
+    return {"batch": batch, "fail_if": list(fail_if), "diagnose": diagnose}
+
+
+def diagnose_settings(config_path, table: dict, channel: str | None, candidates):
+    """The DiagnoseSettings of the config's [diagnose] table and the command line's
+    --diagnose-channel / --candidate (which win), checked before anything runs."""
+    from groanmeter.batch.diagnosis import DiagnoseSettings
+
+    table = dict(table)
+    if channel is not None:
+        table["channel"] = channel
+    if candidates:
+        table["candidates"] = list(candidates)
+    try:
+        settings = DiagnoseSettings.from_config(table)
+        settings.tested_effects()  # an unknown candidate is an error now, not per recording
+    except GroanmeterError as exc:
+        raise GroanmeterError(f"{config_path}: {exc}" if config_path else str(exc)) from None
+    return settings
 
 
 @click.command("batch")
@@ -187,6 +211,26 @@ def load_config(path: Path) -> dict:
     default=None,
     help="Per-recording summary file, .csv or .json.",
 )
+@click.option(
+    "--diagnose/--no-diagnose",
+    "run_diagnose",
+    default=None,
+    help="Also diagnose every recording with a groan event: which physical effect the "
+    "model misses there (groanmeter diagnose, one recording per worker). Resumable too.",
+)
+@click.option(
+    "--diagnose-channel",
+    metavar="NAME",
+    default=None,
+    help="Acceleration channel diagnose fits the model to. Default caliper.",
+)
+@click.option(
+    "--candidate",
+    "candidates",
+    multiple=True,
+    metavar="NAME",
+    help="With --diagnose: test only this effect (repeatable; default every registered one).",
+)
 @json_option
 def command(
     paths,
@@ -199,6 +243,9 @@ def command(
     fail_if,
     keep_going,
     summary,
+    run_diagnose,
+    diagnose_channel,
+    candidates,
     as_json,
 ):
     """Analyse every recording under PATH... (files, folders, globs) into one store.
@@ -209,6 +256,13 @@ def command(
     settings (same file bytes and sidecar), also after a killed run. Bad
     files are listed with their error and the others still analysed.
 
+    With --diagnose, every recording with a groan event is then diagnosed
+    (the verdict, calibrated baseline and candidate fits of groanmeter
+    diagnose, stored per recording); recordings diagnosed with the same
+    settings are not rerun. The first run builds the calibration banks once.
+    [diagnose] in --config takes channel, candidates and diagnose's settings
+    (e.g. baseline_budget).
+
     \b
     Exit status, a sum of bits:
       0  every recording analysed, no --fail-if tripped
@@ -216,15 +270,17 @@ def command(
       4  a --fail-if condition was true for an event (5 = both 1 and 4)
       2  bad usage
     """
+    from groanmeter.batch.causes import campaign_causes
     from groanmeter.batch.executors import make_executor
     from groanmeter.batch.job import AnalysisSettings, BatchJob, discover
     from groanmeter.batch.report import write_summary
-    from groanmeter.batch.run import run_batch
     from groanmeter.batch.stats import campaign_stats, event_rows, known_names
     from groanmeter.batch.store import STORE_FORMAT, CampaignStore, open_campaign
     from groanmeter.io.outputs import check_output_path, check_outputs
 
-    config = load_config(config_path) if config_path else {"batch": {}, "fail_if": []}
+    config = (
+        load_config(config_path) if config_path else {"batch": {}, "fail_if": [], "diagnose": {}}
+    )
     cfg = config["batch"]
     output = output or Path(cfg.get("output", "campaign.h5"))
     summary = summary or (Path(cfg["summary"]) if cfg.get("summary") else None)
@@ -236,6 +292,14 @@ def command(
         **{k: cfg[k] for k in ("cutoff_fraction", "spectrum_max_hz") if k in cfg},
     )
     gate = _gate(config["fail_if"], fail_if, config_path, settings.channels)
+    run_diagnose = bool(cfg.get("diagnose", False)) if run_diagnose is None else run_diagnose
+    if not run_diagnose and (diagnose_channel or candidates):
+        raise click.UsageError("--diagnose-channel and --candidate need --diagnose")
+    diagnose = (
+        diagnose_settings(config_path, config["diagnose"], diagnose_channel, candidates)
+        if run_diagnose
+        else None
+    )
 
     check_output_path(output, inputs=[config_path], store_format=STORE_FORMAT)
     store = CampaignStore(output)
@@ -246,35 +310,31 @@ def command(
     check_bands(recordings, settings)
     job = BatchJob(paths=recordings, settings=settings)
 
-    show = progress_enabled()
-    stderr = sys.stderr
+    initializer = None
+    if diagnose is not None:
+        from groanmeter.sim.fast import load_kernels
+
+        initializer = load_kernels  # Dask workers; forked local workers inherit them
     with (
         store.lock(),
-        make_executor(jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler")) as executor,
+        make_executor(
+            jobs or cfg.get("jobs"), scheduler or cfg.get("scheduler"), initializer=initializer
+        ) as executor,
     ):
         log.info("analysing %d recordings on %s", len(recordings), executor.description)
-        if show:
-            with click.progressbar(length=len(recordings), label="batch", file=stderr) as bar:
-                run = run_batch(
-                    job,
-                    store.path,
-                    executor,
-                    fail_fast=not keep_going,
-                    on_outcome=lambda _: bar.update(1),
-                    on_skipped=bar.update,
-                )
-        else:
-            run = run_batch(job, store.path, executor, fail_fast=not keep_going)
+        run = _run(job, store, executor, fail_fast=not keep_going, diagnose=diagnose)
 
     campaign = open_campaign(store.path)
     rows = event_rows(campaign)
     violations = gate.check(rows, known_names(rows)) if gate else []
     stats = campaign_stats(campaign)
+    causes = campaign_causes(campaign) if diagnose is not None else None
     if summary is not None:
-        write_summary(summary, stats, violations)
+        write_summary(summary, stats, violations, causes=causes)
 
     failed = run.failed
-    code = (EXIT_FAILED if failed or run.pending else 0) | (EXIT_GATE if violations else 0)
+    not_done = failed or run.pending or run.failed_diagnoses or run.pending_diagnoses
+    code = (EXIT_FAILED if not_done else 0) | (EXIT_GATE if violations else 0)
     if as_json:
         echo_json(
             {
@@ -288,12 +348,15 @@ def command(
                 "violations": [v.to_dict() for v in violations],
                 "totals": stats.totals,
                 "occurrence": stats.occurrence,
+                "diagnosis": None if causes is None else _diagnosis_json(run, causes),
                 "exit_code": code,
             }
         )
     else:
         for entry in failed:
             click.echo(f"FAILED {entry.error}")
+        for outcome in run.failed_diagnoses:
+            click.echo(f"FAILED diagnose {outcome.reason}")
         for violation in violations:
             click.echo(f"GATE {violation.line()}")
         occurrence = stats.occurrence["fraction_of_recordings"]
@@ -304,4 +367,72 @@ def command(
             + ("-" if occurrence is None else f"{100 * occurrence:.0f} %")
             + f" of recordings; {len(violations)} gate violations -> {store.path}"
         )
+        if causes is not None:
+            c = causes.counts
+            verdicts = ", ".join(f"{v} {n}" for v, n in c["verdicts"].items()) or "-"
+            click.echo(
+                f"diagnosis: {c['n_diagnosed']} diagnosed ({run.n_diagnoses_skipped} already "
+                f"done), {c['n_no_groan']} no groan, {c['n_failed']} failed, "
+                f"{c['n_pending']} not run; verdicts: {verdicts}"
+            )
+            click.echo(causes.answer)
     click.get_current_context().exit(code)
+
+
+def _run(job, store, executor, *, fail_fast, diagnose):
+    """run_batch with progress bars on a terminal (analysis, then diagnosis)."""
+    import contextlib
+
+    from groanmeter.batch.run import run_batch
+
+    if not progress_enabled():
+        return run_batch(
+            job, store.path, executor, fail_fast=fail_fast, diagnose=diagnose, on_bank=_bank_log
+        )
+    with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(
+            click.progressbar(length=len(job.paths), label="batch", file=sys.stderr)
+        )
+        bars = {}
+
+        def start_diagnosis(n_groan: int, n_done: int) -> None:
+            bars["diagnose"] = stack.enter_context(
+                click.progressbar(length=n_groan, label="diagnose", file=sys.stderr)
+            )
+            bars["diagnose"].update(n_done)
+
+        return run_batch(
+            job,
+            store.path,
+            executor,
+            fail_fast=fail_fast,
+            on_outcome=lambda _: bar.update(1),
+            on_skipped=bar.update,
+            diagnose=diagnose,
+            on_diagnose_start=start_diagnosis,
+            on_diagnosis=lambda _: bars["diagnose"].update(1),
+            on_bank=_bank_log,
+        )
+
+
+def _bank_log(bank: str, done: int, total: int) -> None:
+    """Progress of a calibration bank's first build, every 256 simulations (stderr log)."""
+    if done % 256 == 0 or done == total:
+        log.warning(
+            "building the %s calibration bank (once per install): %d/%d simulations",
+            bank,
+            done,
+            total,
+        )
+
+
+def _diagnosis_json(run, causes) -> dict:
+    """--json's diagnosis: the campaign's causes (with each recording's stored summary)
+    and what this run did."""
+    return {
+        **causes.to_dict(),
+        "n_diagnosed_now": len(run.diagnosis_outcomes),
+        "n_skipped": run.n_diagnoses_skipped,
+        "banks_built": run.banks_built,
+        "failed": [{"recording": d.path, "error": d.reason} for d in run.failed_diagnoses],
+    }

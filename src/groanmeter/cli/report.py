@@ -39,11 +39,16 @@ def command(store, output, metric, channel, releases_per_recording, title, as_js
     STORE is the HDF5 file written by ``groanmeter batch``. Occurrence is the
     fraction of recordings with a groan event and the fraction of brake
     releases (detected event windows, or --releases-per-recording) with groan.
+
+    A store of ``batch --diagnose`` also gets the diagnoses across the
+    campaign: which effect explains the groan, on how many recordings, with
+    what parameters; how the calibrated baseline (mu_k, kb, kt, dt, level)
+    spreads; the verdict of every recording.
     """
-    from groanmeter.batch.report import render_html
+    from groanmeter.batch.causes import campaign_causes
+    from groanmeter.batch.report import build_report
     from groanmeter.batch.stats import campaign_stats
     from groanmeter.batch.store import open_campaign
-    from groanmeter.io.atomic import atomic_path
     from groanmeter.io.outputs import check_output_path
 
     if output is not None:
@@ -52,13 +57,12 @@ def command(store, output, metric, channel, releases_per_recording, title, as_js
     stats = campaign_stats(
         campaign, metric=metric, channel=channel, releases_per_recording=releases_per_recording
     )
+    causes = campaign_causes(campaign)
     if output is not None:
-        document = render_html(stats, title=title or f"Campaign {store.name}")
-        with atomic_path(output) as tmp:
-            tmp.write_text(document, encoding="utf-8")
+        build_report(stats, title=title or f"Campaign {store.name}", causes=causes).write(output)
         click.echo(f"report -> {output}", err=True)
     if as_json:
-        echo_json(stats.to_dict())
+        echo_json({**stats.to_dict(), "diagnosis": None if causes is None else causes.to_dict()})
         return
     t, occ = stats.totals, stats.occurrence
     sev = stats.severity
@@ -83,3 +87,32 @@ def command(store, output, metric, channel, releases_per_recording, title, as_js
                 f"p10 {dist['p10']:.4g} p90 {dist['p90']:.4g} max {dist['max']:.4g}"
             )
     click.echo(f"severity: {sev['metric']} on {sev['channel']} {sev['unit']}".rstrip())
+    if causes is not None:
+        _echo_causes(causes)
+
+
+def _echo_causes(causes) -> None:
+    """The diagnoses in text: counts, verdicts, named effects' parameters, calibration."""
+    c = causes.counts
+    click.echo(
+        f"diagnosis: {c['n_diagnosed']} diagnosed, {c['n_no_groan']} no groan, "
+        f"{c['n_failed']} failed, {c['n_pending']} not run"
+    )
+    for v in causes.verdicts:
+        click.echo(
+            f"  {v['verdict']}: {v['n_recordings']} recordings ({100 * v['fraction']:.0f} %)"
+        )
+    for effect, params in causes.effect_parameters.items():
+        for name, d in params.items():
+            if d.get("count"):
+                click.echo(
+                    f"  {effect}.{name}: median {d['p50']:.4g} p10 {d['p10']:.4g} "
+                    f"p90 {d['p90']:.4g} {d['unit']}".rstrip()
+                )
+    for name, d in causes.calibration.items():
+        if d.get("count"):
+            click.echo(
+                f"calibrated {name}: n={d['count']} median {d['p50']:.4g} p10 {d['p10']:.4g} "
+                f"p90 {d['p90']:.4g} {d['unit']}".rstrip()
+            )
+    click.echo(causes.answer)
