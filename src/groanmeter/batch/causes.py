@@ -107,6 +107,12 @@ def _named_params(summary: dict, verdict: str) -> dict[str, float]:
     return {}
 
 
+def _in_order(values: dict, first: list[str]) -> dict:
+    """``values`` with the names of ``first`` first, in its order (the stored JSON is
+    sorted by name; the baseline's free names come in calibration order)."""
+    return {**{k: values[k] for k in first if k in values}, **values}
+
+
 def _recording_row(rec) -> dict:
     d = rec.diagnosis
     summary = d.summary
@@ -123,7 +129,7 @@ def _recording_row(rec) -> dict:
         "fitted_error": fitted,
         "reduction": (1.0 - fitted / before) if fitted is not None and before else None,
         "effect_parameters": named,
-        "calibration": dict(baseline.get("values", {})),
+        "calibration": _in_order(baseline.get("values", {}), baseline.get("free", [])),
         "fixed": list(baseline.get("fixed", [])),
         "summary": summary or None,
     }

@@ -216,7 +216,9 @@ def _calibration_section(report: HtmlReport, causes: CampaignCauses) -> None:
     names, values, verdicts = calibration_matrix(causes)
     units = [causes.calibration[n]["unit"] for n in names]
     report.figure(
-        calibration_strips_png(names, units, values, verdicts),
+        calibration_strips_png(
+            names, units, values, verdicts, order=list(causes.counts["verdicts"])
+        ),
         "calibrated baseline per recording, by verdict",
     )
 

@@ -147,7 +147,7 @@ def verdicts_png(verdicts, counts) -> bytes:
     return figure_png(fig)
 
 
-def calibration_strips_png(names, units, values, verdicts) -> bytes:
+def calibration_strips_png(names, units, values, verdicts, *, order=None) -> bytes:
     """One strip plot per calibrated parameter: every recording's value, by verdict.
 
     Parameters
@@ -158,9 +158,15 @@ def calibration_strips_png(names, units, values, verdicts) -> bytes:
         Calibrated values; NaN where a recording has none (a value the user fixed).
     verdicts : sequence of str
         The verdict of each row: its column of the strip and its colour.
+    order : sequence of str, optional
+        The verdicts' columns, left to right (and so their colours, as
+        :func:`verdicts_png` of the same order draws them); default: as first
+        given.
     """
     values = np.asarray(values, dtype=float).reshape(len(verdicts), len(names))
-    order = list(dict.fromkeys(verdicts))
+    given = list(dict.fromkeys(verdicts))
+    preferred = list(order or ())
+    order = [v for v in preferred if v in given] + [v for v in given if v not in preferred]
     colours = verdict_colours(order)
     n_rows = max(1, -(-len(names) // STRIPS_PER_ROW))
     n_cols = max(1, min(len(names), STRIPS_PER_ROW))
