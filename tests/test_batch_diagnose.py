@@ -254,6 +254,11 @@ def test_bad_diagnose_options_are_refused_before_the_run(campaign, tmp_path):
         cli, ["batch", str(data), "-o", str(store), "--diagnose", "--config", str(config)]
     )
     assert typo.exit_code == 1 and "baseline_budgett" in typo.output and str(config) in typo.output
+    config.write_text("[diagnose]\ncandidates = 3\n")
+    wrong = runner.invoke(
+        cli, ["batch", str(data), "-o", str(store), "--diagnose", "--config", str(config)]
+    )
+    assert wrong.exit_code == 1 and "not a list of names" in wrong.output
     assert not store.exists()
 
 

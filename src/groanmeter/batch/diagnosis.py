@@ -129,6 +129,12 @@ class DiagnoseSettings:
         candidates = table.get("candidates")
         if isinstance(candidates, str):
             candidates = [candidates]
+        if candidates is not None and not (
+            isinstance(candidates, list) and all(isinstance(c, str) for c in candidates)
+        ):
+            raise GroanmeterError(f"[diagnose] candidates = {candidates!r} is not a list of names")
+        if not isinstance(table.get("channel", ""), str):
+            raise GroanmeterError(f"[diagnose] channel = {table['channel']!r} is not a name")
         return cls(
             channel=str(table.get("channel", "caliper")),
             candidates=None if candidates is None else tuple(candidates),
