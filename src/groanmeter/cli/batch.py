@@ -1,8 +1,9 @@
 """``groanmeter batch``: detect, metrics and spectrum over a whole test campaign.
 
 Exit status, a sum of bits so a gate violation shows even when a file failed:
-0 every recording analysed and no ``--fail-if`` tripped; +1
-(:data:`EXIT_FAILED`) a recording failed or was not run (``--fail-fast``);
+0 every recording analysed (and diagnosed, with ``--diagnose``) and no
+``--fail-if`` tripped; +1 (:data:`EXIT_FAILED`) a recording or its diagnosis
+failed or was not run (``--fail-fast``);
 +4 (:data:`EXIT_GATE`) a ``--fail-if`` condition was true for some event of
 the recordings analysed; so 5 is both. 1 alone is also any error that
 stopped the command (one ``Error:`` line), 2 bad usage (click), 143 SIGTERM.
@@ -23,7 +24,7 @@ from groanmeter.errors import GroanmeterError
 log = logging.getLogger("groanmeter.batch")
 
 
-#: Exit status bit: a recording failed, or was not run (the run stopped at one, --fail-fast).
+#: Exit status bit: a recording or its diagnosis failed, or was not run (--fail-fast stop).
 EXIT_FAILED = 1
 #: Exit status bit: a --fail-if condition was true for an event (4, clear of click's 2).
 EXIT_GATE = 4
@@ -266,7 +267,8 @@ def command(
     \b
     Exit status, a sum of bits:
       0  every recording analysed, no --fail-if tripped
-      1  a recording failed or was not run (also: an error stopped the command)
+      1  a recording (or its diagnosis) failed or was not run (also: an error
+         stopped the command)
       4  a --fail-if condition was true for an event (5 = both 1 and 4)
       2  bad usage
     """
@@ -335,6 +337,13 @@ def command(
     failed = run.failed
     not_done = failed or run.pending or run.failed_diagnoses or run.pending_diagnoses
     code = (EXIT_FAILED if not_done else 0) | (EXIT_GATE if violations else 0)
+    _echo_run(run, store, stats, violations, causes, code, as_json=as_json)
+    click.get_current_context().exit(code)
+
+
+def _echo_run(run, store, stats, violations, causes, code, *, as_json) -> None:
+    """The run's results on stdout: JSON, or the FAILED/GATE lines and the summary lines."""
+    failed = run.failed
     if as_json:
         echo_json(
             {
@@ -376,7 +385,6 @@ def command(
                 f"{c['n_pending']} not run; verdicts: {verdicts}"
             )
             click.echo(causes.answer)
-    click.get_current_context().exit(code)
 
 
 def _run(job, store, executor, *, fail_fast, diagnose):
