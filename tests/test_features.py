@@ -239,3 +239,23 @@ def test_a_measured_events_onset_is_near_the_synths_first_slip():
         # the rule waits for a quarter of the peak: up to a few cycles after the first slip
         assert 0.0 <= event.onset_s - nearest < 0.2, (event.onset_s, nearest)
         assert event.onset_s < event.start_s
+
+
+def test_a_record_without_slip_onsets_is_a_groanmeter_error(monkeypatch):
+    """No slip onset (none given inside the record, or every jump classed a re-stick
+    with too few for the kink rule) is a GroanmeterError that callers turn into "no
+    cycles", not an IndexError from an empty onset list (seen on a fitted release)."""
+    from groanmeter.compare import cycle
+
+    fs_hz = 8000.0
+    t = np.arange(int(0.5 * fs_hz)) / fs_hz
+    x = (t >= 0.2).astype(float) + (t >= 0.35)
+    x -= x.mean()
+    assert find_impulses(x, fs_hz).slip_onset_index.size == 2  # two jumps, both onsets
+    with pytest.raises(GroanmeterError, match="no slip onset inside the record"):
+        find_impulses(x, fs_hz, slip_onset_s=np.array([1.0, 2.0]))  # all after the end
+    monkeypatch.setattr(
+        cycle, "_classify_jumps", lambda x, p, h, fs: (np.zeros(p.size, bool), True)
+    )
+    with pytest.raises(GroanmeterError, match="no slip-onset jump among the record's 2 impulses"):
+        find_impulses(x, fs_hz)

@@ -446,6 +446,8 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
     if slip_onset_s is not None:
         onset_index = np.round(np.asarray(slip_onset_s, dtype=float) * fs_hz + 0.5).astype(int)
         onset_index = onset_index[(onset_index >= 1) & (onset_index < x.size)]
+        if onset_index.size == 0:
+            raise GroanmeterError("no slip onset inside the record")
         near = np.abs(peaks[:, None] + 1 - onset_index[None, :]).min(axis=1) <= spacing // 2
         is_slip = near
     else:
@@ -462,6 +464,8 @@ def find_impulses(x: np.ndarray, fs_hz: float, slip_onset_s: np.ndarray | None =
             is_slip = np.zeros(peaks.size, dtype=bool)
     restick_peaks, restick_heights = peaks[~is_slip], heights[~is_slip]
     onset_index = np.asarray(onset_index, dtype=int)
+    if onset_index.size == 0:
+        raise GroanmeterError(f"no slip-onset jump among the record's {peaks.size} impulses")
     restick = np.full(onset_index.size, np.nan)
     jump_restick = np.full(onset_index.size, np.nan)
     restick_steps = step_sizes(x, restick_peaks)
