@@ -1,11 +1,13 @@
 """Campaign benchmark: throughput of ``groanmeter batch --diagnose`` on 1 and 2 workers and Dask.
 
 The campaign is made by the independent held-out generator (``tests/heldout``,
-a different solver and sensor path than groanmeter's): 10 recordings of its
-``controls`` set (no hidden effect) and 10 of its ``effects`` set (2 each of
+a different solver and sensor path than groanmeter's), its ``campaign`` set:
+10 recordings without a hidden effect and 10 with one (2 each of
 ``stribeck``, ``caliper_mode``, ``pad_viscous`` and ``torque_ripple`` with a
-force channel, and ``hydraulic_lag`` with and without one:
-:data:`EFFECT_INDICES`), 12-20 s with 3-6 releases each. It is generated
+force channel, and ``hydraulic_lag`` with and without one), drawn like the
+held-out ``controls`` and ``effects`` sets but from seeds of their own, so a
+timing run never diagnoses the evaluated recordings; 12-20 s with 3-6
+releases each. It is generated
 once into ``--data`` (reused when there) and is not part of any timing.
 ``--n N`` takes the first N of them (for a quick check; the measurement
 uses all 20).
@@ -54,11 +56,6 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: Recordings of the held-out sets in the default campaign (set -> indices).
-CONTROL_INDICES = tuple(range(10))
-#: stribeck 0-1, caliper_mode 4-5, pad_viscous 8-9, torque_ripple 12-13 (force channel),
-#: hydraulic_lag 14 (force channel) and 16 (no brake channel).
-EFFECT_INDICES = (0, 1, 4, 5, 8, 9, 12, 13, 14, 16)
 MODES = ("local-2", "dask-2", "serial")
 
 
@@ -70,17 +67,15 @@ def load_average() -> list[float]:
 def make_campaign(data: Path, *, jobs: int) -> list[Path]:
     """The held-out recordings of the campaign, generated into ``data`` unless there."""
     sys.path.insert(0, str(REPO))
-    from tests.heldout.generator import generate_set
+    from tests.heldout.generator import SETS, generate_set
 
-    for set_name, indices in (("controls", CONTROL_INDICES), ("effects", EFFECT_INDICES)):
-        folder = data / set_name
-        have = {p.stem for p in folder.glob("*.wav")}
-        missing = [i for i in indices if f"{set_name}-{i:02d}" not in have]
-        if missing:
-            print(f"generating {set_name} {missing} into {folder}", file=sys.stderr)
-            generate_set(set_name, folder, jobs=jobs, indices=missing)
-    paths = [data / "controls" / f"controls-{i:02d}.wav" for i in CONTROL_INDICES]
-    paths += [data / "effects" / f"effects-{i:02d}.wav" for i in EFFECT_INDICES]
+    have = {p.stem for p in data.glob("campaign-*.wav")}
+    indices = range(len(SETS["campaign"]))
+    missing = [i for i in indices if f"campaign-{i:02d}" not in have]
+    if missing:
+        print(f"generating campaign {missing} into {data}", file=sys.stderr)
+        generate_set("campaign", data, jobs=jobs, indices=missing)
+    paths = [data / f"campaign-{i:02d}.wav" for i in indices]
     absent = [str(p) for p in paths if not p.is_file()]
     if absent:
         raise SystemExit(f"not generated: {absent}")

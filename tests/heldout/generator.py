@@ -93,6 +93,7 @@ SET_ENTROPY = {
     "two_effects": 0x6E0D_C0A7_0003,
     "unknown_effect": 0x6E0D_C0A7_0004,
     "smoke": 0x6E0D_C0A7_0005,
+    "campaign": 0x6E0D_C0A7_0006,
 }
 
 
@@ -143,6 +144,10 @@ def _set_specs() -> dict[str, list[RecordingSpec]]:
             RecordingSpec(("rotor_mode",)),
             RecordingSpec(("normal_force_feedback",), brake_channel="force"),
         ],
+        # benchmarks/campaign_bench.py: the held-out kinds, drawn apart from the
+        # evaluated sets so that timing runs never diagnose them
+        "campaign": [RecordingSpec()] * 10
+        + [effects[i] for i in (0, 1, 4, 5, 8, 9, 12, 13, 14, 16)],
         "smoke": [
             RecordingSpec((), brake_channel="force", n_releases=2, duration_s=8.0),
             RecordingSpec(("stribeck",), brake_channel=None, n_releases=2, duration_s=8.0),

@@ -438,6 +438,7 @@ def test_sets_have_the_stated_sizes():
         "two_effects": 4,
         "unknown_effect": 3,
         "smoke": 3,
+        "campaign": 20,
     }
     effects = [spec.effects for spec in SETS["effects"]]
     assert effects.count(("hydraulic_lag",)) == 3
