@@ -97,8 +97,8 @@ def test_nearest_is_the_entry_a_recording_was_simulated_from(tiny):
 def test_nearest_finds_the_entry_of_a_recording_at_another_rate(tiny):
     """At 48 kHz a release can land on another orbit than the bank's 16 kHz simulation
     (entry 0 here: a 191 Hz orbit of another shape, E 0.50 against its own entry; "the
-    transient decides", MODEL.md). The entries a 48 kHz recording reproduces (E < 0.05,
-    the noise floor) are nearest their own recording."""
+    transient decides", docs/model.md section 2.6). The entries a 48 kHz recording
+    reproduces (E < 0.05, the noise floor) are nearest their own recording."""
     spec, built = tiny
     reproduced = 0
     for i in range(min(6, len(built))):

@@ -95,7 +95,7 @@ def case2_types():
 
 
 def test_case2_motion_types_at_the_papers_gammas(case2_types):
-    # The reconstructed Case II forcing (MODEL.md) does not give the paper's four
+    # The reconstructed Case II forcing (docs/model.md section 2.6) does not give the paper's four
     # types at 30/80/200/300 N: all four are single stick-phase orbits, from three
     # coexisting orbit families (~38 Hz, ~32 Hz, ~90 Hz). Steady sliding needs ~600 N.
     for gamma in (30, 80, 200, 300):

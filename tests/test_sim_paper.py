@@ -1,4 +1,4 @@
-"""The paper's reference RK solver (sec. 6) reproduces the Case I sample (MODEL.md sec. 3)."""
+"""The paper's RK solver (sec. 6) reproduces the Case I sample (docs/model.md section 3.3)."""
 
 import numpy as np
 import pytest
@@ -133,7 +133,8 @@ def test_case_ii_settles_to_an_orbit():
     period = np.diff(ts[ts > 0.7])
     assert len(period) >= 5
     assert np.ptp(period) < 0.02 * period.mean()  # a repeating orbit, still settling
-    assert 1 / period.mean() == pytest.approx(38.0, abs=3.0)  # MODEL.md: ~38 Hz for gamma <= 100 N
+    # docs/model.md section 3.5: ~38 Hz for gamma <= 100 N
+    assert 1 / period.mean() == pytest.approx(38.0, abs=3.0)
 
 
 def test_bad_method_and_tolerance():
@@ -143,7 +144,7 @@ def test_bad_method_and_tolerance():
         simulate_paper(case_i_system(duration_s=0.01), rtol=0.0)
 
 
-# -- held to the fast event-located solver (the plain reference twin, STYLE.md 5) --------------
+# -- held to the fast event-located solver (the plain reference twin, DESIGN.md) ---------------
 
 
 def steady_frequency_hz(result, lo_s=0.6, hi_s=1.9):

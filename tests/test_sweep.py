@@ -34,9 +34,9 @@ def test_case_ii_regimes(case_ii_map):
     motion = dict(zip(GAMMAS, case_ii_map.motion, strict=True))
     freq = dict(zip(GAMMAS, case_ii_map.frequency_hz, strict=True))
     assert motion[30.0] == motion[80.0] == motion[200.0] == motion[300.0] == "stick-slip"
-    assert motion[700.0] == "steady sliding"  # MODEL.md: sliding from about 600 N
+    assert motion[700.0] == "steady sliding"  # docs/model.md section 3.5: sliding from about 600 N
     assert np.isnan(freq[700.0])
-    # MODEL.md: orbits near 38 Hz for gamma <= 100 N ...
+    # docs/model.md section 3.5: orbits near 38 Hz for gamma <= 100 N ...
     assert 35.0 < freq[30.0] < 40.0 and 35.0 < freq[80.0] < 40.0
     # ... and 85-93 Hz higher up (the fast orbit of the brake mode)
     assert 85.0 < freq[300.0] < 94.0

@@ -1,7 +1,7 @@
 """Measured-like recordings with hidden physical effects (issues #4 and #12).
 
-A synthetic test drive in the paper's protocol (section 3, MODEL.md section
-1): the vehicle stands with the engine idling, and the driver releases the
+A synthetic test drive in the paper's protocol (section 3, docs/model.md section
+1.1): the vehicle stands with the engine idling, and the driver releases the
 brake slowly ``n_events`` times, the brake fully applied between events.
 The model (with any hidden effects) is simulated event by event, and the
 caliper and rotor accelerations (rb theta'' / g) are mapped through sensor
@@ -83,8 +83,8 @@ Variation = Literal["vehicle", "nominal"]
 VARIATIONS: tuple[str, ...] = ("vehicle", "nominal")
 
 #: The synthetic vehicle of the nominal preset before perturbation: the paper's parameters
-#: with the Case II vehicle damping dt = 200 N m s/rad (a creeping vehicle, MODEL.md
-#: section 2), which is also the start model of ``compare.fit``.
+#: with the Case II vehicle damping dt = 200 N m s/rad (a creeping vehicle, docs/model.md
+#: section 2.1), which is also the start model of ``compare.fit``.
 NOMINAL = ModelParams(dt=200.0)
 
 #: Nominal preset: relative standard deviation of the base-parameter perturbation (-).
@@ -93,7 +93,7 @@ PARAM_SPREAD = {"mu_k": 0.03, "kb": 0.04, "cb": 0.10, "Td": 0.03, "mu_s": 0.015}
 #: Nominal preset: relative standard deviation of each sensor's gain error (-).
 GAIN_SPREAD = 0.03
 
-#: The paper's model (MODEL.md section 2, the ModelParams defaults) around which the
+#: The paper's model (docs/model.md section 2.1, the ModelParams defaults) around which the
 #: vehicle preset draws; its dt (600, Case I) is replaced by a draw over the whole range.
 PAPER = ModelParams()
 
@@ -139,7 +139,7 @@ class SensorPath:
 
     Attributes
     ----------
-    name, quantity, unit, description : channel metadata (DATA-FORMAT.md).
+    name, quantity, unit, description : channel metadata (docs/format.md).
     caliper_weight, rotor_weight : float
         Physical units per g of caliper / rotor acceleration (g/g or Pa/g).
     band_hz : (float, float)

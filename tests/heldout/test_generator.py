@@ -146,7 +146,7 @@ def test_normal_force_feedback_and_lag():
 
 # -- the solver ----------------------------------------------------------------------------
 def test_case_i_sample_reproduces_the_reference():
-    """Paper section 7 / MODEL.md: gamma 300 N, beta 50, L 2 s, dt 600, eps 0.99.
+    """Paper section 7 / docs/model.md section 3.3: gamma 300 N, beta 50, L 2 s, dt 600, eps 0.99.
 
     First slip 0.05293 s, first re-stick 0.06042 s, 144 transitions, steady orbit
     0.01966 s sticking + 0.00754 s slipping (36.76 Hz).

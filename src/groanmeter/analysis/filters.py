@@ -2,7 +2,7 @@
 
 The paper (section 7, discussion of Table 1 and Fig. 10) suggests band-pass
 filtering, e.g. 50-250 Hz, before computing the time-domain metrics Q1-Q4 of
-MODEL.md section 1, so that engine idle (below 50 Hz) and background noise do
+docs/model.md section 1.2, so that engine idle (below 50 Hz) and background noise do
 not dominate the sound-pressure metrics. The filter must not move the event in
 time (Q3 is the time from the first to the last significant spike), so it is
 applied forward and backward (zero phase):

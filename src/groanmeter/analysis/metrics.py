@@ -1,6 +1,6 @@
 """Severity metrics Q1-Q4 of groan events and the paper's Table 1.
 
-The paper (section 3, MODEL.md section 1) rates an event on a signal x(t)
+The paper (section 3, docs/model.md section 1.2) rates an event on a signal x(t)
 (acceleration in g or sound pressure in Pa) over [ta, tb], T = tb - ta:
 
 - Q1 = max(x) - min(x), the peak-to-peak range (g);

@@ -1,4 +1,4 @@
-"""What a campaign batch does, described apart from where it runs (STYLE.md item 10).
+"""What a campaign batch does, described apart from where it runs (DESIGN.md, batch).
 
 A :class:`BatchJob` is the list of recordings, the :class:`AnalysisSettings`
 and the per-recording analysis function. It expands into picklable

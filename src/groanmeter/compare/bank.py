@@ -1,7 +1,7 @@
 """A bank of simulated steady releases over the ranges vehicles vary: calibration start points.
 
 Coexisting stick-slip orbits make the calibration landscape discontinuous
-(MODEL.md: "the transient decides"), so a local optimizer needs a start in
+(docs/model.md section 2.6: "the transient decides"), so a local optimizer needs a start in
 the right basin, and a vehicle can sit anywhere in the calibrated ranges
 (:data:`groanmeter.compare.space.CALIBRATION_RANGES`). A bank is a scrambled
 Sobol sample of those ranges, every point simulated once under the steady
@@ -54,8 +54,6 @@ BANK_VERSION = 3
 BASELINE_SIZE = 2048
 EFFECT_SIZE = 2048
 USER_EFFECT_SIZE = 256
-#: Entries screened in full by :func:`nearest` (the best by the vectorized residual).
-SCREEN_TOP = 64
 
 
 @dataclass(frozen=True)

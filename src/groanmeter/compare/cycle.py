@@ -25,8 +25,8 @@ step only as a few of its 200 points.
 slip-onset impulses, resamples every cycle to a fixed number of points over
 the phase 0..1 (0 = slip onset) and averages them. The average, normalized by
 its RMS, is a signature of the orbit that does not depend on the gain or on
-the phase drift between two records (DISCOVERY-NOTES.md: comparing cycles,
-not raw time series); per-cycle period, stick and slip durations and the
+the phase drift between two records (docs/model.md section 4.3: comparing
+cycles, not raw time series); per-cycle period, stick and slip durations and the
 cycle-to-cycle spread come with it.
 """
 

@@ -3,7 +3,7 @@
 Point-by-point waveform error over many stick-slip cycles is the wrong
 measure: a tiny change of a parameter shifts the phase of the orbit and,
 after a few cycles, two nearly equal models differ by the full signal
-amplitude (DISCOVERY-NOTES.md). The discrepancy is therefore built from the
+amplitude (docs/model.md section 4.1). The discrepancy is therefore built from the
 pedal-independent features of :mod:`groanmeter.compare.features`. Each
 component k has a dimensionless error e_k and a weight w_k:
 

@@ -8,7 +8,7 @@ driver than about the brake. Every feature is therefore taken over the
 whose periods stay within 10 % of their median (:func:`groanmeter.compare.cycle.steady_run`).
 Per segment:
 
-- Q1-Q4 and sqrt(Q4) of the paper (MODEL.md section 1) over the steady part
+- Q1-Q4 and sqrt(Q4) of the paper (docs/model.md section 1.2) over the steady part
   (Q3 and Q4 grow with its length: reported, not compared);
 - the stick-slip frequency from the cycles (1 / mean period) and from the
   spectrum's fundamental (``analysis.spectra.find_orders``, searched within
@@ -37,7 +37,7 @@ has what a wider tolerance cost).
 Each measured event also carries its groan onset (:func:`groan_onset_index`:
 where the growing groan first reaches a quarter of its steady peak, chained
 back from the steady run), so a simulated release can be compared at the
-same time after its own onset (``compare.fit.aligned_features``). It is a
+same time after its own onset (``compare.simulation.aligned_features``). It is a
 time, not a feature: it says when the events' steady runs lie in their
 release transients.
 

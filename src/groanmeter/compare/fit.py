@@ -10,7 +10,7 @@
    free (the level decides the orbit type most), and a scrambled Sobol scan
    of the box; then Levenberg-Marquardt (:mod:`groanmeter.compare.optimize`)
    from the best two distinct points. Coexisting stick-slip orbits make the
-   landscape discontinuous (MODEL.md: "the transient decides"), so a local
+   landscape discontinuous (docs/model.md section 2.6: "the transient decides"), so a local
    method alone stalls.
 2. **Refinement**: the same search in boxes of half-width
    :data:`REFINE_WIDTHS` of each parameter's box around the optimum, each

@@ -11,7 +11,7 @@ Levenberg-Marquardt (Marquardt 1963, with the diagonal scaling of
 Fletcher 1971): the Jacobian of the residual vector by forward differences
 of :data:`DIFF_STEP` of the box (a large step on purpose: coexisting
 stick-slip orbits and band edges make the residual jump at small scales,
-MODEL.md), the step solves (J^T J + lambda diag(J^T J)) d = -J^T r and is
+docs/model.md section 2.6), the step solves (J^T J + lambda diag(J^T J)) d = -J^T r and is
 projected onto the box; an accepted step divides lambda by 3, a rejected
 one multiplies it by 4 and re-solves with the same Jacobian. The descent
 stops on the budget, when a step gains less than :data:`MIN_GAIN` of the

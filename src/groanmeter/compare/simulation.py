@@ -4,7 +4,7 @@ Three ways to drive the model, one per comparison mode:
 
 - **steady** (the pedal is not measured): Fn falls from ``offset_n`` above the
   slip line through it within ``fall_s`` and settles ``level`` N below it
-  (the reconstructed Case II of MODEL.md section 2, :func:`steady_forcing`).
+  (the reconstructed Case II of docs/model.md section 2.6, :func:`steady_forcing`).
   The lightly damped driveline modes (2.4 Hz / 9.5 %, 4.6 Hz / 4.5 %,
   paper Table 3) take about a second to settle, so the model runs for
   :data:`SETTLE_S` + :data:`STEADY_S` and its features are taken over the last

@@ -13,7 +13,7 @@ effect acts on the ``drive_torque`` plug-in point:
 
 The drive inertia Jd on the driveline stiffness kd forms the 4.6 Hz sticking
 mode (Table 3) that low-passes the ripple before it reaches the brake, which
-is why it barely shows in the caliper acceleration (DISCOVERY-NOTES.md).
+is why it barely shows in the caliper acceleration (docs/model.md section 4.4).
 """
 
 from __future__ import annotations

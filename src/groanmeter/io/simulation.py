@@ -19,7 +19,7 @@ from groanmeter.io.hdf5 import write_hdf5_recording
 
 
 def write_simulation(path: str | Path, result) -> None:
-    """A simulation (``SimResult``) as an HDF5 recording (DATA-FORMAT.md) with its states.
+    """A simulation (``SimResult``) as an HDF5 recording (docs/format.md) with its states.
 
     Root: channels ``caliper``, ``rotor``, ``normal_force``, ``slip_velocity``;
     ``states/time_s``, ``states/theta_<q>``, ``states/omega_<q>``,

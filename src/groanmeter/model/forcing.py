@@ -1,4 +1,4 @@
-"""Brake normal force histories Fn(t) in N (paper eqs. 11-12, MODEL.md section 2).
+"""Brake normal force histories Fn(t) in N (paper eqs. 11-12, docs/model.md section 2.6).
 
 Every forcing is a callable ``force(t_s) -> Fn_N`` on arrays, with a
 ``describe()`` dict stored with simulation results. ``slip_line`` is
@@ -89,7 +89,7 @@ class CaseI(Forcing):
 class CaseII(Forcing):
     """Case II: Fn falls once through the slip line and settles below it.
 
-    *Reconstructed* (MODEL.md): Fn = F0 - (F0 - (Fn_hat - gamma)) tanh(beta t),
+    *Reconstructed* (docs/model.md section 2.6): Fn = F0 - (F0 - (Fn_hat - gamma)) tanh(beta t),
     F0 = Fn_hat + 10 N, beta = atanh(0.995)/tau_s; the fall takes about tau_s.
     """
 

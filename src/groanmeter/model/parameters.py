@@ -1,10 +1,10 @@
-"""Parameters of the 4-DOF torsional stick-slip model (paper Fig. 1, MODEL.md section 2).
+"""Parameters of the 4-DOF torsional stick-slip model (paper Fig. 1, docs/model.md section 2.1).
 
 Coordinates theta = [d, r, b, t]: drive (powertrain reduced to the ring gear),
 brake rotor, brake caliper/knuckle, tire plus equivalent vehicle inertia.
 Defaults are the paper's; ``kd`` is reconstructed from the garbled text and
 ``rb``, ``mu_s``, ``mu_k`` are the values that reproduce the paper's Case I
-results (MODEL.md section 3).
+results (docs/model.md section 3).
 """
 
 from __future__ import annotations

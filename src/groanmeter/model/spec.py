@@ -11,7 +11,7 @@ so a file written by ``fit -o`` runs exactly the fitted model in
 
 The forcing is held as a description (:class:`ForcingSpec`: kind and values
 without the slip line) and built for the parameters when simulated, since
-the slip line Fn_hat = Td / (rb mu_s) (MODEL.md section 2) moves with them.
+the slip line Fn_hat = Td / (rb mu_s) (docs/model.md section 2.6) moves with them.
 
 Parameter file (TOML)::
 
@@ -43,7 +43,7 @@ from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII, Constant, Forcing, Tabulated
 from groanmeter.model.parameters import ModelParams
 
-#: The paper's tire/vehicle damping dt (N m s/rad) per forcing kind (MODEL.md section 2):
+#: The paper's tire/vehicle damping dt (N m s/rad) per forcing kind (docs/model.md section 2.1):
 #: 600 for Case I (also the ModelParams default, kept for a constant or a measured
 #: force), 200 for Case II.
 CASE_DT = {"case_I": 600.0, "case_II": 200.0, "constant": 600.0, "tabulated": 600.0}

@@ -5,7 +5,7 @@ Reads only the transition log and the accelerations of a
 any solver's output. A *cycle* runs from one slip onset to the next: its
 slipping part ends at the re-stick (eq. 9), its sticking part at the next
 breakaway (eq. 7). Motion types follow the paper's Case II discussion
-(MODEL.md section 2): stuck, stick-slip orbits with one or more stick phases
+(docs/model.md section 2.6): stuck, stick-slip orbits with one or more stick phases
 per period (the paper's Types I-III of growing complexity), steady sliding
 (Type IV), or irregular.
 """

@@ -1,7 +1,7 @@
 """The paper's reference solver: adaptive embedded Runge-Kutta with stick/slip logic.
 
 A plain-Python twin of the fast solver (paper section 6, Figs. 18-19,
-MODEL.md section 2 "Numerics"). It is slow on purpose: every stage calls
+docs/model.md section 2.8). It is slow on purpose: every stage calls
 :meth:`ModelSystem.acceleration`, every accepted step calls
 :meth:`ModelSystem.sticking_torque` and :meth:`ModelSystem.breakaway_torque`,
 so every effect that acts through those plug-in points works here too.

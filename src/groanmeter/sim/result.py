@@ -3,7 +3,7 @@
 Both solvers (``sim.fast`` and the paper's reference ``sim.paper``) return a
 :class:`SimResult`. ``to_recording()`` makes it a :class:`Recording` with the
 channels a measured one has for the sensors the model represents, so every
-analysis command runs on it unchanged (DATA-FORMAT.md); ``io.simulation``
+analysis command runs on it unchanged (docs/format.md); ``io.simulation``
 writes it to a file:
 
 - ``caliper`` = rb theta_b'' / g and ``rotor`` = rb theta_r'' / g (g),

@@ -3,13 +3,13 @@
 A sweep is a *description* (:class:`SweepSpec`: the
 :class:`~groanmeter.model.spec.ModelSpec` every point starts from, plus a
 grid of values) separate from how it runs (serially or in local processes,
-STYLE.md 10). Every grid point is the spec with the point's values set by
+like a batch job, DESIGN.md). Every grid point is the spec with the point's values set by
 :meth:`ModelSpec.with_values <groanmeter.model.spec.ModelSpec.with_values>`;
 it is simulated with the spec's solver, sample rate and substeps, and measured:
 
 - the motion type (:func:`groanmeter.sim.orbit.classify_motion`): "stuck",
   "steady sliding", "stick-slip" (with its stick phases per period) or
-  "irregular" (paper section 7 types I-IV, MODEL.md Case II);
+  "irregular" (paper section 7 types I-IV; docs/model.md sections 2.6, 3.5);
 - the stick-slip frequency (Hz) of that orbit, 1 / its period over the last
   0.5 s (``classify_motion``), NaN where there is none;
 - the slip rate (slip onsets per second over the same window, Hz), defined
