@@ -89,9 +89,9 @@ class Settings:
     seed : int
     """
 
-    noise_floor: float = 0.05
+    noise_floor: float = 0.08
     score_margin: float = 6.0
-    min_reduction: float = 0.10
+    min_reduction: float = 0.40
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
