@@ -203,3 +203,46 @@ def test_bank_starts_of_an_effect_sample_it_with_the_calibrated_names(monkeypatc
             assert lo <= point[name] <= hi
     (path,) = (tmp_path / "cache").glob("bank-pad_viscous-*.npz")
     assert len(Bank.read(path)) <= SIZE
+
+
+# -- the banks shipped with the package ---------------------------------------------------
+SHIPPED_EFFECTS = [None, "caliper_mode", "pad_viscous", "stribeck"]
+
+
+def test_every_built_in_bank_is_shipped_under_its_current_key():
+    """A change of BANK_VERSION, the ranges or a search box without re-running
+    scripts/build_banks.py would make every install build the banks on first use."""
+    from groanmeter.effects.registry import available_effects
+
+    wanted = [None] + sorted(
+        n for n, cls in available_effects().items() if cls.identifiable_from_acceleration
+    )
+    assert wanted == SHIPPED_EFFECTS
+    expected = {bank.file_name(starts.bank_spec(e and get_effect(e))) for e in wanted}
+    assert {p.name for p in bank.SHIPPED_DIR.glob("bank-*.npz")} == expected
+
+
+@pytest.mark.parametrize("effect", SHIPPED_EFFECTS)
+def test_shipped_entries_are_what_the_live_code_simulates(effect):
+    """Three entries of each shipped bank, simulated again now, give the stored features
+    (to their float16 storage), so a shipped bank cannot silently disagree with the code."""
+    spec = starts.bank_spec(effect and get_effect(effect))
+    shipped = Bank.read(bank.SHIPPED_DIR / bank.file_name(spec))
+    assert len(shipped) >= 0.5 * spec.size  # entries without steady stick-slip are left out
+    points = spec.points()
+    rng = np.random.default_rng(7)
+    for row in rng.choice(len(shipped), size=3, replace=False):
+        (index,) = [
+            i
+            for i, values, _ in points
+            if np.allclose([values[n] for n in shipped.names], shipped.values[row], rtol=1e-12)
+        ]
+        _, segment = bank.entry((spec, index, points[index][1], points[index][2]))
+        assert segment is not None
+        live = type(shipped.stack).of([segment])
+        assert np.allclose(live.cycle[0], shipped.stack.cycle[row], atol=2e-3 * np.ptp(live.cycle))
+        for name, column in shipped.stack.scalars.items():
+            assert live.scalars[name][0] == pytest.approx(
+                column[row], rel=1e-6, abs=1e-9, nan_ok=True
+            )
+        assert np.allclose(live.band_share[0], shipped.stack.band_share[row], atol=1e-3)
