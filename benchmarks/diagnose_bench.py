@@ -20,9 +20,12 @@ effect (synth seeds in the range) and, with ``--effects``, the seeds of every
 feature-identifiable built-in effect; one JSON line each (also appended to
 ``--out``), then the thresholds of ``groanmeter.compare.diagnose.Settings``
 by their rules (docs/design/diagnose.md): ``noise_floor``, the largest
-control baseline error rounded up to the next 0.01, and ``min_reduction``,
-the largest fraction of a control's baseline error any candidate removed,
-rounded up to the next 0.05.
+control baseline error rounded up to the next 0.01; ``min_reduction``, the
+largest fraction of a control's baseline error any candidate removed,
+rounded up to the next 0.05; ``score_margin``, the most negative score any
+candidate reached on a control, rounded away from zero to a whole number
+(at least 6, "strong" on the Kass-Raftery scale). Each threshold alone then
+keeps every control from being named.
 """
 
 from __future__ import annotations
@@ -138,15 +141,17 @@ def main() -> None:
     controls = [r for r in runs if r["effect"] == "none"]
     largest_error = max(r["baseline_error"] for r in controls)
     largest_reduction = max(r["best_reduction"] for r in controls)
+    most_negative_score = min(r["best_score"] for r in controls)
     print(
         json.dumps(
             {
                 "n_controls": len(controls),
                 "largest_baseline_error": largest_error,
                 "largest_best_reduction": largest_reduction,
-                "most_negative_score": min(r["best_score"] for r in controls),
+                "most_negative_score": most_negative_score,
                 "noise_floor": math.ceil(largest_error * 100 - 1e-9) / 100,
                 "min_reduction": math.ceil(largest_reduction * 20 - 1e-9) / 20,
+                "score_margin": max(6.0, float(math.ceil(-most_negative_score))),
                 "verdicts": {f"{r['effect']} {r['seed']}": r["verdict"] for r in runs},
             }
         )

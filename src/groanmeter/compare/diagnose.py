@@ -26,13 +26,13 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
    candidate is better; n_eff counts the phase-averaged cycle as its resolved
    harmonics (:data:`Settings.cycle_dof`) and every other component as one
    (:func:`effective_observations`).
-4. **Verdict.** ``none`` when the calibrated baseline is within the noise floor
-   (unless a force-timing candidate explains its own observations); else the
-   best-scoring candidate whose score is below -``score_margin`` and that
-   removes at least ``min_reduction`` of the baseline error; else
-   ``unexplained``, with where the residual lives. The thresholds are set by
-   rule from development recordings without any hidden effect
-   (docs/design/diagnose.md); they are in :class:`Settings`.
+4. **Verdict.** The best-scoring candidate whose score is below
+   -``score_margin`` and that removes at least ``min_reduction`` of the
+   baseline error (each threshold alone is past every development control);
+   else ``none`` when the calibrated baseline is within the noise floor, and
+   ``unexplained``, with the residual's signature, when it is not. The
+   thresholds are set by rule from development recordings without any hidden
+   effect (docs/design/diagnose.md); they are in :class:`Settings`.
 """
 
 from __future__ import annotations
@@ -70,7 +70,9 @@ class Settings:
     Attributes
     ----------
     noise_floor : float
-        Calibrated baseline error below which the model is adequate.
+        Calibrated baseline error below which the model is adequate: ``none``
+        rather than ``unexplained`` when no candidate passes, and the end of the
+        forward selection.
     score_margin : float
         A candidate must improve BIC by more than this.
     min_reduction : float
@@ -90,7 +92,7 @@ class Settings:
     """
 
     noise_floor: float = 0.08
-    score_margin: float = 6.0
+    score_margin: float = 11.0
     min_reduction: float = 0.40
     cycle_dof: int = 12
     bank_starts: int = 4
@@ -864,10 +866,7 @@ def _verdict(
     """The explaining effect / none / unexplained (module docstring)."""
     error = baseline.error
     adequate = error <= settings.noise_floor
-    explaining = sorted(
-        (c for c in candidates if c.explains and (c.tested == "force timing" or not adequate)),
-        key=lambda c: c.score,
-    )
+    explaining = sorted((c for c in candidates if c.explains), key=lambda c: c.score)
     if explaining:
         best = explaining[0]
         unit = " s RMS timing" if best.tested == "force timing" else ""
