@@ -81,15 +81,17 @@ def command(
     2. Candidates: every registered effect (built-ins, plug-ins, --effect-file),
        fitted with the same parameters plus its own, in --jobs processes; effects
        these channels cannot reveal are reported with the data that would.
-    3. Verdict: `none` when the calibrated baseline is within the noise floor of
-       recordings without a missing effect; else the best candidate whose BIC
-       score beats the baseline's by a strong margin and that removes a set share
-       of its error; else `unexplained`. The thresholds are in the text output and
-       under "settings" in --json; how they were set: docs/design/diagnose.md.
+    3. Verdict: the best candidate whose BIC score beats the baseline's by a
+       strong margin and that removes a set share of its error; else `none` when
+       the calibrated baseline is within the noise floor of recordings without a
+       missing effect; else `unexplained`, with the residual's signature. A named
+       effect joins the model and the rest are tried on top (up to three). The
+       thresholds are in the text output and under "settings" in --json; how they
+       were set: docs/design/diagnose.md.
 
-    The first run after install builds the calibration banks (simulations over the
-    ranges vehicles vary, cached for later runs). The output ends with the command
-    that reproduces the fitted model's error in `compare`.
+    The calibration banks of the built-in effects ship with groanmeter; a user
+    effect's bank is simulated on its first use and cached. The output ends with
+    the command that reproduces the fitted model's error in `compare`.
     """
     from groanmeter.compare.diagnose import diagnose
     from groanmeter.compare.report import output_paths, write_diagnosis
