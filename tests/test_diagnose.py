@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import shlex
+import types
 
 import numpy as np
 import pytest
@@ -42,6 +43,7 @@ from groanmeter.compare.starts import SEARCH_FACTOR, hint_starts, neutral_effect
 from groanmeter.compare.timing import force_timing_test
 from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
 from groanmeter.effects.registry import available_effects, get_effect
+from groanmeter.errors import GroanmeterError
 from groanmeter.io import ArrayRecording
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.spec import ModelSpec
@@ -113,6 +115,21 @@ def test_baseline_is_refitted_from_a_better_candidate_calibration():
     far = {"mu_k": 0.25, "kb": truth.params.kb, LEVEL: 400.0}
     same, none = polish_baseline(measured, polished, {"pad_viscous": far}, settings)
     assert same is polished and none is None
+
+
+def test_a_calibration_without_stick_slip_is_passed_over(monkeypatch):
+    """A candidate's calibration where the baseline has no steady stick-slip (the fit finds
+    no orbit: held-out effects-05, round 2) leaves the baseline as it is instead of ending
+    the diagnosis with an error."""
+    import groanmeter.compare.diagnose as diagnose_module
+
+    def no_orbit(measured, spec, **kw):
+        raise GroanmeterError("rec.wav: no parameter set in the range gives steady stick-slip")
+
+    monkeypatch.setattr(diagnose_module, "fit", no_orbit)
+    baseline = types.SimpleNamespace(error=0.2, spec=PAPER)
+    same, origin = polish_baseline(None, baseline, {"stribeck": {"mu_k": 0.69}}, Settings())
+    assert same is baseline and origin is None
 
 
 @pytest.mark.parametrize("name", sorted(available_effects()))

@@ -797,23 +797,27 @@ def polish_baseline(
 
     Each candidate searched the calibrated values from other origins; when one
     lands where the baseline alone fits better, the difference is
-    calibration, not an effect.
+    calibration, not an effect. A calibration where the baseline has no
+    steady stick-slip is no better fit, and is passed over.
     """
     best, origin = None, None
     for name, values in calibrations.items():
         if not values:
             continue
-        trial = fit(
-            measured,
-            baseline.spec,
-            free=list(values),
-            start_values=values,
-            budget=1,
-            n_scan=0,
-            level_line=False,
-            descents=0,
-            refine=(),
-        )
+        try:
+            trial = fit(
+                measured,
+                baseline.spec,
+                free=list(values),
+                start_values=values,
+                budget=1,
+                n_scan=0,
+                level_line=False,
+                descents=0,
+                refine=(),
+            )
+        except GroanmeterError:
+            continue
         if best is None or trial.error < best.error:
             best, origin = trial, name
     if best is None or best.error >= baseline.error:
