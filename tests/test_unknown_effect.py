@@ -67,12 +67,13 @@ def test_the_library_does_not_explain_a_rotor_mode(runs):
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "measured (load 5): the rotor_mode candidate reaches E 0.124 from the baseline's "
-        "0.145 (-14 %, Je 0.108, ke 5995: a 37 Hz mode, not the hidden 100 Hz one), score "
-        "+2.9, so the verdict stays unexplained; the hidden model with the true parameters "
-        "scores E 0.042 in compare. The baseline calibrates mu_k to 0.33 (true 0.446), "
-        "outside the candidate's x1.3 recalibration box; starts at the signature's 113 Hz "
-        "sticking mode gave the same 0.124. diagnose's search, not the effect, is short"
+        "measured (2026-12-17, final thresholds): the library leaves 0.145, unexplained, with "
+        "the residual while sticking at 113 Hz; the rotor_mode candidate reaches only 0.136 "
+        "(-6 %, score +6.4). The true model scores E 0.042 in compare, but the calibrated "
+        "baseline (dt 585, true 246; mu_k/mu_s 0.88, true 0.70) plus the true mode scores "
+        "0.459: the candidate's search cannot leave the baseline's calibration (x1.3 box). "
+        "With dt and mu_s given as known, rotor_mode reaches 0.252 -> 0.152 (-40 %, score "
+        "-11.3), just short of the thresholds. diagnose's search, not the effect, is short"
     ),
 )
 def test_the_users_effect_is_named_and_halves_the_error(runs):
