@@ -214,8 +214,10 @@ def test_every_built_in_bank_is_shipped_under_its_current_key():
     scripts/build_banks.py would make every install build the banks on first use."""
     from groanmeter.effects.registry import available_effects
 
-    wanted = [None] + sorted(
-        n for n, cls in available_effects().items() if cls.identifiable_from_acceleration
+    wanted = [None] + sorted(  # built-ins only: other tests register effects of their own
+        n
+        for n, cls in available_effects().items()
+        if cls.identifiable_from_acceleration and cls.__module__.startswith("groanmeter.effects.")
     )
     assert wanted == SHIPPED_EFFECTS
     expected = {bank.file_name(starts.bank_spec(e and get_effect(e))) for e in wanted}

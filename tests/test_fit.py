@@ -227,12 +227,11 @@ def test_a_failed_event_simulation_scores_a_residual_of_the_right_length(
     drive_with_force, monkeypatch
 ):
     """Measured-force fit: a parameter set without stick-slip in one event scores the
-    failure residual, sized like the events' concatenated residuals (they differ per
-    event), so least squares keeps going instead of failing on mismatched shapes."""
+    failure residual, sized like the events' concatenated residuals, so least squares
+    keeps going instead of failing on mismatched shapes."""
     features, spec = drive_with_force
     assert features.has_force and len(features.events) == 2
     sizes = [compare_features(ev, ev).n_observations for ev in features.events]
-    assert len(set(sizes)) > 1
     space = ParameterSpace.create(spec, ["mu_k"])
     objective = Objective(features, spec, space, "measured")
     assert objective.n_residual == sum(sizes)

@@ -61,6 +61,10 @@ def _alive(pid: int) -> bool:
     return fields is not None and fields[0] != "Z"
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_when_busy(command: list[str], how: str, log: Path, n_workers: int = 2) -> float:
     """Start ``command``, signal it once its workers are busy; the seconds it took to exit.
 
@@ -68,7 +72,13 @@ def _interrupt_when_busy(command: list[str], how: str, log: Path, n_workers: int
     """
     with log.open("wb") as stderr:
         proc = subprocess.Popen(
-            command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=stderr
+            command,
+            start_new_session=True,
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            # a job started in the background of a non-interactive shell (nohup ... &)
+            # inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
+            preexec_fn=_default_sigint,
         )
     workers: list[int] = []
     try:
@@ -107,11 +117,12 @@ def _leftovers(folder: Path) -> list[Path]:
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
 def test_sweep_stops_within_2_s(tmp_path, how):
-    # 16 points of 20 s simulated (about 1.5 s of CPU each), 4 per task: 12 s with 2 workers
+    # 301 points of 40 s simulated (about 0.1 s of CPU each: 29 CPU-s in all, measured),
+    # so the workers are still busy when the signal comes
     out = tmp_path / "out"
     out.mkdir()
     command = [
-        *CLI, "sweep", "--case", "II", "--duration", "20", "--vary", "gamma=100:400:20",
+        *CLI, "sweep", "--case", "II", "--duration", "40", "--vary", "gamma=100:400:1",
         "--jobs", "2", "-o", str(out / "map.png"), "--data", str(out / "map.h5"),
     ]  # fmt: skip
     assert _interrupt_when_busy(command, how, tmp_path / "stderr.txt") < STOP_LIMIT_S
