@@ -30,3 +30,12 @@ class ModelError(GroanmeterError):
 def short_message(exc: BaseException) -> str:
     """A library exception as one short line (for ``<file>: <problem> (<why>)``)."""
     return " ".join(str(exc).split())[:200] or type(exc).__name__
+
+
+def failure_line(exc: BaseException) -> str:
+    """Why a batch task failed, on one line: a library error's message as it is, any
+    other exception with its type name in front (it is a bug, not bad input)."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, GroanmeterError):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -875,7 +875,7 @@ def detect_events(
         false_alarm_interval_s=false_alarm_interval_s,
         block_samples=block_samples,
     )
-    names = _detection_channels(recording, channels)
+    names = selected_channels(recording, channels)
     fs = recording.sample_rate_hz
     given_cutoff = [_per_channel(cutoff, n, "cutoff") for n in names]
     given_ref = [_per_channel(reference_range, n, "reference range") for n in names]
@@ -1001,14 +1001,17 @@ def _check_detection_settings(
         raise GroanmeterError(f"{block_samples=} must be >= 1")
 
 
-def _detection_channels(recording: Recording, channels: Sequence[str | int] | None) -> list[str]:
-    """The names of the channels to detect on: ``channels``, else :func:`default_channels`."""
-    if channels is not None and len(channels) > 0:
+def selected_channels(
+    recording: Recording, channels: Sequence[str | int] | None, purpose: str = "detect on"
+) -> list[str]:
+    """The names of the channels to work on: ``channels``, else :func:`default_channels`
+    (an error saying there is none to ``purpose`` when the recording has none)."""
+    if channels:
         return [recording.channels[recording.channel_index(c)].name for c in channels]
     names = default_channels(recording)
     if not names:
         raise GroanmeterError(
-            f"{recording.label}: no acceleration or sound_pressure channel to detect on; "
+            f"{recording.label}: no acceleration or sound_pressure channel to {purpose}; "
             f"name one (channels are {', '.join(recording.channel_names)})"
         )
     return names

@@ -37,7 +37,7 @@ import numpy as np
 from scipy import signal
 
 from groanmeter.analysis import levels
-from groanmeter.analysis.events import Detection, Event, default_channels
+from groanmeter.analysis.events import Detection, Event, selected_channels
 from groanmeter.analysis.filters import bandpass_blocks, read_filtered
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.recording import DEFAULT_BLOCK_SAMPLES, Recording
@@ -159,7 +159,7 @@ def measure_window(
         ``level_dba`` and ``noise_class`` of ``fundamental_hz`` when given,
         else of the dominant line (None otherwise).
     """
-    names = _names(recording, channels)
+    names = selected_channels(recording, channels, "measure")
     fs = recording.sample_rate_hz
     pre = round(A_WEIGHTING_PRE_ROLL_S * fs)
     lo = max(start - pre, 0)
@@ -207,18 +207,6 @@ def _base_row(recording: Recording, name: str, start: int, stop: int) -> dict:
     }
 
 
-def _names(recording: Recording, channels: Sequence[str | int] | None) -> list[str]:
-    if channels:
-        return [recording.channels[recording.channel_index(c)].name for c in channels]
-    names = default_channels(recording)
-    if not names:
-        raise GroanmeterError(
-            f"{recording.label}: no acceleration or sound_pressure channel to measure; name "
-            f"one (channels are {', '.join(recording.channel_names)})"
-        )
-    return names
-
-
 def event_window(recording: Recording, event: Event) -> tuple[int, int]:
     """Sample range ``[start, stop)`` of an event: first to last spike inclusive."""
     fs = recording.sample_rate_hz
@@ -258,7 +246,7 @@ def event_metrics(
         if isinstance(detection_or_events, Detection)
         else list(detection_or_events)
     )
-    names = _names(recording, channels)
+    names = selected_channels(recording, channels, "measure")
     rows = []
     for ev in events:
         start, stop = event_window(recording, ev)
@@ -292,7 +280,7 @@ def record_metrics(
     (they belong to events); ``level_dba`` streams the A-weighting filter
     across blocks with its state carried, so it is exact.
     """
-    names = _names(recording, channels)
+    names = selected_channels(recording, channels, "measure")
     fs = recording.sample_rate_hz
     accs = [_QAccumulator(fs) for _ in names]
     pascal = [_is_pascal(recording, n) for n in names]
@@ -359,7 +347,7 @@ def table1(
         ``Q2_groan``, ``ratio_Q1`` = Q1_groan / Q1_ref, ``ratio_Q2``, and the
         windows used (``groan_start_s``, ``ref_start_s``, ``length_s``).
     """
-    names = _names(recording, channels)
+    names = selected_channels(recording, channels, "measure")
     fs = recording.sample_rate_hz
     g0 = int(round(groan_window[0] * fs))
     g1 = int(round(groan_window[1] * fs)) + 1

@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from groanmeter.errors import GroanmeterError, RecordingError
+from groanmeter.errors import GroanmeterError, RecordingError, failure_line
 
 #: Bumped whenever the stored diagnosis layout or what a diagnosis holds changes meaning.
 DIAGNOSIS_SCHEMA_VERSION = 1
@@ -248,13 +248,6 @@ class DiagnoseOutcome:
         return self.summary.get("baseline", {}).get("error")
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    if isinstance(exc, GroanmeterError):
-        return text
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
 def run_diagnosis(task: DiagnoseTask) -> DiagnoseOutcome:
     """Diagnose one recording (top level, for worker processes); never raises for a bad file.
 
@@ -281,7 +274,7 @@ def run_diagnosis(task: DiagnoseTask) -> DiagnoseOutcome:
             except RecordingError:
                 raise
             except GroanmeterError as exc:
-                outcome.status, outcome.reason = "no groan", _one_line(exc)
+                outcome.status, outcome.reason = "no groan", failure_line(exc)
             else:
                 result = diagnose(
                     recording,
@@ -295,7 +288,7 @@ def run_diagnosis(task: DiagnoseTask) -> DiagnoseOutcome:
                 outcome.status, outcome.summary = "ok", summary
                 outcome.verdict, outcome.reason = result.verdict, result.reason
     except Exception as exc:  # noqa: BLE001 - isolate every bad recording, see docstring
-        message = _one_line(exc)
+        message = failure_line(exc)
         outcome.status = "failed"
         outcome.reason = message if task.path in message else f"{task.path}: {message}"
     outcome.elapsed_s = time.perf_counter() - started

@@ -36,7 +36,7 @@ from groanmeter.batch.settings import (
     AnalyzeFunction,
     RecordingResult,
 )
-from groanmeter.errors import GroanmeterError
+from groanmeter.errors import GroanmeterError, failure_line
 from groanmeter.io.readers import open_recording, reader_suffixes
 
 #: Bumped whenever the stored result layout or the default analysis changes meaning.
@@ -152,13 +152,6 @@ class TaskOutcome:
     worker_peak_rss_bytes: int = 0
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    if isinstance(exc, GroanmeterError):
-        return text
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
 def run_task(task: RecordingTask) -> TaskOutcome:
     """Open and analyse one recording; never raises for a bad file.
 
@@ -182,7 +175,7 @@ def run_task(task: RecordingTask) -> TaskOutcome:
                 outcome.result = task.analyze(recording, task.settings)
             outcome.ok = True
         except Exception as exc:  # noqa: BLE001 - isolate every bad file, see docstring
-            message = _one_line(exc)
+            message = failure_line(exc)
             outcome.error = message if task.path in message else f"{task.path}: {message}"
     outcome.elapsed_s = time.perf_counter() - started
     outcome.cpu_s = time.process_time() - started_cpu
