@@ -256,17 +256,6 @@ def test_the_low_pass_keeps_the_pedal_and_removes_the_sensor_noise():
     assert np.std(out - pedal) < 0.15 * np.std(noise)  # 50 Hz of 24 kHz: ~0.05
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "regression found 2026-12-17, after the held-out evaluation: since commit 36438a6 "
-        "(the slip-onset chain starts at a strong jump in the middle of the event) the "
-        "measured features of events 1, 2 and 4 of this Stribeck recording have only 2, 0 "
-        "and 1 steady cycles, so only event 3 is compared (E 0.021); with cycle.py before "
-        "36438a6 the test passes. Not fixed here: the shipped banks and the held-out results "
-        "were computed with the current cycle extraction"
-    ),
-)
 def test_sensor_noise_on_the_force_does_not_move_the_true_model_to_another_orbit():
     """Dev recording stribeck 1 (48 kHz, 2 N RMS force noise, force gain divided out):
     fed unfiltered, events 2 and 4 landed on other orbits (E 0.28, 0.83). Simulated at

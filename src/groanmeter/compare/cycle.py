@@ -62,6 +62,9 @@ SETTLED_TOLERANCE = 0.03
 MIN_CYCLES = 3
 #: Fewer slip-onset than this fraction of re-stick jumps: the breakaway is smooth.
 SMOOTH_ONSET_RATIO = 0.5
+#: The jumps between the chain's members are a class of their own (the other transition)
+#: when they lie between at least this fraction of its members (:func:`_classify_jumps`).
+MIN_CLASS_SHARE = 0.25
 #: Distance in samples of the samples that measure a jump's step from it
 #: (:func:`step_sizes`): a jump of the features' 1.5 kHz band-limited signal at 8 kHz
 #: spreads over about one sample each side.
@@ -311,8 +314,10 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     at the jump spacings, so the period wins; a multiple of the period
     overlaps fewer pulses and loses.
     """
-    if times_s.size < 3:
-        return float("nan")
+    peak = float(np.max(weights)) if times_s.size >= 3 else float("nan")
+    if not (np.isfinite(peak) and peak > 0):
+        return float("nan")  # too few pulses, or a diverged record's infinite jumps
+    weights = weights / peak  # the period does not depend on the scale; no overflow
     step = 1e-4
     index = np.round((times_s - times_s[0]) / step).astype(int)
     pulses = np.zeros(index[-1] + 1)
@@ -342,8 +347,11 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
     (the slip-onset jump lands on its own side of the local mean, the
     re-stick leaves from it): a per-jump vote fails when both jumps have the
     same sign (the re-stick may land beyond the mean), a class vote does not.
-    Other jumps below a quarter of the chain's are no class (a smooth
-    breakaway's kinks, ringing): then the chain alone is voted on, and a chain
+    Other jumps between fewer than :data:`MIN_CLASS_SHARE` of the chain's
+    members are no class (ringing in a few cycles of a smooth breakaway, or a
+    chain of both transitions at half the period): then each jump votes, as
+    without a period. Other jumps below a quarter of the chain's are no class
+    either (a smooth breakaway's kinks): then the chain alone is voted on, and a chain
     of re-sticks leaves no slip-onset jump at all (a smooth breakaway: its
     onsets are kinks, :func:`_kink_onsets`). An orbit with two slips per period
     (period 2) gets one onset per period. Without a period (fewer than 3 jumps,
@@ -362,6 +370,10 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
             others[between[np.argmax(heights[between])]] = True
     in_chain = np.zeros(peaks.size, dtype=bool)
     in_chain[chain] = True
+    if others.any() and others.sum() < MIN_CLASS_SHARE * chain.size:
+        # between too few members to be one jump per cycle (ringing in a few cycles of a
+        # smooth breakaway, or a chain of both transitions at half the period): no class
+        return side > 0, False
     if others.any() and np.median(heights[others]) < 0.25 * np.median(heights[in_chain]):
         others[:] = False
     if not others.any():

@@ -98,7 +98,7 @@ TERM_MAX_OCTAVE = 3
 #: ... with the baseline's free values within value / and * this (diagnose's
 #: recalibration range), this many simulations and these refinement stages.
 RECALIBRATION_RANGE = 1.3
-TERM_BUDGET = 40
+TERM_BUDGET = 54
 TERM_REFINE = (0.08,)
 #: A friction term removing at least this fraction of E is what the residual grows with.
 MIN_TERM_REDUCTION = 0.2
@@ -657,8 +657,10 @@ def friction_terms(
     within / and * :data:`RECALIBRATION_RANGE` of the calibrated ones,
     :data:`TERM_BUDGET` simulations and one refinement stage; each term is that
     fit with its amplitude free too (within +-a_ref 2^:data:`TERM_MAX_OCTAVE`),
-    started from the control's optimum with a = 0, so what the term removes is not
-    what a further calibration would remove (and never less than nothing).
+    started from the control's optimum with a = 0 and first scanned along a line of
+    amplitudes (+-a_ref 2^k, k from -:data:`TERM_MAX_OCTAVE` to :data:`TERM_MAX_OCTAVE`),
+    so what the term removes is not what a further calibration would remove (and never
+    less than nothing).
     """
     spec, mode = baseline.spec, baseline.mode
     p = spec.params
@@ -688,15 +690,24 @@ def friction_terms(
         spread = float(np.std(q))
         if not spread > 0:
             continue
-        limit = TERM_FRACTION * friction_nm / spread * 2.0**TERM_MAX_OCTAVE
+        a_ref = TERM_FRACTION * friction_nm / spread
+        limit = a_ref * 2.0**TERM_MAX_OCTAVE
         probe = SlipFrictionTerm(a=0.0, q_mean=float(q.mean()), quantity=code)
         amplitude = f"{SlipFrictionTerm.name}.a"
+        # a line over the amplitude first (octaves of a_ref, both signs): the good fits
+        # lie in a narrow band of a, which a Sobol scan of the whole box can miss
+        line = [
+            {amplitude: sign * a_ref * 2.0**k}
+            for k in range(-TERM_MAX_OCTAVE, TERM_MAX_OCTAVE + 1)
+            for sign in (1.0, -1.0)
+        ]
         try:
             result = fit(
                 measured,
                 dataclasses.replace(spec, effects=(*spec.effects, probe)),
                 free=[*bounds, amplitude],
                 bounds={**bounds, amplitude: (-limit, limit)},
+                starts=line,
                 start_values={**{k: control.values[k] for k in bounds}, amplitude: 0.0},
                 **options,
             )

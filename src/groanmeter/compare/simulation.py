@@ -81,6 +81,9 @@ MODEL_FORCE_RATE_HZ = 2000.0
 MAX_LEAD_S = 0.8
 #: Overall error of a simulation without steady stick-slip.
 FAILED_ERROR = 3.0
+#: A simulated caliper acceleration beyond this has diverged (unstable parameters; the
+#: paper's jumps are about 1.5 g), g.
+DIVERGED_G = 1e4
 
 
 # -- steady forcing ------------------------------------------------------------------
@@ -162,13 +165,17 @@ def run_spec(
     Raises
     ------
     GroanmeterError
-        No steady stick-slip (sliding, sticking, unphysical parameters).
+        No steady stick-slip (sliding, sticking, unphysical parameters), or the
+        simulation diverged (:data:`DIVERGED_G`).
     """
     from groanmeter.sim import simulate
 
     system = spec.system()
     result = simulate(system, fs_hz=spec.fs_hz, solver=spec.solver, **_solver_options(spec))
     recording = result.to_recording()
+    peak_g = float(np.max(np.abs(recording.read("caliper"))))
+    if not peak_g <= DIVERGED_G:
+        raise GroanmeterError(f"the simulation diverged (|a| reaches {peak_g:.3g} g)")
     if is_steady(spec):
         features = extract_features(recording, window=steady_window(spec), simulated=True)
         aligned = None
