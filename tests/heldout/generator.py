@@ -86,12 +86,14 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence.
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their second
+#: round (0x...01xx): round 1 (0x...0001-0004) was diagnosed on 2026-12-17 and then seen
+#: while fixing the cycle extraction, so it no longer tests anything held out.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0001,
-    "effects": 0x6E0D_C0A7_0002,
-    "two_effects": 0x6E0D_C0A7_0003,
-    "unknown_effect": 0x6E0D_C0A7_0004,
+    "controls": 0x6E0D_C0A7_0101,
+    "effects": 0x6E0D_C0A7_0102,
+    "two_effects": 0x6E0D_C0A7_0103,
+    "unknown_effect": 0x6E0D_C0A7_0104,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
