@@ -67,8 +67,9 @@ GENERATOR_VERSION = "1.0"
 MIN_CYCLES = 15
 #: Draws of one release before the model parameters are drawn again.
 MAX_RELEASE_DRAWS = 8
-#: Draws of the model parameters before the recording is given up.
-MAX_MODEL_DRAWS = 4
+#: Draws of the model parameters before the recording is given up (4 in round 1; round 2
+#: has a strong pad damping, effects-10, that needed more).
+MAX_MODEL_DRAWS = 12
 #: Quiet (applied) time before a release within its slot, s.
 PRE_S = 0.3
 #: Fine-step time after the re-application, s; the groan must have ended by then.
@@ -523,7 +524,9 @@ def generate_recording(
     fs = layout["sample_rate_hz"]
     factor = oversampling(fs)
     n_out = int(round(layout["duration_s"] * fs))
-    t_int = np.arange(n_out * factor) / (fs * factor)
+    # round() can put the last sample up to half a sample past the drawn duration, where
+    # the integration ends: that sample takes the end state
+    t_int = np.minimum(np.arange(n_out * factor) / (fs * factor), layout["duration_s"])
     caliper_g, rotor_g = sample_accelerations(model, trajectory, pedal, t_int)
     t_out = t_int[::factor]
     groan = np.zeros(n_out, dtype=bool)
