@@ -46,27 +46,31 @@ def test_controls_give_none_on_95_percent(heldout):
     assert len(wrong) <= 1, wrong  # >= 95 % of 20
 
 
-#: What the one evaluation of these sets (2026-12-17, thresholds frozen before it; README,
-#: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met. These
-#: stay as expected failures, not loosened tests: the criterion is the issue's.
+#: What the one evaluation of these sets (round 2, 2026-12-18, thresholds re-derived on the
+#: development family and committed before the sets existed; README, "Does diagnose hold
+#: ...") measured where issue 12's or 14's criterion is not met. These stay as expected
+#: failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "stribeck": (
-        "measured: 3 of 4 named; effects-00 -49.4 % (0.109 -> 0.055), effects-02 unexplained "
-        "(baseline 0.159, no candidate past both thresholds)"
+        "measured: 3 of 4 named; effects-00 -80 %, effects-02 -52 %, effects-03 -48 % "
+        "(0.1 -> 0.0524), effects-01 unexplained (baseline 0.254, no candidate past both "
+        "thresholds)"
     ),
     "caliper_mode": (
-        "measured: 3 of 4 named; effects-05 -44.9 % (0.65 -> 0.358), effects-07 none (the "
-        "calibrated baseline 0.0788 is inside the 0.08 floor and no candidate passes)"
+        "measured: 2 of 4 named; effects-04 -88 %, effects-05 -37 % (0.0867 -> 0.0549); "
+        "effects-06 none (the calibrated baseline 0.0705 is inside the 0.09 floor), "
+        "effects-07 unexplained (0.228)"
     ),
-    "hydraulic_lag": "measured: 1 of 2 timed and named; effects-14 none",
-    "torque_ripple": (
-        "measured: effects-12 (a ripple, force channel) named caliper_mode (0.0483 -> 0.0255, "
-        "-47 %); effects-13 unexplained, as the test asks"
+    "pad_viscous": (
+        "measured: 2 of 4 named (effects-09 -75 %, effects-11 -85 %); the two strongest "
+        "dampings unexplained: effects-08 (baseline 0.496) and effects-10 (0.531; c_v 38.7)"
     ),
+    "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
     "two_effects": (
-        "measured: pad_viscous+caliper_mode found in order (0.411 -> 0.192 -> 0.0767); "
-        "stribeck+caliper_mode (0.278) and stribeck+pad_viscous (0.495) unexplained: no "
-        "single effect removes 40 % of a two-effect residual, so the first step is not taken"
+        "measured: no pair found whole. stribeck+pad_viscous: stribeck first (0.215 -> "
+        "0.131, -39 %), then nothing; pad_viscous+caliper_mode: caliper_mode only (0.285 -> "
+        "0.0665); stribeck+caliper_mode unexplained (0.413); caliper_mode+hydraulic_lag: "
+        "caliper_mode (-92 %), the lag not timed"
     ),
 }
 
@@ -115,7 +119,6 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
