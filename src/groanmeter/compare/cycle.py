@@ -314,9 +314,11 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     at the jump spacings, so the period wins; a multiple of the period
     overlaps fewer pulses and loses.
     """
-    peak = float(np.max(weights)) if times_s.size >= 3 else float("nan")
+    if times_s.size < 3:
+        return float("nan")
+    peak = float(np.max(weights))
     if not (np.isfinite(peak) and peak > 0):
-        return float("nan")  # too few pulses, or a diverged record's infinite jumps
+        return float("nan")  # a diverged record's infinite jumps
     weights = weights / peak  # the period does not depend on the scale; no overflow
     step = 1e-4
     index = np.round((times_s - times_s[0]) / step).astype(int)
