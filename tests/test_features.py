@@ -259,3 +259,22 @@ def test_a_record_without_slip_onsets_is_a_groanmeter_error(monkeypatch):
     )
     with pytest.raises(GroanmeterError, match="no slip-onset jump among the record's 2 impulses"):
         find_impulses(x, fs_hz)
+
+
+def test_order_ratios_ignore_an_engine_idle_next_to_the_groan():
+    """A 21.5 Hz train with a strong idle series at 23.3 Hz (and its orders) beside it:
+    the order ratios are the train's own (the phase-averaged cycle's harmonics), where a
+    spectrum's peaks near k f0 would be the idle's."""
+    from groanmeter.compare.features import segment_features
+
+    period = 1 / 21.5
+    x, _ = impulse_train(np.full(60, period), slip_s=0.012)
+    t = np.arange(x.size) / FS
+    idle = sum(a * np.sin(2 * np.pi * k * 23.3 * t + k) for k, a in ((1, 3.0), (2, 1.5), (3, 1.5)))
+    clean = segment_features(x, FS, label="clean")
+    noisy = segment_features(x + idle, FS, label="idle")
+    assert noisy.frequency_hz == pytest.approx(21.5, rel=0.01)
+    # the discrepancy's measure: ln of the ratio (the idle, twice the train's RMS, leaks
+    # in by what 60 cycles do not average out)
+    assert np.max(np.abs(np.log(noisy.order_ratios / clean.order_ratios))) < 0.3
+    assert noisy.spectral_frequency_hz == pytest.approx(21.5, rel=0.05)

@@ -11,10 +11,11 @@ Per segment:
 - Q1-Q4 and sqrt(Q4) of the paper (docs/model.md section 1.2) over the steady part
   (Q3 and Q4 grow with its length: reported, not compared);
 - the stick-slip frequency from the cycles (1 / mean period) and from the
-  spectrum's fundamental (``analysis.spectra.find_orders``, searched within
-  +-25 % of the cycle frequency);
+  spectrum: the interpolated peak of the order-1 slot at the cycle frequency
+  (``analysis.spectra.find_orders`` given that fundamental);
 - the amplitudes of orders 1..6 relative to the fundamental (the paper's
-  orders at 76, 152, 226, ... Hz);
+  orders at 76, 152, 226, ... Hz), the harmonics of the phase-averaged cycle
+  (:func:`cycle_order_ratios`);
 - the band-limited spectrum psi_ms(n) (paper section 3, 10 Hz bands) over
   50-500 Hz, normalized to unit sum (engine idle lies below 50 Hz);
 - the breakaway share of the transition jumps (the slip-onset jump over the
@@ -132,7 +133,8 @@ class SegmentFeatures:
     frequency_hz : float
         Stick-slip frequency 1 / mean period, Hz.
     spectral_frequency_hz : float
-        Fundamental of the narrowband spectrum, Hz (NaN when no harmonic series).
+        Peak of the narrowband spectrum's order-1 slot at ``frequency_hz``, Hz (NaN
+        when that peak is not discernible).
     order_ratios : (N_ORDERS,) array
         Amplitude of order k / amplitude of order 1 (order 1 is 1; NaN when missing).
     band_centre_hz, band_share : arrays
@@ -376,6 +378,23 @@ def groan_onset_index(x: np.ndarray, steady: slice, period_samples: float) -> in
     return int(chain[breaks[-1] + 1] if breaks.size else chain[0])
 
 
+def cycle_order_ratios(waveform: np.ndarray, n_orders: int = N_ORDERS) -> np.ndarray:
+    """Amplitudes of orders 1..``n_orders`` over order 1: the harmonics of the
+    phase-averaged cycle (NaN when order 1 vanishes).
+
+    The average over the cycles is time-synchronous: what is not locked to the
+    stick-slip period (engine idle at 22-28 Hz and its orders, noise) averages
+    out, where a narrowband spectrum's peaks near k f0 would take an idle order
+    lying within a bin or two for the groan's (a groan near idle, or near one of
+    idle's orders, is common) and a search for the spectrum's own fundamental
+    can lock onto idle's series.
+    """
+    harmonics = np.abs(np.fft.rfft(np.asarray(waveform, dtype=float)))[1 : n_orders + 1]
+    if harmonics.size < n_orders or not harmonics[0] > 0:
+        return np.full(n_orders, np.nan)
+    return harmonics / harmonics[0]
+
+
 def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
     """``x`` resampled to :data:`FEATURE_RATE_HZ` and low-passed at :data:`FEATURE_LOWPASS_HZ`.
 
@@ -450,12 +469,7 @@ def segment_features(
         start_s=offset_s + (first + middle) / fs_hz,
     )
     f_cycle = cycle.frequency_hz
-    orders = find_orders(
-        spectrum, search_hz=(0.75 * f_cycle, 1.25 * f_cycle), n_orders=N_ORDERS, n_score=N_ORDERS
-    )
-    ratios = np.full(N_ORDERS, np.nan)
-    if orders.fundamental_hz is not None and orders.orders[0].amplitude > 0:
-        ratios = np.array([o.amplitude for o in orders.orders]) / orders.orders[0].amplitude
+    order_1 = find_orders(spectrum, n_orders=1, n_score=1, fundamental_hz=f_cycle).orders[0]
     centres, shares = band_shares(spectrum)
     q = q_metrics(steady, fs_hz)
     return SegmentFeatures(
@@ -466,10 +480,8 @@ def segment_features(
         n_cycles=cycle.n_cycles,
         q={k: float(q[k]) for k in METRIC_KEYS},
         frequency_hz=f_cycle,
-        spectral_frequency_hz=(
-            float("nan") if orders.fundamental_hz is None else float(orders.fundamental_hz)
-        ),
-        order_ratios=ratios,
+        spectral_frequency_hz=float(order_1.frequency_hz) if order_1.discernible else math.nan,
+        order_ratios=cycle_order_ratios(cycle.waveform),
         band_centre_hz=centres,
         band_share=shares,
         stick_s=cycle.mean_stick_s,
