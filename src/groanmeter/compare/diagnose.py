@@ -91,9 +91,9 @@ class Settings:
     seed : int
     """
 
-    noise_floor: float = 0.09
-    score_margin: float = 9.0
-    min_reduction: float = 0.35
+    noise_floor: float = 0.10
+    score_margin: float = 12.0
+    min_reduction: float = 0.40
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
