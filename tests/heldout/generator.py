@@ -87,14 +87,16 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their second
-#: round (0x...01xx): round 1 (0x...0001-0004) was diagnosed on 2026-12-17 and then seen
-#: while fixing the cycle extraction, so it no longer tests anything held out.
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their third
+#: round (0x...02xx): round 1 (0x...0001-0004) was diagnosed on 2026-12-17 and then seen
+#: while fixing the cycle extraction; round 2 (0x...0101-0104) was diagnosed on 2026-12-18
+#: and then seen while finding the engine-idle lock of the order ratios. Neither tests
+#: anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0101,
-    "effects": 0x6E0D_C0A7_0102,
-    "two_effects": 0x6E0D_C0A7_0103,
-    "unknown_effect": 0x6E0D_C0A7_0104,
+    "controls": 0x6E0D_C0A7_0201,
+    "effects": 0x6E0D_C0A7_0202,
+    "two_effects": 0x6E0D_C0A7_0203,
+    "unknown_effect": 0x6E0D_C0A7_0204,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
