@@ -67,14 +67,14 @@ def test_the_library_does_not_explain_a_rotor_mode(runs):
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "measured (2026-12-18, thresholds 0.09 / 0.35 / 9): the library leaves 0.145, "
-        "unexplained, with the residual while sticking at 113 Hz; the rotor_mode candidate "
-        "reaches only 0.136 (-6 %, score +6.4). The true model scores E 0.042 in compare, "
-        "but the calibrated baseline (dt 585, true 246; mu_k/mu_s 0.88, true 0.70) plus the "
-        "true mode scores 0.459: the candidate's search cannot leave the baseline's "
+        "measured (2026-12-18, thresholds 0.10 / 0.40 / 12): the library leaves 0.143, "
+        "unexplained, with the residual while sticking at 115 Hz; the rotor_mode candidate "
+        "reaches only 0.109 (-24 %, score -1.7). The true model scores E 0.045 in compare, "
+        "but the calibrated baseline (dt 519, true 246; mu_k/mu_s 0.93, true 0.70) plus the "
+        "true mode scores 0.289: the candidate's search cannot leave the baseline's "
         "calibration (x1.3 box). With dt and mu_s given as known, the baseline calibrates to "
-        "0.152 and rotor_mode removes nothing (score +8.8). diagnose's search, not the "
-        "effect, is short"
+        "0.150 and rotor_mode removes 35 % (score -8.6). diagnose's search, not the effect, "
+        "is short"
     ),
 )
 def test_the_users_effect_is_named_and_halves_the_error(runs):

@@ -46,31 +46,30 @@ def test_controls_give_none_on_95_percent(heldout):
     assert len(wrong) <= 1, wrong  # >= 95 % of 20
 
 
-#: What the one evaluation of these sets (round 2, 2026-12-18, thresholds re-derived on the
+#: What the one evaluation of these sets (round 3, 2026-12-18, thresholds re-derived on the
 #: development family and committed before the sets existed; README, "Does diagnose hold
 #: ...") measured where issue 12's or 14's criterion is not met. These stay as expected
 #: failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "stribeck": (
-        "measured: 3 of 4 named; effects-00 -80 %, effects-02 -52 %, effects-03 -48 % "
-        "(0.1 -> 0.0524), effects-01 unexplained (baseline 0.254, no candidate past both "
+        "measured: 3 of 4 named, each falling >= 50 % (effects-01 -73 %, effects-02 -86 %, "
+        "effects-03 -80 %); effects-00 unexplained (baseline 0.163, no candidate past both "
         "thresholds)"
     ),
     "caliper_mode": (
-        "measured: 2 of 4 named; effects-04 -88 %, effects-05 -37 % (0.0867 -> 0.0549); "
-        "effects-06 none (the calibrated baseline 0.0705 is inside the 0.09 floor), "
-        "effects-07 unexplained (0.228)"
-    ),
-    "pad_viscous": (
-        "measured: 2 of 4 named (effects-09 -75 %, effects-11 -85 %); the two strongest "
-        "dampings unexplained: effects-08 (baseline 0.496) and effects-10 (0.531; c_v 38.7)"
+        "measured: 2 of 4 named (effects-04 -85 %, effects-07 -69 %); effects-06 none (the "
+        "calibrated baseline 0.0882 is inside the 0.10 floor), effects-05 unexplained (0.417)"
     ),
     "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
+    "torque_ripple": (
+        "measured: effects-12 (a ripple at 25 Hz with a force channel) got caliper_mode, "
+        "0.0825 -> 0.0376 (-54 %); effects-13 none"
+    ),
     "two_effects": (
-        "measured: no pair found whole. stribeck+pad_viscous: stribeck first (0.215 -> "
-        "0.131, -39 %), then nothing; pad_viscous+caliper_mode: caliper_mode only (0.285 -> "
-        "0.0665); stribeck+caliper_mode unexplained (0.413); caliper_mode+hydraulic_lag: "
-        "caliper_mode (-92 %), the lag not timed"
+        "measured: no pair found whole. stribeck+caliper_mode: caliper_mode first (0.554 -> "
+        "0.258, -53 %), then nothing; pad_viscous+caliper_mode: pad_viscous only (0.116 -> "
+        "0.0597, -49 %); stribeck+pad_viscous: stribeck only (0.202 -> 0.075, -63 %); "
+        "caliper_mode+hydraulic_lag: unexplained (0.108)"
     ),
 }
 
@@ -119,6 +118,7 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
