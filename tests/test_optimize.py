@@ -120,3 +120,27 @@ def test_best_trials_are_the_best_distinct_successful_points():
             assert np.max(np.abs(a.u - b.u)) >= 0.05
     assert len(search.best_trials(10)) == 3  # the two failed points are never chosen
     assert len(search.best_trials(10, min_distance=0.0)) == 4
+
+
+def _reversed_map(fn, items):
+    """An ordered map that evaluates its items last-first, as a pool may finish them."""
+    items = list(items)
+    return reversed([fn(u) for u in reversed(items)])
+
+
+@pytest.mark.parametrize("budget", [60, 11])
+def test_a_search_through_another_map_is_the_same_search(budget):
+    """Scans and Jacobians go through ``map_fn``; the trials, history and best point
+    are those of the serial search, also when the budget ends inside a Jacobian."""
+    rng = np.random.default_rng(2)
+    start = rng.random((6, 3))
+    outcomes = []
+    for map_fn in (map, _reversed_map):
+        search = Search(_coupled([0.3, 0.7, 0.55]), 3, budget=budget, map_fn=map_fn)
+        search.scan(start)
+        search.local(search.best, max_jacobians=4)
+        outcomes.append(search)
+    serial, other = outcomes
+    assert serial.used == other.used == len(serial.trials)
+    np.testing.assert_array_equal([t.u for t in serial.trials], [t.u for t in other.trials])
+    assert serial.history == other.history and serial.best.error == other.best.error

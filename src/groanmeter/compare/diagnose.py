@@ -777,6 +777,7 @@ def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:
         descents=settings.bank_starts,
         max_jacobians=3,
         seed=settings.seed,
+        map_fn=map_fn,
     )
 
 

@@ -224,6 +224,7 @@ def fit(
     refine_budget: int = REFINE_EVALUATIONS,
     seed: int = 0,
     progress: Callable[[int, int, float], None] | None = None,
+    map_fn: Callable = map,
 ) -> FitResult:
     """Calibrate ``spec``'s free values to ``measured`` (module docstring).
 
@@ -259,6 +260,9 @@ def fit(
         Seed of the scrambled Sobol scan (the fit is deterministic).
     progress : callable(n_done, n_max, best_error), optional
         After every simulation.
+    map_fn : callable
+        An ordered map for the simulations of a scan or a Jacobian (an executor's
+        ``map``; default serial). The fit is the same with any map.
 
     Raises
     ------
@@ -285,7 +289,7 @@ def fit(
             progress(len(history), cap, history[-1])
 
     objective = Objective(measured, spec, space, mode)
-    search = Search(objective, space.size, budget, report)
+    search = Search(objective, space.size, budget, report, map_fn)
     first = search.evaluate(space.start_unit)
     error_before = first.error
     points = [space.unit(p) for p in starts] + _scan_points(
@@ -302,7 +306,9 @@ def fit(
     best_eval = search.best.payload
     for width in refine:
         zoomed = space.zoom(best_values, width)
-        inner = Search(Objective(measured, spec, zoomed, mode), zoomed.size, refine_budget, report)
+        inner = Search(
+            Objective(measured, spec, zoomed, mode), zoomed.size, refine_budget, report, map_fn
+        )
         inner.evaluate(zoomed.unit(best_values))
         inner.scan(_sobol(zoomed.size, REFINE_SCAN, seed))
         for trial in inner.best_trials(1):
@@ -397,4 +403,5 @@ def calibrate(
         descents=max(2, min(len(points), bank_starts)),
         seed=seed,
         progress=progress,
+        map_fn=map_fn,
     )

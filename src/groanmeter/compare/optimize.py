@@ -3,7 +3,7 @@
 Every evaluation of a calibration is a simulation, so the budget counts
 them and nothing else. :class:`Search` keeps the trials, the best point, the
 best-so-far history (for progress bars and plots) and stops cleanly when
-the budget is spent: :meth:`Search.scan` evaluates given points in turn,
+the budget is spent: :meth:`Search.scan` evaluates given points (through an ordered map),
 :meth:`Search.local` runs a projected Levenberg-Marquardt descent from one
 point.
 
@@ -53,13 +53,17 @@ class Search:
     ``objective(u)`` returns ``(residual vector, payload)``; the error is the
     residual's norm, and ``payload`` (the comparison, or None for a failed
     simulation) is kept for the best trial. ``progress(n_done, budget,
-    best_error)`` is called after every evaluation.
+    best_error)`` is called after every evaluation. ``map_fn`` (an ordered map,
+    e.g. an executor's) evaluates the points of a scan or of a Jacobian, which
+    do not depend on each other; they are recorded in order, so the search is
+    the same with any map.
     """
 
     objective: Callable[[np.ndarray], tuple[np.ndarray, object]]
     n: int
     budget: int
     progress: Callable[[int, int, float], None] | None = None
+    map_fn: Callable = map
     trials: list[Trial] = field(default_factory=list)
     history: list[float] = field(default_factory=list)
     best: Trial | None = None
@@ -77,7 +81,16 @@ class Search:
         if self.exhausted:
             return None
         u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-        residual, payload = self.objective(u)
+        return self._record(u, *self.objective(u))
+
+    def scan(self, points: Iterable[np.ndarray]) -> list[Trial]:
+        """The ``points`` (clipped) while the budget lasts, through ``map_fn``, in order."""
+        us = [np.clip(np.asarray(u, dtype=float), 0.0, 1.0) for u in points]
+        us = us[: max(0, self.budget - self.used)]
+        outcomes = self.map_fn(self.objective, us) if len(us) > 1 else map(self.objective, us)
+        return [self._record(u, *outcome) for u, outcome in zip(us, outcomes, strict=True)]
+
+    def _record(self, u: np.ndarray, residual: np.ndarray, payload: object) -> Trial:
         trial = Trial(u, float(np.sqrt(np.sum(residual**2))), residual, payload)
         self.trials.append(trial)
         if payload is not None and (self.best is None or trial.error < self.best.error):
@@ -87,16 +100,6 @@ class Search:
         if self.progress is not None:
             self.progress(self.used, self.budget, self.history[-1])
         return trial
-
-    def scan(self, points: Iterable[np.ndarray]) -> list[Trial]:
-        """Evaluate ``points`` in turn while the budget lasts."""
-        out = []
-        for u in points:
-            trial = self.evaluate(u)
-            if trial is None:
-                break
-            out.append(trial)
-        return out
 
     def best_trials(self, k: int, *, min_distance: float = 0.05) -> list[Trial]:
         """The ``k`` best successful trials at least ``min_distance`` apart (unit box)."""
@@ -143,14 +146,10 @@ class Search:
         return current
 
     def _jacobian(self, at: Trial) -> np.ndarray | None:
-        """Forward differences of the residual at ``at`` (steps into the box)."""
-        columns = []
-        for i in range(self.n):
-            h = DIFF_STEP if at.u[i] + DIFF_STEP <= 1.0 else -DIFF_STEP
-            u = at.u.copy()
-            u[i] += h
-            trial = self.evaluate(u)
-            if trial is None:
-                return None
-            columns.append((trial.residual - at.residual) / h)
-        return np.array(columns).T
+        """Forward differences of the residual at ``at`` (steps into the box); None when
+        the budget ends inside it."""
+        steps = np.where(at.u + DIFF_STEP <= 1.0, DIFF_STEP, -DIFF_STEP)
+        trials = self.scan(at.u + np.diag(steps))
+        if len(trials) < self.n:
+            return None
+        return np.array([(t.residual - at.residual) / h for t, h in zip(trials, steps)]).T
