@@ -152,4 +152,6 @@ class Search:
         trials = self.scan(at.u + np.diag(steps))
         if len(trials) < self.n:
             return None
-        return np.array([(t.residual - at.residual) / h for t, h in zip(trials, steps)]).T
+        return np.array(
+            [(t.residual - at.residual) / h for t, h in zip(trials, steps, strict=True)]
+        ).T
