@@ -385,6 +385,21 @@ def test_fit_cli_json_schema(fit_cli):
     assert out.read_text().startswith(f"# groanmeter fit {out.parent.parent}")
 
 
+def test_fit_cli_in_one_process_is_the_same_fit(fit_cli, measured_h5, tmp_path, monkeypatch):
+    """The fixture ran with the default two worker processes; --jobs 1 runs every
+    simulation in this process and must give the same search, number for number."""
+    payload, _, banks = fit_cli
+    monkeypatch.setenv("GROANMETER_CACHE", str(banks[0].parent))
+    monkeypatch.setattr(bank, "BASELINE_SIZE", 16)
+    args = ["fit", str(measured_h5), "--forcing", "steady", "--free", "mu_k,forcing_level"]
+    args += ["--max-evaluations", "6", "--jobs", "1", "-o", str(tmp_path / "f.toml"), "--json"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    serial = json.loads(result.stdout)
+    assert serial["history"] == payload["history"] and serial["values"] == payload["values"]
+    assert serial["error"] == payload["error"]
+
+
 def test_fit_o_runs_exactly_the_fitted_model_in_simulate_and_compare(
     fit_cli, measured_h5, tmp_path
 ):

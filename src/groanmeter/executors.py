@@ -84,6 +84,11 @@ class Executor:
     #: Set when the ``with`` block is left by an exception: workers are stopped, not awaited.
     _aborted: bool = False
 
+    def simulation_map(self) -> Callable[[Callable[[T], R], Sequence[T]], Iterator[R]]:
+        """An ordered ``map(fn, items)`` for many short simulations (a fit's scans and
+        Jacobians, a bank): four items per task when there are more than 64."""
+        return lambda fn, items: self.map(fn, items, chunksize=4 if len(items) > 64 else 1)
+
     def map(
         self,
         fn: Callable[[T], R],

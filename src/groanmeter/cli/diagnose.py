@@ -128,7 +128,7 @@ def command(
             fixed=fixed,
             channel=channel,
             candidates=list(candidates) or None,
-            map_fn=lambda fn, items: executor.map(fn, items, chunksize=4 if len(items) > 64 else 1),
+            map_fn=executor.simulation_map(),
             progress=say,
             pressure_gain_n_per_bar=pressure_gain_n_per_bar,
         )

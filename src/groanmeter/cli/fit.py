@@ -58,6 +58,14 @@ def _free_callback(ctx, param, value):
     "every event with the recording's force channel (or brake-pressure channel with "
     "--pressure-gain); auto: measured when the recording has a usable brake input.",
 )
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Worker processes for the simulations of a scan or a Jacobian (the fit is the "
+    "same with any number).",
+)
 @pressure_gain_option
 @click.option(
     "-o",
@@ -69,7 +77,16 @@ def _free_callback(ctx, param, value):
 )
 @json_option
 def command(
-    measured, free, channel, budget, forcing_mode, pressure_gain_n_per_bar, output, as_json, **opts
+    measured,
+    free,
+    channel,
+    budget,
+    forcing_mode,
+    jobs,
+    pressure_gain_n_per_bar,
+    output,
+    as_json,
+    **opts,
 ):
     """Calibrate MEASURED: bounded search, progress on stderr, the fitted model as TOML.
 
@@ -85,8 +102,10 @@ def command(
     from groanmeter.compare.features import extract_features
     from groanmeter.compare.fit import calibrate
     from groanmeter.compare.simulation import COMPARE_FS_HZ
+    from groanmeter.executors import make_executor
     from groanmeter.io import open_recording
     from groanmeter.io.outputs import check_outputs
+    from groanmeter.sim.fast import load_kernels
 
     check_outputs(
         [output], inputs=[measured, opts.get("params_file"), *(opts.get("effect_files") or ())]
@@ -105,16 +124,19 @@ def command(
         log.info("fit: driving the model with the %s", brake.describe() if brake else "force")
     progress = progress_callback("fit")
     bank_progress = progress_callback("fit: building the calibration bank (once per install)")
-    result = calibrate(
-        features,
-        spec,
-        free=free,
-        fixed=fixed,
-        mode=mode,
-        budget=budget,
-        progress=progress,
-        bank_progress=None if bank_progress is None else lambda d, t: bank_progress(d, t),
-    )
+    load_kernels()  # before forking: no worker compiles them again
+    with make_executor(jobs) as executor:
+        result = calibrate(
+            features,
+            spec,
+            free=free,
+            fixed=fixed,
+            mode=mode,
+            budget=budget,
+            map_fn=executor.simulation_map(),
+            progress=progress,
+            bank_progress=None if bank_progress is None else lambda d, t: bank_progress(d, t),
+        )
     comment = (
         f"groanmeter fit {measured}: error {result.error_before:.4g} -> {result.error:.4g} "
         f"({result.mode} mode)\nfree: {', '.join(result.free)}"
