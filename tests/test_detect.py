@@ -147,6 +147,28 @@ def test_classify_rules():
     assert classify([0.0, 0.01, 0.05, 0.051, 0.2])[0] == "creak"  # irregular
 
 
+def test_a_train_that_starts_with_long_two_impulse_cycles_is_rated_by_its_steady_part():
+    """groan-stribeck.flac's events 3 and 4: 20 cycles of 27.7 ms with a re-stick
+    impulse 7.2 ms in, then 110 cycles at 12.5 ms. A cycle of 25 ms over the steady
+    part skips the impulse at its middle: the rate is 80 Hz, not 40."""
+    start = np.cumsum(np.tile([0.0072, 0.0205], 20))
+    steady = start[-1] + 0.0125 * np.arange(1, 111)
+    kind, rate = classify(np.concatenate([[0.0], start, steady]))
+    assert kind == "groan" and rate == pytest.approx(80.0, rel=1e-6)
+
+
+def test_the_bundled_stribeck_events_are_rated_alike_on_strut_and_caliper():
+    from groanmeter.io import open_recording
+
+    with open_recording(SAMPLES / "groan-stribeck.flac") as rec:
+        det = detect_events(rec)
+    strut, caliper = det.events_on("strut"), det.events_on("caliper")
+    assert len(strut) == len(caliper) == 4
+    for a, b in zip(strut, caliper, strict=True):
+        assert 75.0 < a.impulse_rate_hz < 90.0
+        assert a.impulse_rate_hz == pytest.approx(b.impulse_rate_hz, rel=0.02)
+
+
 def test_find_impulses_keeps_one_per_cycle():
     # a ring-down: same-polarity peaks 3.3 ms apart, decaying -> one impulse
     idx = np.array([0, 160, 320, 480])

@@ -131,7 +131,7 @@ GROAN_SUSTAINED_CYCLES = 8
 MAX_PERIOD_S = 0.15
 
 #: Near-best periods: the shortest period scoring at least this share of the best
-#: is the fundamental (2 P, 3 P score almost as well as P).
+#: is the fundamental (a jittery train scores a little better at a slightly longer P).
 PERIOD_SCORE_SHARE = 0.8
 
 Kind = Literal["creak", "groan"]
@@ -699,10 +699,14 @@ def train_period(
     bounces, lags 11 + 19.5 ms in a 30.5 ms cycle). Candidate periods run
     over a geometric grid (2 % steps) from the shortest impulse interval to
     :data:`MAX_PERIOD_S`; the score of P is the number of impulses that
-    start a cycle. 2 P scores about as well as P (it skips one impulse), 3 P
-    and longer cannot, so the fundamental is the best period of the first
-    score peak that reaches :data:`PERIOD_SCORE_SHARE` of the best score,
-    refined to the median length of its cycles.
+    start a cycle with no impulse at its middle (within ``tolerance`` of P / 2).
+    Without that condition 2 P would score as well as P (it skips one
+    impulse), and an event whose first cycles are long (two impulses in
+    28 ms, then one every 12.5 ms: the bundled ``groan-stribeck.flac``) was
+    rated at half its stick-slip rate. 3 P and longer cannot score (a cycle
+    holds at most one extra impulse), so the fundamental is the best period of
+    the first score peak that reaches :data:`PERIOD_SCORE_SHARE` of the best
+    score, refined to the median length of its cycles.
 
     Returns
     -------
@@ -731,7 +735,9 @@ def train_period(
     def score(period: float) -> int:
         lo = np.searchsorted(t, t + (1 - tolerance) * period, side="left")
         hi = np.minimum(np.searchsorted(t, t + (1 + tolerance) * period, side="right"), rows + 3)
-        return int(np.count_nonzero(hi > lo))
+        mid_lo = np.searchsorted(t, t + (1 - tolerance) * period / 2, side="left")
+        mid_hi = np.searchsorted(t, t + (1 + tolerance) * period / 2, side="right")
+        return int(np.count_nonzero((hi > lo) & (mid_hi == mid_lo)))
 
     steps = int(np.log(MAX_PERIOD_S / shortest) / np.log(1.02)) + 1
     grid = shortest * 1.02 ** np.arange(steps)
