@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from groanmeter.compare.cycle import find_impulses, phase_averaged_cycle, steady_run
+from groanmeter.compare.cycle import (
+    find_impulses,
+    phase_averaged_cycle,
+    pulse_autocorrelation,
+    steady_run,
+)
 from groanmeter.compare.discrepancy import WEIGHTS, compare_features
 from groanmeter.compare.features import extract_features, groan_onset_index
 from groanmeter.errors import GroanmeterError, RecordingError
@@ -278,3 +283,23 @@ def test_order_ratios_ignore_an_engine_idle_next_to_the_groan():
     # in by what 60 cycles do not average out)
     assert np.max(np.abs(np.log(noisy.order_ratios / clean.order_ratios))) < 0.3
     assert noisy.spectral_frequency_hz == pytest.approx(21.5, rel=0.05)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_pulse_autocorrelation_is_the_ffts(seed):
+    """The pair sum against the plain reference: the FFT autocorrelation of the
+    binned train, including pulses that share a bin and a train shorter than
+    the lags asked for."""
+    rng = np.random.default_rng(seed)
+    n_pulses = int(rng.integers(3, 400))
+    index = np.sort(rng.integers(0, int(rng.integers(50, 30000)), n_pulses))
+    index[1] = index[0]  # two pulses in one bin add up
+    weights = rng.random(n_pulses)
+    pulses = np.zeros(index[-1] + 1)
+    np.add.at(pulses, index, weights)
+    n = 2 * pulses.size
+    reference = np.fft.irfft(np.abs(np.fft.rfft(pulses, n=n)) ** 2, n=n)[: pulses.size]
+    n_lags = min(pulses.size, 671)
+    fast = pulse_autocorrelation(index, weights, n_lags)
+    assert fast.shape == (n_lags,)
+    np.testing.assert_allclose(fast, reference[:n_lags], rtol=0, atol=1e-9 * reference[0])

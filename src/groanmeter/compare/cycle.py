@@ -303,6 +303,24 @@ def step_sizes(x: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     return np.abs(right - left)
 
 
+def pulse_autocorrelation(index: np.ndarray, weights: np.ndarray, n_lags: int) -> np.ndarray:
+    """``corr[k] = sum_n p[n] p[n + k]`` for k < ``n_lags``, where ``p`` holds
+    ``weights`` at the bins ``index`` (sorted; pulses in one bin add up).
+
+    The sum over the pairs of pulses less than ``n_lags`` bins apart: a few
+    thousand products for a groan event, where the FFT of the whole binned train
+    (tens of thousands of bins) cost a tenth of a fit's time. Equal to the FFT's
+    autocorrelation to rounding (tests/test_features.py).
+    """
+    bins, first = np.unique(index, return_index=True)
+    value = np.add.reduceat(np.asarray(weights, dtype=float), first)
+    ends = np.searchsorted(bins, bins + n_lags)  # the pulses within n_lags after each
+    counts = ends - np.arange(bins.size)
+    a = np.repeat(np.arange(bins.size), counts)
+    b = a + np.arange(a.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.bincount(bins[b] - bins[a], weights=value[a] * value[b], minlength=n_lags)
+
+
 def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     """The repetition period (s) of a weighted pulse train, NaN when there is none.
 
@@ -322,11 +340,9 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     weights = weights / peak  # the period does not depend on the scale; no overflow
     step = 1e-4
     index = np.round((times_s - times_s[0]) / step).astype(int)
-    pulses = np.zeros(index[-1] + 1)
-    np.add.at(pulses, index, weights)
-    n = 2 * pulses.size
-    corr = np.fft.irfft(np.abs(np.fft.rfft(pulses, n=n)) ** 2, n=n)[: pulses.size]
     lo, hi = int(1.0 / (MAX_STICK_SLIP_HZ * step)), int(1.0 / (MIN_STICK_SLIP_HZ * step))
+    # the lags up to hi + 4 are all that the smoothing and the peak's refinement read
+    corr = pulse_autocorrelation(index, weights, min(index[-1] + 1, hi + 5))
     window = ndimage.uniform_filter1d(corr, size=9)  # pulses jitter by a bin: sum neighbours
     lags = window[lo : min(hi, corr.size)]
     if lags.size == 0 or not lags.max() > PERIOD_CONTRAST * max(float(np.median(lags)), 1e-300):
