@@ -303,3 +303,21 @@ def test_the_pulse_autocorrelation_is_the_ffts(seed):
     fast = pulse_autocorrelation(index, weights, n_lags)
     assert fast.shape == (n_lags,)
     np.testing.assert_allclose(fast, reference[:n_lags], rtol=0, atol=1e-9 * reference[0])
+
+
+@pytest.mark.parametrize(
+    ("order", "cutoff_hz", "fs_hz", "n"),
+    [(8, 1500.0, 8000.0, 28), (8, 1500.0, 8000.0, 5000), (4, 40.0, 48000.0, 20000)],
+)
+def test_the_zero_phase_lowpass_is_scipys_sosfiltfilt_to_the_bit(order, cutoff_hz, fs_hz, n):
+    from scipy.signal import butter, sosfiltfilt
+
+    from groanmeter.compare.features import zero_phase_lowpass
+
+    x = np.random.default_rng(n).normal(size=n).cumsum()
+    sos = butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    np.testing.assert_array_equal(
+        zero_phase_lowpass(x, order, cutoff_hz, fs_hz), sosfiltfilt(sos, x)
+    )
+    with pytest.raises(ValueError, match="padlen"):  # too short: scipy's own error
+        zero_phase_lowpass(x[:5], order, cutoff_hz, fs_hz)

@@ -404,7 +404,7 @@ def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
     """
     from fractions import Fraction
 
-    from scipy.signal import resample_poly, sosfiltfilt
+    from scipy.signal import resample_poly
 
     x = np.asarray(x, dtype=float)
     ratio = Fraction(FEATURE_RATE_HZ / float(fs_hz)).limit_denominator(2000)
@@ -412,15 +412,38 @@ def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
         x = resample_poly(x, ratio.numerator, ratio.denominator)
     if x.size < 30:
         raise GroanmeterError(f"a segment of {x.size} samples at {FEATURE_RATE_HZ} Hz is too short")
-    return sosfiltfilt(_butter_sos(8, FEATURE_LOWPASS_HZ, FEATURE_RATE_HZ), x)
+    return zero_phase_lowpass(x, 8, FEATURE_LOWPASS_HZ, FEATURE_RATE_HZ)
+
+
+def zero_phase_lowpass(x: np.ndarray, order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt`` of a Butterworth low-pass (odd padding of 3 x
+    taps), its sections and initial state designed once per setting.
+
+    ``sosfiltfilt`` solves for the initial state on every call, half of its time
+    on the short segments a fit filters (2.6 s of a 55 s diagnose); the result is
+    the same to the bit (tests/test_features.py).
+    """
+    from scipy.signal import sosfilt, sosfiltfilt
+
+    sos, zi, edge = _butter_design(order, float(cutoff_hz), float(fs_hz))
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size <= edge:
+        return sosfiltfilt(sos, x)  # scipy's own checks and errors
+    ext = np.concatenate((2 * x[:1] - x[edge:0:-1], x, 2 * x[-1:] - x[-2 : -(edge + 2) : -1]))
+    y, _ = sosfilt(sos, ext, zi=zi * ext[0])
+    y, _ = sosfilt(sos, y[::-1], zi=zi * y[-1])
+    return y[::-1][edge:-edge]
 
 
 @functools.lru_cache(maxsize=32)
-def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
-    """A Butterworth low-pass as second-order sections (designed once per setting)."""
-    from scipy.signal import butter
+def _butter_design(order: int, cutoff_hz: float, fs_hz: float):
+    """A Butterworth low-pass as second-order sections, their steady initial state
+    per unit input and sosfiltfilt's default pad length."""
+    from scipy.signal import butter, sosfilt_zi
 
-    return butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    sos = butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    n_taps = 2 * sos.shape[0] + 1 - min(int(np.sum(sos[:, 2] == 0)), int(np.sum(sos[:, 5] == 0)))
+    return sos, sosfilt_zi(sos), 3 * n_taps
 
 
 def segment_features(
@@ -695,10 +718,7 @@ def lowpassed_force_n(
     decides which of the coexisting stick-slip orbits a release reaches
     (measured in docs/design/compare.md).
     """
-    from scipy.signal import sosfiltfilt
-
-    sos = _butter_sos(order, float(cutoff_hz), float(fs_hz))
-    return sosfiltfilt(sos, np.asarray(force_n, dtype=float))
+    return zero_phase_lowpass(np.asarray(force_n, dtype=float), order, cutoff_hz, fs_hz)
 
 
 def brake_input(
