@@ -206,6 +206,14 @@ class Objective:
         return evaluation.residual, evaluation
 
 
+def _zoomed_search(outer: Search, zoomed: ParameterSpace, budget: int) -> Search:
+    """A refinement stage: the outer search's objective over ``zoomed``, with its
+    progress report and map."""
+    o = outer.objective
+    objective = Objective(o.measured, o.spec, zoomed, o.mode)
+    return Search(objective, zoomed.size, budget, outer.progress, outer.map_fn)
+
+
 def fit(
     measured: Features,
     spec: ModelSpec,
@@ -302,19 +310,15 @@ def fit(
         raise GroanmeterError(
             f"{measured.source}: no parameter set in the fit's range gives steady stick-slip"
         )
-    best_values = space.values(search.best.u)
-    best_eval = search.best.payload
+    best_values, best_eval = space.values(search.best.u), search.best.payload
     for width in refine:
-        zoomed = space.zoom(best_values, width)
-        inner = Search(
-            Objective(measured, spec, zoomed, mode), zoomed.size, refine_budget, report, map_fn
-        )
-        inner.evaluate(zoomed.unit(best_values))
-        inner.scan(_sobol(zoomed.size, REFINE_SCAN, seed))
+        inner = _zoomed_search(search, space.zoom(best_values, width), refine_budget)
+        inner.evaluate(inner.objective.space.unit(best_values))
+        inner.scan(_sobol(inner.n, REFINE_SCAN, seed))
         for trial in inner.best_trials(1):
             inner.local(trial, max_jacobians=max_jacobians)
         if inner.best is not None and inner.best.error < best_eval.error:
-            best_values, best_eval = zoomed.values(inner.best.u), inner.best.payload
+            best_values, best_eval = inner.objective.space.values(inner.best.u), inner.best.payload
     fitted = dataclasses.replace(best_eval.spec, effect_files=spec.effect_files)
     return FitResult(
         spec=fitted,
