@@ -16,6 +16,7 @@ counts verdicts per hidden cause.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections import Counter
@@ -47,7 +48,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     load_kernels()
     started = time.perf_counter()
     with open_recording(path) as recording, make_executor(jobs) as executor:
-        result = diagnose(recording, map_fn=lambda fn, items: executor.map(fn, items))
+        result = diagnose(recording, map_fn=executor.simulation_map())
     named = result.named
     not_tested = {
         c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"
@@ -67,6 +68,18 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         "not_tested": not_tested,
         "wall_time_s": time.perf_counter() - started,
     }
+
+
+def diagnose_recordings(paths: list[Path], jobs: int = 2) -> list[dict]:
+    """:func:`diagnose_recording` of each path, ``jobs`` recordings at a time, each in one
+    process: the most recordings per hour (the slow suite), the same verdicts and
+    errors (a fit is the same with any map); each wall time is then one process's."""
+    from groanmeter.executors import make_executor
+    from groanmeter.sim.fast import load_kernels
+
+    load_kernels()  # before forking: no worker compiles them again
+    with make_executor(jobs, n_tasks=len(paths)) as executor:
+        return list(executor.map(functools.partial(diagnose_recording, jobs=1), paths))
 
 
 def recordings(set_dir: Path) -> list[Path]:
@@ -96,16 +109,23 @@ def confusion_table(results: list[dict]) -> str:
 @click.command()
 @click.argument("set_dirs", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--jobs", type=int, default=2, show_default=True)
+@click.option(
+    "--recordings-at-once",
+    is_flag=True,
+    help="Diagnose --jobs recordings at a time, each in one process (the slow suite's way: "
+    "more recordings per hour, the same verdicts; each wall time is one process's).",
+)
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="results JSON")
 @click.option("--table", type=click.Path(dir_okay=False, path_type=Path), help="markdown table")
-def main(set_dirs, jobs, out, table):
+def main(set_dirs, jobs, recordings_at_once, out, table):
     """Diagnose every recording of SET_DIRS; print one JSON line each, then the table."""
-    results = []
-    for set_dir in set_dirs:
-        for path in recordings(set_dir):
-            result = diagnose_recording(path, jobs)
-            results.append(result)
-            click.echo(json.dumps(result), err=False)
+    paths = [path for set_dir in set_dirs for path in recordings(set_dir)]
+    if recordings_at_once:
+        results = diagnose_recordings(paths, jobs)
+    else:
+        results = [diagnose_recording(path, jobs) for path in paths]
+    for result in results:
+        click.echo(json.dumps(result), err=False)
     text = confusion_table(results)
     click.echo(text)
     if out is not None:

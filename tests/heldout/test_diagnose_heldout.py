@@ -12,17 +12,23 @@ from __future__ import annotations
 
 import pytest
 
-from .evaluate import IDENTIFIABLE, confusion_table, diagnose_recording, recordings
+from .evaluate import (
+    IDENTIFIABLE,
+    confusion_table,
+    diagnose_recordings,
+    recordings,
+)
 from .generator import generate_set
 
 
 @pytest.fixture(scope="session")
 def heldout(tmp_path_factory) -> list[dict]:
     root = tmp_path_factory.mktemp("heldout")
-    results = []
+    paths = []
     for name in ("controls", "effects"):
         generate_set(name, root / name, jobs=2)
-        results += [diagnose_recording(path) for path in recordings(root / name)]
+        paths += recordings(root / name)
+    results = diagnose_recordings(paths, jobs=2)
     table = confusion_table(results)
     (root / "confusion.md").write_text(table + "\n")
     print(f"\n{table}\n(written to {root / 'confusion.md'})")
@@ -128,7 +134,7 @@ def test_a_torque_ripple_names_no_effect(heldout):
 def heldout_two(tmp_path_factory) -> list[dict]:
     root = tmp_path_factory.mktemp("heldout_two")
     generate_set("two_effects", root / "two_effects", jobs=2)
-    results = [diagnose_recording(path) for path in recordings(root / "two_effects")]
+    results = diagnose_recordings(recordings(root / "two_effects"), jobs=2)
     print("\n" + confusion_table(results))
     return results
 
