@@ -7,7 +7,9 @@ Usage (from the repository root; generate the sets first, see README.md)::
 
 Every recording of each set directory (its ``manifest.json``) is diagnosed with
 groanmeter's defaults (``groanmeter.compare.diagnose.diagnose``, candidates on
-``--jobs`` processes) exactly as ``groanmeter diagnose REC`` would. Per recording
+``--jobs`` processes) exactly as ``groanmeter diagnose REC`` would; with
+``--recordings-at-once``, ``--jobs`` recordings are diagnosed at a time, each in
+one process (the slow suite's way: the same verdicts, more per hour). Per recording
 the result holds the hidden effects and brake channel (from the truth), the
 verdict, the baseline error, the named model's error and its reduction, the
 wall time, and what diagnose said about effects it could not test. The table
