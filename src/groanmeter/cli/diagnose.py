@@ -8,7 +8,13 @@ import shlex
 import click
 
 from groanmeter.cli.model_options import params_options, spec_from_options
-from groanmeter.cli.options import echo_json, json_option, pressure_gain_option, progress_callback
+from groanmeter.cli.options import (
+    echo_json,
+    json_option,
+    pressure_gain_option,
+    progress_callback,
+    simulation_jobs_option,
+)
 
 log = logging.getLogger(__name__)
 
@@ -36,13 +42,7 @@ log = logging.getLogger(__name__)
     metavar="NAME",
     help="Test only this effect (repeatable; default every registered effect).",
 )
-@click.option(
-    "--jobs",
-    type=click.IntRange(min=1),
-    default=2,
-    show_default=True,
-    help="Worker processes for the candidate fits and the bank.",
-)
+@simulation_jobs_option("the candidate fits, the baseline's scans and the bank")
 @pressure_gain_option
 @click.option(
     "-o",

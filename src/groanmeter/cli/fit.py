@@ -12,6 +12,7 @@ from groanmeter.cli.options import (
     json_option,
     pressure_gain_option,
     progress_callback,
+    simulation_jobs_option,
 )
 
 log = logging.getLogger(__name__)
@@ -58,14 +59,7 @@ def _free_callback(ctx, param, value):
     "every event with the recording's force channel (or brake-pressure channel with "
     "--pressure-gain); auto: measured when the recording has a usable brake input.",
 )
-@click.option(
-    "--jobs",
-    type=click.IntRange(min=1),
-    default=2,
-    show_default=True,
-    help="Worker processes for the simulations of a scan or a Jacobian (the fit is the "
-    "same with any number).",
-)
+@simulation_jobs_option("the simulations of a scan or a Jacobian (the same fit with any number)")
 @pressure_gain_option
 @click.option(
     "-o",

@@ -69,6 +69,18 @@ pressure_gain_option = click.option(
     "2 x 2e-3 m^2 x 1e5 Pa = 400 N/bar. Without it a pressure channel is not used.",
 )
 
+
+def simulation_jobs_option(what: str):
+    """``--jobs``: worker processes for ``what`` (diagnose, fit); default 2."""
+    return click.option(
+        "--jobs",
+        type=click.IntRange(min=1),
+        default=2,
+        show_default=True,
+        help=f"Worker processes for {what}.",
+    )
+
+
 json_option = click.option(
     "--json", "as_json", is_flag=True, help="Print results as JSON on stdout."
 )
