@@ -2,7 +2,7 @@
 
 The campaign: two short synth recordings with groan (the nominal family, 2
 releases in 8 s) and the bundled idle record (no groan). Diagnose runs with
-the tiny calibration of ``conftest.tiny_calibration`` (16-entry banks in a
+the tiny calibration of ``_tiny_calibration`` (16-entry banks in a
 tmp cache, a few simulations per stage), for one module: these tests check
 what batch stores, resumes and reports, not how well diagnose calibrates.
 The slow test runs the held-out smoke set with the default settings.
@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _tiny_calibration import apply_tiny_calibration
 from click.testing import CliRunner
 
 from groanmeter.batch.causes import answer_text, campaign_causes
@@ -43,18 +44,8 @@ VERDICTS = {"none", "unexplained", "stribeck", "caliper_mode", "pad_viscous",
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """conftest's tiny_calibration for a whole module (the batch run is shared)."""
-    from groanmeter.compare import bank
-    from groanmeter.compare import diagnose as diagnose_module
-    from groanmeter.compare import fit as fit_module
-
-    settings = diagnose_module.Settings(bank_starts=2, baseline_budget=6, candidate_budget=6)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("GROANMETER_CACHE", str(tmp_path_factory.mktemp("cache")))
-        mp.setattr(bank, "BASELINE_SIZE", 16)
-        mp.setattr(bank, "EFFECT_SIZE", 16)
-        mp.setitem(fit_module.fit.__kwdefaults__, "refine", ())
-        mp.setitem(diagnose_module.diagnose.__kwdefaults__, "settings", settings)
-        yield settings
+        yield apply_tiny_calibration(mp, tmp_path_factory.mktemp("cache"))
 
 
 @pytest.fixture(scope="module")

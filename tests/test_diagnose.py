@@ -224,10 +224,6 @@ def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
 def test_an_unexplained_residual_gets_its_signature(short_drive, tiny_calibration, monkeypatch):
     """Noise floor 0 and only an unidentifiable candidate: nothing can explain the
     residual, so diagnose probes its signature (text, JSON, report)."""
-    from groanmeter.compare import signature
-
-    monkeypatch.setattr(signature, "TERM_BUDGET", 4)
-    monkeypatch.setattr(signature, "TERM_REFINE", ())
     settings = dataclasses.replace(tiny_calibration, noise_floor=0.0)
     result = diagnose(short_drive, candidates=["backlash"], settings=settings)
     assert result.verdict == "unexplained"
