@@ -27,6 +27,7 @@ from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
 from groanmeter.compare.diagnose import (
+    Candidate,
     Settings,
     diagnose,
     effective_observations,
@@ -219,6 +220,19 @@ def test_backlash_is_reported_not_identifiable_with_the_data_that_would_show_it(
     assert "not identifiable from these channels" in lash.note
     assert "unloads the driveline" in lash.note
     assert "never opens" in lash.signature
+
+
+def test_the_path_gives_a_timing_verdict_in_seconds_not_as_an_e(short_drive, tiny_calibration):
+    """A lag named by force timing has an RMS timing error in s, not a feature E: the
+    path says so instead of printing it beside the errors."""
+    result = diagnose(short_drive, candidates=["backlash"])
+    lag = Candidate(effect="hydraulic_lag", signature="", identifiable=True, tested="force timing")
+    lag.error, lag.baseline_error = 0.040, 0.0935
+    first = dataclasses.replace(result.rounds[0], verdict="hydraulic_lag", candidates=[lag])
+    timed = dataclasses.replace(result, rounds=[first])
+    base = f"baseline {result.baseline.error:.3g}"
+    assert timed.path == f"{base} -> +hydraulic_lag (RMS onset and end timing 0.0935 -> 0.04 s)"
+    assert result.path == base
 
 
 def test_an_unexplained_residual_gets_its_signature(short_drive, tiny_calibration, monkeypatch):

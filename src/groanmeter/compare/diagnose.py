@@ -461,10 +461,15 @@ class Diagnosis:
     @property
     def path(self) -> str:
         """The errors along the selection, e.g. ``baseline 0.31 -> +caliper_mode 0.12``
-        (each named model's error after the next round recalibrated it, if one ran)."""
+        (each named model's error after the next round recalibrated it, if one ran). An
+        effect named by force timing shows its timing error in seconds, in parentheses:
+        it is not an E."""
         text = f"baseline {self.rounds[0].baseline.error:.3g}"
         for k, r in enumerate(self.rounds):
-            if r.named is not None:
+            if r.named is not None and r.named.tested == "force timing":
+                timing = f"{r.named.baseline_error:.3g} -> {r.named.error:.3g} s"
+                text += f" -> +{r.named.effect} (RMS onset and end timing {timing})"
+            elif r.named is not None:
                 later = self.rounds[k + 1].baseline.error if k + 1 < len(self.rounds) else None
                 text += f" -> +{r.named.effect} {later if later is not None else r.named.error:.3g}"
         return text
