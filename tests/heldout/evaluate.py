@@ -22,6 +22,7 @@ import functools
 import json
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -72,16 +73,17 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     }
 
 
-def diagnose_recordings(paths: list[Path], jobs: int = 2) -> list[dict]:
-    """:func:`diagnose_recording` of each path, ``jobs`` recordings at a time, each in one
-    process: the most recordings per hour (the slow suite), the same verdicts and
-    errors (a fit is the same with any map); each wall time is then one process's."""
+def diagnose_recordings(paths: list[Path], jobs: int = 2) -> Iterator[dict]:
+    """:func:`diagnose_recording` of each path in order, ``jobs`` recordings at a time,
+    each in one process: the most recordings per hour (the slow suite), the same
+    verdicts and errors (a fit is the same with any map); each wall time is then one
+    process's."""
     from groanmeter.executors import make_executor
     from groanmeter.sim.fast import load_kernels
 
     load_kernels()  # before forking: no worker compiles them again
     with make_executor(jobs, n_tasks=len(paths)) as executor:
-        return list(executor.map(functools.partial(diagnose_recording, jobs=1), paths))
+        yield from executor.map(functools.partial(diagnose_recording, jobs=1), paths)
 
 
 def recordings(set_dir: Path) -> list[Path]:
@@ -123,10 +125,12 @@ def main(set_dirs, jobs, recordings_at_once, out, table):
     """Diagnose every recording of SET_DIRS; print one JSON line each, then the table."""
     paths = [path for set_dir in set_dirs for path in recordings(set_dir)]
     if recordings_at_once:
-        results = diagnose_recordings(paths, jobs)
+        outcomes = diagnose_recordings(paths, jobs)
     else:
-        results = [diagnose_recording(path, jobs) for path in paths]
-    for result in results:
+        outcomes = (diagnose_recording(path, jobs) for path in paths)
+    results = []
+    for result in outcomes:  # one line as each recording is done
+        results.append(result)
         click.echo(json.dumps(result), err=False)
     text = confusion_table(results)
     click.echo(text)

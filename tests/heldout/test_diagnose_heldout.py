@@ -28,7 +28,7 @@ def heldout(tmp_path_factory) -> list[dict]:
     for name in ("controls", "effects"):
         generate_set(name, root / name, jobs=2)
         paths += recordings(root / name)
-    results = diagnose_recordings(paths, jobs=2)
+    results = list(diagnose_recordings(paths, jobs=2))
     table = confusion_table(results)
     (root / "confusion.md").write_text(table + "\n")
     print(f"\n{table}\n(written to {root / 'confusion.md'})")
@@ -134,7 +134,7 @@ def test_a_torque_ripple_names_no_effect(heldout):
 def heldout_two(tmp_path_factory) -> list[dict]:
     root = tmp_path_factory.mktemp("heldout_two")
     generate_set("two_effects", root / "two_effects", jobs=2)
-    results = diagnose_recordings(recordings(root / "two_effects"), jobs=2)
+    results = list(diagnose_recordings(recordings(root / "two_effects"), jobs=2))
     print("\n" + confusion_table(results))
     return results
 

@@ -312,13 +312,14 @@ def fit(
         )
     best_values, best_eval = space.values(search.best.u), search.best.payload
     for width in refine:
-        inner = _zoomed_search(search, space.zoom(best_values, width), refine_budget)
-        inner.evaluate(inner.objective.space.unit(best_values))
-        inner.scan(_sobol(inner.n, REFINE_SCAN, seed))
+        zoomed = space.zoom(best_values, width)
+        inner = _zoomed_search(search, zoomed, refine_budget)
+        inner.evaluate(zoomed.unit(best_values))
+        inner.scan(_sobol(zoomed.size, REFINE_SCAN, seed))
         for trial in inner.best_trials(1):
             inner.local(trial, max_jacobians=max_jacobians)
         if inner.best is not None and inner.best.error < best_eval.error:
-            best_values, best_eval = inner.objective.space.values(inner.best.u), inner.best.payload
+            best_values, best_eval = zoomed.values(inner.best.u), inner.best.payload
     fitted = dataclasses.replace(best_eval.spec, effect_files=spec.effect_files)
     return FitResult(
         spec=fitted,
