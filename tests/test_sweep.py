@@ -230,3 +230,29 @@ def test_cli_sweeps_the_model_file_and_a_value_standing_for_another(tmp_path):
     assert spec["duration_s"] == 0.5 and spec["fs_hz"] == 8000.0
     both = runner.invoke(cli, [*args[:3], "--vary", "beta=3", "--vary", "tau=0.2"])
     assert both.exit_code == 1 and "sweep beta or tau, not both" in both.output
+
+
+def test_cli_sweep_takes_the_model_files_sample_rate_and_solver_unless_given(tmp_path):
+    """A model file's [simulation] fs_hz and solver set every point (sweep held 8 kHz and
+    the fast solver whatever the file said); --fs and --solver still override it."""
+    import json
+
+    from click.testing import CliRunner
+
+    from groanmeter.cli.main import cli
+
+    model = tmp_path / "model.toml"
+    model.write_text(
+        '[forcing]\nkind = "case_II"\ngamma = 30.0\n'
+        '[simulation]\nduration_s = 0.05\nfs_hz = 4000.0\nsolver = "paper-rk23"\n'
+    )
+    runner = CliRunner()
+    args = ["sweep", "--params", str(model), "--vary", "gamma=30", "--jobs", "1", "--json"]
+    from_file = runner.invoke(cli, args)
+    assert from_file.exit_code == 0, from_file.output
+    spec = json.loads(from_file.stdout)["spec"]
+    assert spec["fs_hz"] == 4000.0 and spec["solver"] == "paper-rk23"
+    given = runner.invoke(cli, [*args, "--fs", "2000", "--solver", "fast"])
+    assert given.exit_code == 0, given.output
+    spec = json.loads(given.stdout)["spec"]
+    assert spec["fs_hz"] == 2000.0 and spec["solver"] == "fast"

@@ -32,6 +32,8 @@ from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger("groanmeter.sweep")
 
+SWEEP_FS_HZ = 8000.0  # without --fs or a model file's fs_hz: enough to classify and time orbits
+
 
 def _vary(ctx, param, values):
     from groanmeter.sim.sweep import parse_values
@@ -84,16 +86,16 @@ def _jobs(ctx, param, value):
     "--fs",
     "fs_hz",
     type=click.FloatRange(min=0, min_open=True),
-    default=8000.0,
-    show_default=True,
-    help="Output sample rate (Hz). The fast solver locates transitions exactly at any rate.",
+    default=None,
+    help="Output sample rate (Hz). Default 8000, or the --params file's [simulation] fs_hz; "
+    "the fast solver locates transitions exactly at any rate.",
 )
 @click.option(
     "--solver",
     type=click.Choice(["fast", "paper-rk23", "paper-rk45"], case_sensitive=False),
-    default="fast",
-    show_default=True,
-    help="Solver per point; the paper's RK solvers are ~100x slower.",
+    default=None,
+    help="Solver per point: fast (default, or the --params file's [simulation] solver); "
+    "the paper's RK solvers are ~100x slower.",
 )
 @click.option(
     "--jobs",
@@ -141,11 +143,11 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
     if model.get("force_from"):
         raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
     options = {**model, "fs_hz": fs_hz, "solver": solver}
-    base, _ = spec_from_options(options)
+    base, _ = spec_from_options(options, default_fs_hz=SWEEP_FS_HZ)
     if base.forcing is None:  # the paper's Case I sample event (and its dt, 600)
-        base, _ = spec_from_options({**options, "case": "I"})
+        base, _ = spec_from_options({**options, "case": "I"}, default_fs_hz=SWEEP_FS_HZ)
     spec = SweepSpec(base)
-    check_simulation_size(spec.duration_s, fs_hz, base.substeps)
+    check_simulation_size(spec.duration_s, base.fs_hz, base.substeps)
     total = math.prod(len(v) for v in grid.values())
     log.info("sweep: %d points, %s", total, ", ".join(f"{k} x{len(v)}" for k, v in grid.items()))
     if progress_enabled():
