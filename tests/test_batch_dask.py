@@ -62,3 +62,29 @@ def test_unreachable_scheduler_is_one_line_error(tmp_path):
         )
     assert result.exit_code == 1
     assert "cannot connect to Dask scheduler" in result.output
+
+
+def test_an_effect_from_a_users_file_runs_on_dask_workers():
+    """Dask workers never import the user's effect file: the effect pickles as its file and
+    the worker loads it (it was a known limit), giving the same simulation as here."""
+    import numpy as np
+
+    from groanmeter.effects.registry import load_effect_file, parse_effect
+    from groanmeter.executors import DaskExecutor
+    from groanmeter.model.forcing import CaseII
+    from groanmeter.model.parameters import ModelParams
+    from groanmeter.model.system import ModelSystem
+    from groanmeter.sim import simulate
+
+    load_effect_file(Path(__file__).resolve().parents[1] / "examples" / "rotor_mode.py")
+    p = ModelParams(dt=200)
+    effect = parse_effect("rotor_mode:Je=0.12,ke=90000,ce=1.5")
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), [effect], duration_s=0.3)
+    here = simulate(system)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        with DaskExecutor(cluster.scheduler_address) as executor:
+            (there,) = executor.map(simulate, [system])
+    assert len(here.transitions) > 5
+    np.testing.assert_array_equal(there.accel, here.accel)

@@ -32,6 +32,25 @@ def test_effect_from_a_file_pickles_to_worker_processes():
     assert (module, name) == (type(effect).__module__, "rotor_mode")
 
 
+def test_effect_from_a_file_runs_in_a_spawned_worker_that_never_loaded_it():
+    """A spawned (or Dask) worker has not imported the user's file: the effect pickles as
+    (file, class, values) and the worker loads the file, then simulates exactly the same."""
+    import multiprocessing
+
+    load_effect_file(ROTOR_MODE)
+    p = ModelParams(dt=200)
+    effect = parse_effect("rotor_mode:Je=0.12,ke=90000,ce=1.5")
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), [effect], duration_s=0.3)
+    here = simulate(system, fs_hz=8000.0)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+        there = pool.submit(simulate, system, fs_hz=8000.0).result()
+    assert type(there.system.effects[0]) is type(system.effects[0])
+    assert len(here.transitions) > 5
+    np.testing.assert_array_equal(there.theta, here.theta)
+    np.testing.assert_array_equal(there.accel, here.accel)
+
+
 def test_loading_a_file_twice_keeps_its_classes():
     first = load_effect_file(ROTOR_MODE)
     assert load_effect_file(ROTOR_MODE) == first

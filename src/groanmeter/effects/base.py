@@ -81,6 +81,9 @@ class Effect:
     #: :meth:`kernel_params` giving its parameter row). It must compute exactly what
     #: the Python hooks compute; effects without one run on the slower Python path.
     kernel: ClassVar[str | None] = None
+    #: Set by :func:`~groanmeter.effects.registry.load_effect_file` on the classes a
+    #: user's file defines (its path): their instances unpickle by loading the file.
+    source_file: ClassVar[str | None] = None
 
     def __init__(self, **values: float):
         unknown = sorted(set(values) - set(self.parameters))

@@ -92,15 +92,16 @@ def load_effect_file(path: str | Path) -> list[type[Effect]]:
     """Import a Python file and register every Effect subclass it defines.
 
     A file is imported once per process (a second load registers the same classes
-    again), as a module in ``sys.modules``, so its effects pickle to worker processes
-    forked after the load.
+    again), as a module in ``sys.modules``. Its classes record the file
+    (``source_file``), so their instances pickle to any worker process: one forked
+    after the load has the module, any other loads the file when unpickling
+    (:func:`effect_from_file`).
     """
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: no such effect file")
-    # one module per file, kept in sys.modules: pickle finds its classes by module name, so
-    # a spec holding the effect reaches worker processes (forked after the load), and a
-    # second load of the same file keeps the classes that specs already hold
+    # one module per file, kept in sys.modules: a second load of the same file keeps the
+    # classes that specs already hold (and forked workers inherit the module)
     digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
     module_name = f"groanmeter_user_effect_{path.stem}_{digest}"
     module = sys.modules.get(module_name)
@@ -119,5 +120,28 @@ def load_effect_file(path: str | Path) -> list[type[Effect]]:
     if not classes:
         raise ModelError(f"{path}: defines no Effect subclass with a name")
     for cls in classes:
+        cls.source_file = str(path.resolve())
+        cls.__reduce_ex__ = _pickle_by_file
         EFFECTS.register(cls.name, cls)
     return classes
+
+
+def _pickle_by_file(effect: Effect, protocol: int):
+    """``__reduce_ex__`` of the classes a user's file defines: (file, class, state), so a
+    process that has not loaded the file (a spawned or Dask worker) loads it to unpickle."""
+    cls = type(effect)
+    source = cls.__dict__.get("source_file")
+    if source is None:  # a subclass defined outside the file: pickled by reference
+        return object.__reduce_ex__(effect, protocol)
+    return (effect_from_file, (source, cls.__qualname__, dict(effect.__dict__)))
+
+
+def effect_from_file(path: str, qualname: str, state: dict) -> Effect:
+    """The effect of class ``qualname`` in effect file ``path``, with instance ``state``
+    (how an effect from a user file unpickles: :func:`_pickle_by_file`)."""
+    cls = next((c for c in load_effect_file(path) if c.__qualname__ == qualname), None)
+    if cls is None:
+        raise ModelError(f"{path}: no longer defines effect class {qualname}")
+    effect = cls.__new__(cls)
+    effect.__dict__.update(state)
+    return effect
