@@ -88,3 +88,29 @@ def test_an_effect_from_a_users_file_runs_on_dask_workers():
             (there,) = executor.map(simulate, [system])
     assert len(here.transitions) > 5
     np.testing.assert_array_equal(there.accel, here.accel)
+
+
+def test_a_worker_that_cannot_load_its_task_is_a_one_line_error_not_a_hang(tmp_path):
+    """The effect file is gone by the time the worker loads it: the map raises, naming the
+    file (Dask drops the worker's connection on such a failure and the run hung)."""
+    from groanmeter.effects.registry import load_effect_file, parse_effect
+    from groanmeter.executors import DaskExecutor, TaskLoadError
+    from groanmeter.model.forcing import CaseII
+    from groanmeter.model.parameters import ModelParams
+    from groanmeter.model.system import ModelSystem
+    from groanmeter.sim import simulate
+
+    gone = tmp_path / "gone_effect.py"
+    source = (Path(__file__).resolve().parents[1] / "examples" / "rotor_mode.py").read_text()
+    gone.write_text(source.replace('name = "rotor_mode"', 'name = "rotor_mode_gone"'))
+    load_effect_file(gone)
+    gone.unlink()
+    p = ModelParams(dt=200)
+    effect = parse_effect("rotor_mode_gone")
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), [effect], duration_s=0.1)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        with DaskExecutor(cluster.scheduler_address) as executor:
+            with pytest.raises(TaskLoadError, match="gone_effect.py: no such effect file"):
+                list(executor.map(simulate, [system]))

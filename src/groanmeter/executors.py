@@ -314,7 +314,10 @@ class DaskExecutor(Executor):
         if self._initializer is not None:
             self._client.run(self._initializer)
             self._initializer = None
-        self._futures = self._client.map(_apply, [fn] * len(chunks), chunks, pure=False)
+        from distributed.protocol.pickle import dumps
+
+        blobs = [dumps(chunk) for chunk in chunks]  # unpickled in the task: _apply_pickled
+        self._futures = self._client.map(_apply_pickled, [fn] * len(chunks), blobs, pure=False)
         index_of = {f.key: i for i, f in enumerate(self._futures)}
         finished: dict[int, list] = {}
         next_yield = 0
@@ -322,6 +325,8 @@ class DaskExecutor(Executor):
             index = index_of[future.key]
             try:
                 finished[index] = future.result()
+            except TaskLoadError:
+                raise
             except Exception as exc:  # noqa: BLE001 - fn's own errors are caught in fn: a worker died
                 pending = sum(not f.done() for f in self._futures) + 1
                 raise GroanmeterError(
@@ -394,6 +399,26 @@ def _chunked(items: Iterable, size: int) -> Iterator[list]:
 def _apply(fn: Callable, chunk: list) -> list:
     """Worker side of a task: ``fn`` over one chunk of items."""
     return [fn(item) for item in chunk]
+
+
+class TaskLoadError(GroanmeterError):
+    """A Dask worker could not unpickle its task's items (an effect file missing there)."""
+
+
+def _apply_pickled(fn: Callable, blob: bytes) -> list:
+    """Dask worker side of a task: its chunk arrives pickled and is unpickled here, so a
+    chunk the worker cannot load fails this task with the reason (Dask itself would drop
+    the worker's connection and the run would hang)."""
+    import pickle
+
+    try:
+        chunk = pickle.loads(blob)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure, named in the message
+        raise TaskLoadError(
+            f"a Dask worker cannot load its task ({type(exc).__name__}: {exc}); "
+            "workers need groanmeter and the same files at the same paths"
+        ) from None
+    return _apply(fn, chunk)
 
 
 def _worker_init(initializer: Callable[[], None] | None) -> None:
