@@ -232,6 +232,15 @@ def test_a_tabulated_forcing_is_not_written_to_a_parameter_file():
         ('[simulation]\nsolver = "euler"\n', "unknown solver 'euler'"),
         ("fs_hz = 16000.0\n[model]\nmu_k = 0.4\n", "fs_hz"),  # a key outside every table
         ("[model\n", "unreadable parameter file"),
+        # a value of the wrong TOML type: named, not a traceback from float()
+        ('[model]\nmu_k = "0.4"\n', "[model] mu_k = '0.4' is not a number"),
+        ("mu_k = [0.4]\n", "mu_k = [0.4] is not a number"),
+        ("[model]\nmu_k = true\n", "[model] mu_k = True is not a number"),
+        ('[forcing]\nkind = "case_I"\ngamma = "x"\n', "[forcing] gamma = 'x' is not a number"),
+        ('[effects.stribeck]\nvs = "x"\n', "[effects.stribeck] vs = 'x' is not a number"),
+        ('[simulation]\nfs_hz = "16k"\n', "[simulation] fs_hz = '16k' is not a number"),
+        ("[simulation]\nsubsteps = 1.5\n", "[simulation] substeps = 1.5 is not whole"),
+        ('[plugins]\neffect_files = "x.py"\n', "effect_files = 'x.py' is not a list of file"),
     ],
 )
 def test_a_bad_parameter_file_is_one_model_error_naming_the_file(tmp_path, text, message):

@@ -434,6 +434,9 @@ class ModelSpec:
                 f"key(s) {', '.join(loose)} outside every table (model values go under [model])"
             )
         plugins = tables.get("plugins", {})
+        listed = plugins.get("effect_files", [])
+        if not (isinstance(listed, list) and all(isinstance(f, str) for f in listed)):
+            raise ModelError(f"[plugins] effect_files = {listed!r} is not a list of file names")
         # absolute, so a file written elsewhere (fit -o out/f.toml) finds them again
         files = [str((base_dir / f).resolve()) for f in plugins.get("effect_files", [])]
         files += [str(Path(f).resolve()) for f in effect_files]
@@ -444,16 +447,18 @@ class ModelSpec:
             kind = table.pop("kind", None)
             if kind is None:
                 raise ModelError('[forcing] needs kind = "case_I", "case_II" or "constant"')
-            forcing = ForcingSpec.create(str(kind), **table)
+            forcing = ForcingSpec.create(str(kind), **_numbers("[forcing]", table))
         dt = CASE_DT.get(forcing.kind) if forcing is not None else None
         dt = dt if dt is not None else (default_dt if default_dt is not None else DEFAULT_DT)
         model = tables.get("model", {k: v for k, v in doc.items() if not isinstance(v, dict)})
-        params = ModelParams(dt=dt).replace(**model)
+        params = ModelParams(dt=dt).replace(
+            **_numbers("[model]" if "model" in tables else "", model)
+        )
         chosen: dict[str, Effect] = {}
         for name, own in (tables.get("effects") or {}).items():
             if not isinstance(own, dict):
                 raise ModelError(f"[effects.{name}] must be a table of parameter values")
-            effect = get_effect(name)(**own)
+            effect = get_effect(name)(**_numbers(f"[effects.{name}]", own))
             chosen[effect.name] = effect
         for effect in effects:
             effect = parse_effect(effect) if isinstance(effect, str) else effect
@@ -462,6 +467,9 @@ class ModelSpec:
         unknown = sorted(set(simulation) - {"solver", "fs_hz", "substeps", "duration_s"})
         if unknown:
             raise ModelError(f"[simulation] has unknown key(s) {', '.join(unknown)}")
+        _numbers("[simulation]", simulation, skip=("solver",))
+        if float(simulation.get("substeps", 1)) != int(simulation.get("substeps", 1)):
+            raise ModelError(f"[simulation] substeps = {simulation['substeps']!r} is not whole")
         for key, given in settings.items():
             if given is not None:
                 simulation[key] = given
@@ -490,6 +498,16 @@ class ModelSpec:
             "substeps": self.substeps,
             "duration_s": self.duration_s,
         }
+
+
+def _numbers(table: str, values: Mapping, *, skip: Sequence[str] = ()) -> Mapping:
+    """``values``, each checked to be a TOML number (a string or list is a ModelError naming
+    the table and key, not a traceback from ``float``)."""
+    for key, value in values.items():
+        if key not in skip and (isinstance(value, bool) or not isinstance(value, int | float)):
+            where = f"{table} " if table else ""
+            raise ModelError(f"{where}{key} = {value!r} is not a number")
+    return values
 
 
 def _read_toml(path: Path) -> dict:
