@@ -150,6 +150,30 @@ def test_config_toml_gate_and_settings(campaign, tmp_path):
     assert bad.exit_code == 1 and "unknown [batch] key" in bad.output
 
 
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[batch]\njobs = "2"\n', "[batch] jobs = '2' is not a whole number >= 1"),
+        ('[batch]\nchannels = "strut"\n', "[batch] channels = 'strut' is not a list of channel"),
+        ('[batch]\ncutoff_fraction = "x"\n', "[batch] cutoff_fraction = 'x' is not a number"),
+        ('[batch]\nkeep_going = "yes"\n', "[batch] keep_going = 'yes' is not true or false"),
+        ("[batch]\nband = [250, 50]\n", "[batch] band: '250-50' needs 0 <= LO < HI"),
+        ('[batch]\nband = ["a", "b"]\n', "[batch] band = ['a', 'b'] is not [LO, HI] in Hz"),
+        ("batch = 3\n", "batch and gate must be tables"),
+        ("[gate]\nfail_if = [3]\n", "[gate] fail_if = [3] is not a list of expressions"),
+    ],
+)
+def test_a_config_value_of_the_wrong_type_is_one_line_naming_the_file(
+    campaign, tmp_path, text, message
+):
+    """Each was a traceback from int(), tuple() or str.rstrip; nothing runs."""
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    result = _batch(campaign, "--config", str(config))
+    assert result.exit_code == 1, result.output
+    assert f"Error: {config}: {message}" in result.output and "Traceback" not in result.output
+
+
 def test_bad_usage(campaign, tmp_path, monkeypatch):
     import groanmeter.batch.run
 

@@ -29,28 +29,47 @@ EXIT_FAILED = 1
 #: Exit status bit: a --fail-if condition was true for an event (4, clear of click's 2).
 EXIT_GATE = 4
 
-_CONFIG_BATCH_KEYS = {
-    "jobs",
-    "scheduler",
-    "band",
-    "detect_band",
-    "channels",
-    "cutoff_fraction",
-    "spectrum_max_hz",
-    "output",
-    "summary",
-    "keep_going",
-    "diagnose",
+#: The type each [batch] key takes (a value of another type is a one-line error).
+_CONFIG_BATCH_TYPES = {
+    "jobs": ("a whole number >= 1", lambda v: _is_int(v) and v >= 1),
+    "scheduler": ("an address string", lambda v: isinstance(v, str)),
+    "output": ("a file name", lambda v: isinstance(v, str)),
+    "summary": ("a file name", lambda v: isinstance(v, str)),
+    "band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
+    "detect_band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
+    "channels": ("a list of channel names", lambda v: _is_names(v)),
+    "cutoff_fraction": ("a number", lambda v: _is_number(v)),
+    "spectrum_max_hz": ("a number", lambda v: _is_number(v)),
+    "keep_going": ("true or false", lambda v: isinstance(v, bool)),
+    "diagnose": ("true or false", lambda v: isinstance(v, bool)),
 }
 
 
-def _band(value: object, name: str) -> tuple[float, float] | None:
-    if value is None or isinstance(value, list | tuple):
-        return None if value is None else tuple(float(v) for v in value)
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_names(value: object) -> bool:
+    return isinstance(value, list) and all(isinstance(v, str) for v in value)
+
+
+def _band(value: object, name: str, config_path) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if isinstance(value, list):
+        if not (len(value) == 2 and all(_is_number(v) for v in value)):
+            raise GroanmeterError(
+                f"{config_path}: [batch] {name} = {value!r} is not [LO, HI] in Hz"
+            )
+        value = f"{value[0]}-{value[1]}"
     try:
         return parse_band(str(value))
     except click.BadParameter as exc:
-        raise GroanmeterError(f"config {name}: {exc.message}") from None
+        raise GroanmeterError(f"{config_path}: [batch] {name}: {exc.message}") from None
 
 
 def _fail_if_callback(ctx, param, value):
@@ -119,18 +138,25 @@ def load_config(path: Path) -> dict:
         raise GroanmeterError(
             f"{path}: unknown table(s) {unknown_tables}; known: batch, gate, diagnose"
         )
-    batch = data.get("batch", {})
-    unknown = sorted(set(batch) - _CONFIG_BATCH_KEYS)
+    batch, gate = data.get("batch", {}), data.get("gate", {})
+    if not (isinstance(batch, dict) and isinstance(gate, dict)):
+        raise GroanmeterError(f"{path}: batch and gate must be tables ([batch], [gate])")
+    unknown = sorted(set(batch) - set(_CONFIG_BATCH_TYPES))
     if unknown:
         raise GroanmeterError(
-            f"{path}: unknown [batch] key(s) {unknown}; known: {sorted(_CONFIG_BATCH_KEYS)}"
+            f"{path}: unknown [batch] key(s) {unknown}; known: {sorted(_CONFIG_BATCH_TYPES)}"
         )
-    gate = data.get("gate", {})
+    for key, value in batch.items():
+        what, ok = _CONFIG_BATCH_TYPES[key]
+        if not ok(value):
+            raise GroanmeterError(f"{path}: [batch] {key} = {value!r} is not {what}")
     if set(gate) - {"fail_if"}:
         raise GroanmeterError(f"{path}: [gate] takes only fail_if (a list of expressions)")
     fail_if = gate.get("fail_if", [])
     if isinstance(fail_if, str):
         fail_if = [fail_if]
+    if not _is_names(fail_if):
+        raise GroanmeterError(f"{path}: [gate] fail_if = {fail_if!r} is not a list of expressions")
     diagnose = data.get("diagnose", {})
     if not isinstance(diagnose, dict):
         raise GroanmeterError(f"{path}: diagnose must be a table ([diagnose])")
@@ -288,8 +314,8 @@ def command(
     summary = summary or (Path(cfg["summary"]) if cfg.get("summary") else None)
     keep_going = cfg.get("keep_going", True) if keep_going is None else keep_going
     settings = AnalysisSettings(
-        band_hz=band if band is not None else _band(cfg.get("band"), "band"),
-        detect_band_hz=_band(cfg.get("detect_band"), "detect_band"),
+        band_hz=band if band is not None else _band(cfg.get("band"), "band", config_path),
+        detect_band_hz=_band(cfg.get("detect_band"), "detect_band", config_path),
         channels=tuple(channels) or (tuple(cfg["channels"]) if cfg.get("channels") else None),
         **{k: cfg[k] for k in ("cutoff_fraction", "spectrum_max_hz") if k in cfg},
     )
