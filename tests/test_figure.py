@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -20,6 +22,7 @@ from groanmeter.plots.figure import (
 )
 
 PNG = b"\x89PNG\r\n\x1a\n"
+SAMPLES = Path(__file__).resolve().parents[1] / "data-samples"
 
 
 @pytest.mark.parametrize("name", ["x.xyz", "noext"])
@@ -51,6 +54,9 @@ def test_the_suffix_picks_the_format_case_insensitively(tmp_path):
     [
         ["simulate", "--case", "I", "--duration", "0.02", "--plot"],
         ["sweep", "--case", "II", "--duration", "0.2", "--vary", "gamma=100,200", "-o"],
+        # these two named their temporary part file, after the analysis
+        ["waterfall", str(SAMPLES / "groan-run.wav"), "--event", "2", "-o"],
+        ["metrics", str(SAMPLES / "groan-run.wav"), "--plot"],
     ],
 )
 @pytest.mark.parametrize("name", ["x.xyz", "noext"])

@@ -250,6 +250,10 @@ def command(
         raise click.UsageError("give --reference or --reference-window, not both")
     recording, events_source, detection = _events_source(recording, events_source)
     check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
+    if plot_path is not None:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(plot_path)  # before the analysis, naming the user's path
     rec = open_recording(recording)
     with rec:
         measured = [rec.channel(c).name for c in channels] or ev.default_channels(rec)

@@ -122,6 +122,10 @@ def command(
     if low_cut_hz >= max_hz:
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
     check_outputs([output, data_path], inputs=[recording, events_source])
+    if output is not None:
+        from groanmeter.plots.figure import check_figure_path
+
+        check_figure_path(output)  # before the analysis, naming the user's path
     with open_recording(recording) as rec:
         rec.check_samples()
         window = select_window(
