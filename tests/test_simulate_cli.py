@@ -7,6 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
+from groanmeter.errors import ModelError
 from groanmeter.io import open_recording
 
 
@@ -112,6 +113,23 @@ def test_force_from_recording_channel_reproduces_the_run(tmp_path):
     csv.write_text("# time_s, force_n\n0, 900\n0.2, 900\n")
     c = json.loads(invoke("simulate", "--force-from", str(csv), "--json").output)
     assert c["first_slip_s"] == pytest.approx(0.0, abs=1e-9)  # 900 N < slip line 1066.7 N
+
+
+def test_a_force_file_with_a_line_of_column_names_reads_the_same(tmp_path):
+    """A logger's CSV starts with its column names; it was 'unreadable force history'."""
+    from groanmeter.model.forcing import Tabulated
+
+    plain, named = tmp_path / "plain.csv", tmp_path / "named.csv"
+    plain.write_text("0, 900\n0.1, 1200\n0.2, 800\n")
+    named.write_text("# logged 2026-12-22\ntime_s,force_n\n0, 900\n0.1, 1200\n0.2, 800\n")
+    a, b = Tabulated.from_text(plain), Tabulated.from_text(named)
+    np.testing.assert_array_equal(a.force_n, b.force_n)
+    np.testing.assert_array_equal(a.time_s, b.time_s)
+    assert b.force_n.tolist() == [900.0, 1200.0, 800.0]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,force_n\n0, 900\n0.1, lots\n")
+    with pytest.raises(ModelError, match="bad.csv: unreadable force history"):
+        Tabulated.from_text(bad)
 
 
 def test_effect_file_python_path(tmp_path):

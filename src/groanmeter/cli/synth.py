@@ -15,7 +15,9 @@ log = logging.getLogger(__name__)
 
 @click.command("synth")
 @effect_options
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed (>= 0)."
+)
 @click.option(
     "--events",
     "n_events",

@@ -166,16 +166,21 @@ class Tabulated(Forcing):
 
     @classmethod
     def from_text(cls, path: str | Path) -> Tabulated:
-        """Two columns ``time_s, force_n`` (CSV or whitespace, '#' comments)."""
+        """Two columns ``time_s, force_n`` (CSV or whitespace, '#' comments, and a first
+        line of column names is skipped: ``time_s,force_n`` as a logger writes it)."""
         path = Path(path)
+        delimiter = "," if path.suffix.lower() == ".csv" else None
         try:
-            table = np.loadtxt(
-                path,
-                delimiter="," if path.suffix.lower() == ".csv" else None,
-                comments="#",
-                ndmin=2,
-            )
-        except (OSError, ValueError) as exc:
+            lines = path.read_text().splitlines()
+            first = next((i for i, line in enumerate(lines) if line.split("#")[0].strip()), 0)
+            fields = lines[first].split("#")[0].split(delimiter) if lines else []
+            try:
+                [float(f) for f in fields]
+                header = 0
+            except ValueError:
+                header = first + 1  # a line of names: the data start after it
+            table = np.loadtxt(path, delimiter=delimiter, comments="#", ndmin=2, skiprows=header)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise ModelError(f"{path}: unreadable force history ({exc})") from None
         if table.shape[1] < 2:
             raise ModelError(f"{path}: force history needs two columns, time_s and force_n")
