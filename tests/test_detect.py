@@ -360,3 +360,21 @@ def test_table_and_csv_list_each_channels_detection_under_one_id(tmp_path):
     assert lines[head + 1].split()[0] == "caliper" and lines[head + 2].split()[0] == "rotor"
     rows = csv_path.read_text().splitlines()
     assert [r.split(",")[:2] for r in rows[1:]] == [["1", "caliper"], ["1", "rotor"]]
+
+
+def test_a_microphone_rated_off_its_lead_gets_a_note_naming_the_band():
+    """On the bundled groan-run.wav the raw driver's-ear microphone follows the 25 Hz idle
+    while the accelerometers rate the groans at 76 Hz: the table says so and what to do;
+    with the band the microphone rates the stick-slip and the note is gone."""
+    sample = str(SAMPLES / "groan-run.wav")
+    raw = CliRunner().invoke(cli, ["detect", sample])
+    assert raw.exit_code == 0, raw.output
+    (note,) = [line for line in raw.output.splitlines() if line.startswith("note: ")]
+    assert note.startswith("note: driver_ear rates groan 2, 4, 5 at 25.")
+    assert "against 75.6-76.4 Hz on the lead channel" in note and "--band 50-250" in note
+    banded = CliRunner().invoke(cli, ["detect", sample, "--band", "50-250"])
+    assert banded.exit_code == 0 and "note: " not in banded.output
+    accelerometers = CliRunner().invoke(
+        cli, ["detect", sample, "--channel", "strut", "--channel", "caliper"]
+    )
+    assert accelerometers.exit_code == 0 and "note: " not in accelerometers.output

@@ -151,7 +151,46 @@ def format_table(detection: ev.Detection, label: str) -> str:
             "An event seen on several channels is one id; its indented lines are each "
             "channel's detection (the event carries its lead: a groan, most impulses).",
         ]
+    if detection.settings.get("band_hz") is None:
+        lines += _microphone_rate_notes(detection)
     return "\n".join(lines)
+
+
+#: A microphone's groan rate this far from its event's lead rate (relative) gets a note.
+MIC_RATE_MISMATCH = 0.1
+
+
+def _microphone_rate_notes(detection: ev.Detection) -> list[str]:
+    """One line per microphone whose groans are rated off their events' lead channel.
+
+    A raw microphone channel carries engine idle, whose firing peaks the impulse
+    picker can take for the groan's (driver's ear at 25 Hz against 76 Hz on the
+    accelerometers); a band-pass leaves the broadband stick-slip impulses.
+    """
+    notes = []
+    for channel in detection.channels:
+        if channel.quantity != "sound_pressure":
+            continue
+        off = [
+            (e.id, d.impulse_rate_hz, e.impulse_rate_hz)
+            for e in detection.events
+            if e.kind == "groan" and e.lead.channel != channel.name and e.impulse_rate_hz
+            for d in e.on(channel.name)
+            if d.kind == "groan"
+            and d.impulse_rate_hz
+            and abs(d.impulse_rate_hz / e.impulse_rate_hz - 1) > MIC_RATE_MISMATCH
+        ]
+        if not off:
+            continue
+        ids = ", ".join(str(i) for i, _, _ in off)
+        own = [r for _, r, _ in off]
+        lead = [r for _, _, r in off]
+        notes.append(
+            f"note: {channel.name} rates groan {ids} at {min(own):.1f}-{max(own):.1f} Hz "
+            f"against {min(lead):.1f}-{max(lead):.1f} Hz on the lead channel: a raw "
+            "microphone often follows engine idle; --band 50-250 rates the stick-slip."
+        )
+    return [""] + notes if notes else []
 
 
 def write_events_csv(path: Path, detection: ev.Detection) -> None:
