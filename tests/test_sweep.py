@@ -206,9 +206,9 @@ def test_cli_table_and_errors(tmp_path):
     assert three.exit_code == 2 and "1 or 2 swept parameters" in three.output
 
 
-def test_cli_sweeps_the_model_file_and_a_value_standing_for_another(tmp_path):
-    """--params runs its [forcing] and [simulation] (as simulate does); --vary beta on Case II
-    replaces the base tau (the sweep refused it: 'takes tau or beta, not both')."""
+def _sweep_model_file(tmp_path, text: str, vary: str):
+    """(invoke, args) of ``sweep --params FILE --vary VARY --json`` on a model file: invoke(*more)
+    runs it (with more options) and returns the JSON spec."""
     import json
 
     from click.testing import CliRunner
@@ -216,43 +216,48 @@ def test_cli_sweeps_the_model_file_and_a_value_standing_for_another(tmp_path):
     from groanmeter.cli.main import cli
 
     model = tmp_path / "model.toml"
-    model.write_text(
+    model.write_text(text)
+    args = ["sweep", "--params", str(model), "--vary", vary, "--jobs", "1", "--json"]
+
+    def invoke(*more: str):
+        result = CliRunner().invoke(cli, [*args, *more])
+        assert result.exit_code == 0, result.output
+        return json.loads(result.stdout)["spec"]
+
+    return invoke, args
+
+
+def test_cli_sweeps_the_model_file_and_a_value_standing_for_another(tmp_path):
+    """--params runs its [forcing] and [simulation] (as simulate does); --vary beta on Case II
+    replaces the base tau (the sweep refused it: 'takes tau or beta, not both')."""
+    from click.testing import CliRunner
+
+    from groanmeter.cli.main import cli
+
+    invoke, args = _sweep_model_file(
+        tmp_path,
         '[model]\nmu_k = 0.38\n[forcing]\nkind = "case_II"\ngamma = 30.0\n'
-        "[simulation]\nduration_s = 0.5\n"
+        "[simulation]\nduration_s = 0.5\n",
+        "beta=3,10",
     )
-    runner = CliRunner()
-    args = ["sweep", "--params", str(model), "--vary", "beta=3,10", "--jobs", "1", "--json"]
-    result = runner.invoke(cli, args)
-    assert result.exit_code == 0, result.output
-    spec = json.loads(result.stdout)["spec"]
+    spec = invoke()
     assert spec["case"] == "II" and spec["forcing"]["gamma"] == 30.0
     assert spec["params"]["mu_k"] == 0.38 and spec["params"]["dt"] == 200.0
     assert spec["duration_s"] == 0.5 and spec["fs_hz"] == 8000.0
-    both = runner.invoke(cli, [*args[:3], "--vary", "beta=3", "--vary", "tau=0.2"])
+    both = CliRunner().invoke(cli, [*args[:3], "--vary", "beta=3", "--vary", "tau=0.2"])
     assert both.exit_code == 1 and "sweep beta or tau, not both" in both.output
 
 
 def test_cli_sweep_takes_the_model_files_sample_rate_and_solver_unless_given(tmp_path):
     """A model file's [simulation] fs_hz and solver set every point (sweep held 8 kHz and
     the fast solver whatever the file said); --fs and --solver still override it."""
-    import json
-
-    from click.testing import CliRunner
-
-    from groanmeter.cli.main import cli
-
-    model = tmp_path / "model.toml"
-    model.write_text(
+    invoke, _ = _sweep_model_file(
+        tmp_path,
         '[forcing]\nkind = "case_II"\ngamma = 30.0\n'
-        '[simulation]\nduration_s = 0.05\nfs_hz = 4000.0\nsolver = "paper-rk23"\n'
+        '[simulation]\nduration_s = 0.05\nfs_hz = 4000.0\nsolver = "paper-rk23"\n',
+        "gamma=30",
     )
-    runner = CliRunner()
-    args = ["sweep", "--params", str(model), "--vary", "gamma=30", "--jobs", "1", "--json"]
-    from_file = runner.invoke(cli, args)
-    assert from_file.exit_code == 0, from_file.output
-    spec = json.loads(from_file.stdout)["spec"]
+    spec = invoke()
     assert spec["fs_hz"] == 4000.0 and spec["solver"] == "paper-rk23"
-    given = runner.invoke(cli, [*args, "--fs", "2000", "--solver", "fast"])
-    assert given.exit_code == 0, given.output
-    spec = json.loads(given.stdout)["spec"]
+    spec = invoke("--fs", "2000", "--solver", "fast")
     assert spec["fs_hz"] == 2000.0 and spec["solver"] == "fast"
