@@ -8,6 +8,7 @@ import click
 
 from groanmeter.cli.model_options import effect_options, params_options, spec_from_options
 from groanmeter.cli.options import (
+    check_html_path,
     echo_json,
     json_option,
     pressure_gain_option,
@@ -85,6 +86,7 @@ def command(
         )
     from groanmeter.io.outputs import check_outputs
 
+    check_html_path(output, "-o/--output")
     inputs = [measured, simulated, opts.get("params_file"), *(opts.get("effect_files") or ())]
     check_outputs(list(output_paths(output).values()), inputs=inputs)
     spec, _ = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)

@@ -9,6 +9,7 @@ import click
 
 from groanmeter.cli.model_options import params_options, spec_from_options
 from groanmeter.cli.options import (
+    check_html_path,
     echo_json,
     json_option,
     pressure_gain_option,
@@ -106,8 +107,7 @@ def command(
             f"{output!r}: -o writes the fitted model as TOML (for an HTML report: --report)",
             param_hint="-o",
         )
-    if report is not None and not report.lower().endswith((".html", ".htm")):
-        raise click.BadParameter(f"{report!r} must end in .html", param_hint="--report")
+    check_html_path(report, "--report")
     from groanmeter.io.outputs import check_outputs
 
     reports = [] if report is None else list(output_paths(report).values())

@@ -103,6 +103,13 @@ def _flag(name: str) -> str:
     return "--" + name.removesuffix("_s").removesuffix("_hz").removesuffix("_n").replace("_", "-")
 
 
+def check_html_path(path: str | None, flag: str) -> None:
+    """click.BadParameter unless ``path`` (an HTML report's name) ends in .html or .htm
+    (compare -o report.png wrote a page of HTML under a .png name)."""
+    if path is not None and not str(path).lower().endswith((".html", ".htm")):
+        raise click.BadParameter(f"{path!r}: an HTML report needs a .html name", param_hint=flag)
+
+
 def check_finite_options(opts: dict) -> None:
     """click.BadParameter naming the flag of the first float option that is inf or NaN
     (``--duration inf``, ``--set mu_k=nan``, ``--gamma inf``...)."""
