@@ -149,7 +149,7 @@ def test_simulated_with_a_model_or_a_forcing_is_a_usage_error(recordings, tmp_pa
         (["--set", "mu_k", "-o", "r.html"], "is not NAME=VALUE"),
         (["--set", "mu_k=low", "-o", "r.html"], "is not a number"),
         (["--event", "one", "-o", "r.html"], "--event"),
-        (["-o", "r.png"], "'r.png': an HTML report needs a .html name"),  # wrote HTML as .png
+        (["-o", "r.png"], "'r.png': an HTML report needs a name ending in .html"),
     ],
 )
 def test_usage_errors(recordings, tmp_path, monkeypatch, args, message):

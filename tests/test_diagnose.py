@@ -363,7 +363,7 @@ def test_cli_text_names_the_thresholds(wav, tiny_calibration):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--report", "r.txt"], "an HTML report needs a .html name"),
+        (["--report", "r.txt"], "an HTML report needs a name ending in .html"),
         (["-o", "r.html"], "-o writes the fitted model as TOML"),
         (["--candidate"], "--candidate"),
         (["--jobs", "0"], "--jobs"),

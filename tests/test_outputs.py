@@ -51,13 +51,10 @@ def _refused(result, path, problem):
 )
 @pytest.mark.parametrize(
     "command",
-    [
-        ["detect", "{rec}", "--csv", "{out}"],
-        ["metrics", "{rec}", "--csv", "{out}"],
+    [  # --csv and --data refuse a .wav or .json name by its suffix, before this check
         ["metrics", "{rec}", "--plot", "{out}"],
         ["spectrum", "{rec}", "--plot", "{out}"],
         ["waterfall", "{rec}", "-o", "{out}"],
-        ["waterfall", "{rec}", "--data", "{out}"],
         ["plot", "{rec}", "-o", "{out}"],
         ["simulate", "--force-from", "{rec}:caliper", "--duration", "0.01", "--plot", "{out}"],
     ],
@@ -71,7 +68,7 @@ def test_an_output_never_replaces_an_input_or_its_sidecar(rec, command, target, 
 
 
 def test_metrics_csv_is_not_the_events_file(rec, tmp_path):
-    events = tmp_path / "ev.json"
+    events = tmp_path / "ev.csv"  # an events file under a CSV name
     detect = CliRunner().invoke(cli, ["detect", str(rec), "--json"])
     events.write_text(detect.stdout)
     result = CliRunner().invoke(cli, ["metrics", "--events", str(events), "--csv", str(events)])
@@ -115,15 +112,15 @@ def test_report_and_batch_never_replace_a_store_or_a_recording(rec, tmp_path):
 @pytest.mark.parametrize(
     "command",
     [
-        ["detect", "{rec}", "--csv", "{out}"],
-        ["metrics", "{rec}", "--plot", "{out}"],
-        ["spectrum", "{rec}", "--plot", "{out}"],
-        ["waterfall", "{rec}", "--data", "{out}"],
-        ["plot", "{rec}", "-o", "{out}"],
+        ["detect", "{rec}", "--csv", "{out}.csv"],
+        ["metrics", "{rec}", "--plot", "{out}.png"],
+        ["spectrum", "{rec}", "--plot", "{out}.png"],
+        ["waterfall", "{rec}", "--data", "{out}.h5"],
+        ["plot", "{rec}", "-o", "{out}.png"],
         ["batch", "{rec}", "--summary", "{out}", "-o", "{tmp}/new.h5"],
         ["report", "{tmp}/camp.h5", "-o", "{out}"],
-        ["simulate", "--duration", "0.01", "-o", "{out}"],
-        ["sweep", "--vary", "mu_k=0.3,0.4", "--duration", "0.01", "--data", "{out}"],
+        ["simulate", "--duration", "0.01", "-o", "{out}.h5"],
+        ["sweep", "--vary", "mu_k=0.3,0.4", "--duration", "0.01", "--data", "{out}.h5"],
         ["synth", "--duration", "1", "-o", "{tmp}/sub/bad.wav/x.wav"],
     ],
 )
@@ -132,7 +129,7 @@ def test_an_unwritable_output_is_refused_before_any_computation(
 ):
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("a file where a folder is expected")
-    out = blocker / "out.x"
+    out = blocker / "out"
     (tmp_path / "camp.h5").touch()  # report's input must exist (click checks it)
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "bad.wav").write_text("a file")
@@ -208,3 +205,29 @@ def test_check_output_path_library(tmp_path, rec):
     with pytest.raises(OutputError, match="is an input"):
         check_output_path(tmp_path / "link.wav", inputs=[rec])
     assert check_outputs([None, tmp_path / "a.csv"], inputs=[None, "-"]) == [tmp_path / "a.csv"]
+
+
+@pytest.mark.parametrize(
+    "args, what",
+    [
+        (["simulate", "--duration", "0.01", "-o", "run.png"], "an HDF5 file"),
+        (["sweep", "--vary", "gamma=30", "--data", "map.png"], "an HDF5 file"),
+        (["waterfall", "{rec}", "--data", "wf.png"], "an HDF5 file"),
+        (["detect", "{rec}", "--csv", "events.png"], "a CSV table"),
+        (["metrics", "{rec}", "--csv", "rows.h5"], "a CSV table"),
+        (["compare", "{rec}", "-o", "report.png"], "an HTML report"),
+        (["diagnose", "{rec}", "--report", "report.png"], "an HTML report"),
+    ],
+)
+def test_an_output_named_for_another_format_is_refused_before_any_work(
+    tmp_path, monkeypatch, args, what
+):
+    """simulate -o run.png wrote HDF5 under a .png name, compare -o report.png HTML."""
+    from pathlib import Path
+
+    rec = str(Path(__file__).resolve().parents[1] / "data-samples" / "groan-run.wav")
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli, [a.replace("{rec}", rec) for a in args])
+    assert result.exit_code == 2, result.output
+    assert f"{what} needs a name ending in" in result.output
+    assert list(tmp_path.iterdir()) == []

@@ -8,7 +8,7 @@ import click
 
 from groanmeter.cli.model_options import effect_options, params_options, spec_from_options
 from groanmeter.cli.options import (
-    check_html_path,
+    HTML_NAME,
     echo_json,
     json_option,
     pressure_gain_option,
@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
     "--output",
     required=True,
     type=click.Path(dir_okay=False),
+    callback=HTML_NAME,
     help="HTML report; NAME.json (every number) and NAME_<figure>.png are written beside it.",
 )
 @click.option(
@@ -86,7 +87,6 @@ def command(
         )
     from groanmeter.io.outputs import check_outputs
 
-    check_html_path(output, "-o/--output")
     inputs = [measured, simulated, opts.get("params_file"), *(opts.get("effect_files") or ())]
     check_outputs(list(output_paths(output).values()), inputs=inputs)
     spec, _ = spec_from_options(opts, default_fs_hz=COMPARE_FS_HZ, forcing=False)

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from groanmeter.analysis import events as ev
-from groanmeter.cli.options import band_option, echo_json, json_option
+from groanmeter.cli.options import CSV_NAME, band_option, echo_json, json_option
 from groanmeter.io import open_recording
 from groanmeter.io.atomic import atomic_path
 from groanmeter.io.outputs import check_outputs
@@ -275,6 +275,7 @@ def write_events_csv(path: Path, detection: ev.Detection) -> None:
     "--csv",
     "csv_path",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=CSV_NAME,
     help="Also write the events as CSV to this file.",
 )
 def command(

@@ -9,7 +9,7 @@ import click
 
 from groanmeter.cli.model_options import params_options, spec_from_options
 from groanmeter.cli.options import (
-    check_html_path,
+    HTML_NAME,
     echo_json,
     json_option,
     pressure_gain_option,
@@ -55,6 +55,7 @@ log = logging.getLogger(__name__)
 @click.option(
     "--report",
     type=click.Path(dir_okay=False),
+    callback=HTML_NAME,
     help="Write a self-contained HTML report (and REPORT.json beside it).",
 )
 @json_option
@@ -107,7 +108,6 @@ def command(
             f"{output!r}: -o writes the fitted model as TOML (for an HTML report: --report)",
             param_hint="-o",
         )
-    check_html_path(report, "--report")
     from groanmeter.io.outputs import check_outputs
 
     reports = [] if report is None else list(output_paths(report).values())

@@ -12,6 +12,7 @@ import click
 from groanmeter.analysis import events as ev
 from groanmeter.analysis import metrics as mt
 from groanmeter.cli.options import (
+    CSV_NAME,
     band_option,
     check_detection_recording,
     echo_json,
@@ -202,6 +203,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     "--csv",
     "csv_path",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=CSV_NAME,
     help="Also write the metric rows (events and whole record) as CSV.",
 )
 @click.option(

@@ -103,11 +103,23 @@ def _flag(name: str) -> str:
     return "--" + name.removesuffix("_s").removesuffix("_hz").removesuffix("_n").replace("_", "-")
 
 
-def check_html_path(path: str | None, flag: str) -> None:
-    """click.BadParameter unless ``path`` (an HTML report's name) ends in .html or .htm
-    (compare -o report.png wrote a page of HTML under a .png name)."""
-    if path is not None and not str(path).lower().endswith((".html", ".htm")):
-        raise click.BadParameter(f"{path!r}: an HTML report needs a .html name", param_hint=flag)
+def suffix_callback(suffixes: tuple[str, ...], what: str):
+    """A click callback refusing an output path that does not end in one of ``suffixes``
+    (``simulate -o run.png`` wrote HDF5 under a .png name, ``compare -o r.png`` HTML)."""
+
+    def callback(ctx, param, value):
+        if value is not None and not str(value).lower().endswith(suffixes):
+            raise click.BadParameter(
+                f"{str(value)!r}: {what} needs a name ending in {' or '.join(suffixes)}"
+            )
+        return value
+
+    return callback
+
+
+HTML_NAME = suffix_callback((".html", ".htm"), "an HTML report")
+HDF5_NAME = suffix_callback((".h5", ".hdf5"), "an HDF5 file")
+CSV_NAME = suffix_callback((".csv",), "a CSV table")
 
 
 def check_finite_options(opts: dict) -> None:

@@ -20,6 +20,7 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
+    HDF5_NAME,
     check_finite_options,
     check_simulation_size,
     echo_json,
@@ -83,6 +84,7 @@ def check_normal_force(system) -> None:
     "-o",
     "--output",
     type=click.Path(dir_okay=False),
+    callback=HDF5_NAME,
     default=None,
     help="HDF5 recording to write (channels caliper and rotor in g, normal_force, "
     "slip_velocity; states, transition log and model as attributes).",

@@ -19,6 +19,7 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
+    HDF5_NAME,
     check_finite_options,
     check_simulation_size,
     echo_json,
@@ -108,6 +109,7 @@ def _jobs(ctx, param, value):
 @click.option(
     "--data",
     type=click.Path(dir_okay=False),
+    callback=HDF5_NAME,
     help="HDF5 file of the grid, motion type codes, frequencies and transitions.",
 )
 @json_option

@@ -7,6 +7,7 @@ import logging
 import click
 
 from groanmeter.cli.options import (
+    HDF5_NAME,
     check_window_options,
     echo_json,
     json_option,
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
     "--data",
     "data_path",
     type=click.Path(dir_okay=False),
+    callback=HDF5_NAME,
     default=None,
     metavar="FILE.h5",
     help="Also write the amplitude matrix, frequencies, times and track to HDF5.",
