@@ -90,9 +90,13 @@ def test_an_effect_from_a_users_file_runs_on_dask_workers():
     np.testing.assert_array_equal(there.accel, here.accel)
 
 
-def test_a_worker_that_cannot_load_its_task_is_a_one_line_error_not_a_hang(tmp_path):
+def test_a_worker_that_cannot_load_its_task_is_a_one_line_error_not_a_hang(tmp_path, monkeypatch):
     """The effect file is gone by the time the worker loads it: the map raises, naming the
     file (Dask drops the worker's connection on such a failure and the run hung)."""
+    from groanmeter.effects import registry
+
+    # this process keeps the module: its effect must not stay registered for later tests
+    monkeypatch.setattr(registry.EFFECTS, "_registered", dict(registry.EFFECTS._registered))
     from groanmeter.effects.registry import load_effect_file, parse_effect
     from groanmeter.executors import DaskExecutor, TaskLoadError
     from groanmeter.model.forcing import CaseII

@@ -51,6 +51,27 @@ def test_effect_from_a_file_runs_in_a_spawned_worker_that_never_loaded_it():
     np.testing.assert_array_equal(there.accel, here.accel)
 
 
+def test_a_forked_worker_uses_the_loaded_file_even_when_it_is_gone(tmp_path, monkeypatch):
+    """A forked worker inherits the module: unpickling the effect does not read the file again
+    (a test that deleted its effect file broke later forked diagnoses)."""
+    import multiprocessing
+
+    from groanmeter.effects import registry
+
+    monkeypatch.setattr(registry.EFFECTS, "_registered", dict(registry.EFFECTS._registered))
+    gone = tmp_path / "forked_effect.py"
+    gone.write_text(ROTOR_MODE.read_text().replace('name = "rotor_mode"', 'name = "rotor_forked"'))
+    load_effect_file(gone)
+    gone.unlink()
+    p = ModelParams(dt=200)
+    effect = parse_effect("rotor_forked:Je=0.12,ke=90000,ce=1.5")
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), [effect], duration_s=0.2)
+    fork = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=1, mp_context=fork) as pool:
+        there = pool.submit(simulate, system, fs_hz=8000.0).result()
+    np.testing.assert_array_equal(there.accel, simulate(system, fs_hz=8000.0).accel)
+
+
 def test_loading_a_file_twice_keeps_its_classes():
     first = load_effect_file(ROTOR_MODE)
     assert load_effect_file(ROTOR_MODE) == first

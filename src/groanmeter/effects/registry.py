@@ -98,13 +98,12 @@ def load_effect_file(path: str | Path) -> list[type[Effect]]:
     (:func:`effect_from_file`).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"{path}: no such effect file")
     # one module per file, kept in sys.modules: a second load of the same file keeps the
-    # classes that specs already hold (and forked workers inherit the module)
-    digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
-    module_name = f"groanmeter_user_effect_{path.stem}_{digest}"
+    # classes that specs already hold, without reading the file (forked workers inherit it)
+    module_name = _module_name(path)
     module = sys.modules.get(module_name)
+    if module is None and not path.is_file():
+        raise ModelError(f"{path}: no such effect file")
     if module is None:
         spec = importlib.util.spec_from_file_location(module_name, path)
         module = importlib.util.module_from_spec(spec)
@@ -124,6 +123,12 @@ def load_effect_file(path: str | Path) -> list[type[Effect]]:
         cls.__reduce_ex__ = _pickle_by_file
         EFFECTS.register(cls.name, cls)
     return classes
+
+
+def _module_name(path: Path) -> str:
+    """The sys.modules name of an effect file (its stem and a hash of its absolute path)."""
+    digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
+    return f"groanmeter_user_effect_{path.stem}_{digest}"
 
 
 def _pickle_by_file(effect: Effect, protocol: int):
