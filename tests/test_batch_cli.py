@@ -160,6 +160,8 @@ def test_config_toml_gate_and_settings(campaign, tmp_path):
         ("[batch]\nband = [250, 50]\n", "[batch] band: '250-50' needs 0 <= LO < HI"),
         ('[batch]\nband = ["a", "b"]\n', "[batch] band = ['a', 'b'] is not [LO, HI] in Hz"),
         ("batch = 3\n", "batch and gate must be tables"),
+        ('[batch]\noutput = "c.csv"\n', "[batch] output = 'c.csv' is not a .h5 file name"),
+        ('[batch]\nsummary = "s.txt"\n', "[batch] summary = 's.txt' is not a .csv or .json"),
         ("[gate]\nfail_if = [3]\n", "[gate] fail_if = [3] is not a list of expressions"),
     ],
 )

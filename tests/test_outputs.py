@@ -81,11 +81,8 @@ def test_report_and_batch_never_replace_a_store_or_a_recording(rec, tmp_path):
     first = CliRunner().invoke(cli, ["batch", str(rec), "-o", str(store), "-j", "1"])
     assert first.exit_code == 0, first.output
     stored = store.read_bytes()
-    _refused(
-        CliRunner().invoke(cli, ["report", str(store), "-o", str(store)]),
-        store,
-        "is an input of this command",
-    )
+    over = CliRunner().invoke(cli, ["report", str(store), "-o", str(store)])
+    assert over.exit_code == 2 and "an HTML report needs a name ending in .html" in over.output
     assert store.read_bytes() == stored
     # an HDF5 recording (not a campaign store) is never replaced by a batch store
     foreign = tmp_path / "measured.h5"
@@ -102,9 +99,14 @@ def test_report_and_batch_never_replace_a_store_or_a_recording(rec, tmp_path):
         CliRunner().invoke(cli, ["batch", str(rec), "-o", str(text)]), text, "not an HDF5 file"
     )
     assert text.read_text() == "my notes"
-    # the summary is not an input either, and its own store may be rebuilt
-    result = CliRunner().invoke(cli, ["batch", str(rec), "-o", str(store), "--summary", str(rec)])
-    _refused(result, rec, "is an input of this command")
+    # the summary is not an input's sidecar either, and its own store may be rebuilt
+    sidecar = rec.with_suffix(".json")
+    kept = sidecar.read_bytes()
+    result = CliRunner().invoke(
+        cli, ["batch", str(rec), "-o", str(store), "--summary", str(sidecar)]
+    )
+    _refused(result, sidecar, "is the sidecar of the input")
+    assert sidecar.read_bytes() == kept
     again = CliRunner().invoke(cli, ["batch", str(rec), "-o", str(store), "-j", "1"])
     assert again.exit_code == 0, again.output
 
@@ -117,8 +119,8 @@ def test_report_and_batch_never_replace_a_store_or_a_recording(rec, tmp_path):
         ["spectrum", "{rec}", "--plot", "{out}.png"],
         ["waterfall", "{rec}", "--data", "{out}.h5"],
         ["plot", "{rec}", "-o", "{out}.png"],
-        ["batch", "{rec}", "--summary", "{out}", "-o", "{tmp}/new.h5"],
-        ["report", "{tmp}/camp.h5", "-o", "{out}"],
+        ["batch", "{rec}", "--summary", "{out}.csv", "-o", "{tmp}/new.h5"],
+        ["report", "{tmp}/camp.h5", "-o", "{out}.html"],
         ["simulate", "--duration", "0.01", "-o", "{out}.h5"],
         ["sweep", "--vary", "mu_k=0.3,0.4", "--duration", "0.01", "--data", "{out}.h5"],
         ["synth", "--duration", "1", "-o", "{tmp}/sub/bad.wav/x.wav"],
@@ -217,6 +219,9 @@ def test_check_output_path_library(tmp_path, rec):
         (["metrics", "{rec}", "--csv", "rows.h5"], "a CSV table"),
         (["compare", "{rec}", "-o", "report.png"], "an HTML report"),
         (["diagnose", "{rec}", "--report", "report.png"], "an HTML report"),
+        (["batch", "{rec}", "-o", "campaign.csv"], "an HDF5 file"),
+        (["batch", "{rec}", "-o", "c.h5", "--summary", "summary.txt"], "a summary"),
+        (["report", "{rec}", "-o", "report.png"], "an HTML report"),
     ],
 )
 def test_an_output_named_for_another_format_is_refused_before_any_work(

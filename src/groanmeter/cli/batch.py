@@ -18,7 +18,15 @@ from pathlib import Path
 
 import click
 
-from groanmeter.cli.options import band_option, echo_json, json_option, parse_band, progress_enabled
+from groanmeter.cli.options import (
+    HDF5_NAME,
+    SUMMARY_NAME,
+    band_option,
+    echo_json,
+    json_option,
+    parse_band,
+    progress_enabled,
+)
 from groanmeter.errors import GroanmeterError
 
 log = logging.getLogger("groanmeter.batch")
@@ -33,8 +41,8 @@ EXIT_GATE = 4
 _CONFIG_BATCH_TYPES = {
     "jobs": ("a whole number >= 1", lambda v: _is_int(v) and v >= 1),
     "scheduler": ("an address string", lambda v: isinstance(v, str)),
-    "output": ("a file name", lambda v: isinstance(v, str)),
-    "summary": ("a file name", lambda v: isinstance(v, str)),
+    "output": ("a .h5 file name", lambda v: isinstance(v, str) and _ends(v, ".h5", ".hdf5")),
+    "summary": ("a .csv or .json name", lambda v: isinstance(v, str) and _ends(v, ".csv", ".json")),
     "band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "detect_band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "channels": ("a list of channel names", lambda v: _is_names(v)),
@@ -43,6 +51,10 @@ _CONFIG_BATCH_TYPES = {
     "keep_going": ("true or false", lambda v: isinstance(v, bool)),
     "diagnose": ("true or false", lambda v: isinstance(v, bool)),
 }
+
+
+def _ends(name: str, *suffixes: str) -> bool:
+    return name.lower().endswith(suffixes)
 
 
 def _is_number(value: object) -> bool:
@@ -187,6 +199,7 @@ def diagnose_settings(config_path, table: dict, channel: str | None, candidates)
     "-o",
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=HDF5_NAME,
     default=None,
     help="Campaign results store (HDF5). Default campaign.h5.",
 )
@@ -235,6 +248,7 @@ def diagnose_settings(config_path, table: dict, channel: str | None, candidates)
 @click.option(
     "--summary",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=SUMMARY_NAME,
     default=None,
     help="Per-recording summary file, .csv or .json.",
 )

@@ -120,6 +120,7 @@ def suffix_callback(suffixes: tuple[str, ...], what: str):
 HTML_NAME = suffix_callback((".html", ".htm"), "an HTML report")
 HDF5_NAME = suffix_callback((".h5", ".hdf5"), "an HDF5 file")
 CSV_NAME = suffix_callback((".csv",), "a CSV table")
+SUMMARY_NAME = suffix_callback((".csv", ".json"), "a summary")
 
 
 def check_finite_options(opts: dict) -> None:

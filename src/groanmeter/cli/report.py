@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from groanmeter.cli.options import echo_json, json_option
+from groanmeter.cli.options import HTML_NAME, echo_json, json_option
 
 
 @click.command("report")
@@ -15,6 +15,7 @@ from groanmeter.cli.options import echo_json, json_option
     "-o",
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=HTML_NAME,
     default=None,
     help="Write a self-contained HTML report (figures embedded).",
 )
