@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import signal
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -409,8 +410,6 @@ def _apply_pickled(fn: Callable, blob: bytes) -> list:
     """Dask worker side of a task: its chunk arrives pickled and is unpickled here, so a
     chunk the worker cannot load fails this task with the reason (Dask itself would drop
     the worker's connection and the run would hang)."""
-    import pickle
-
     try:
         chunk = pickle.loads(blob)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure, named in the message

@@ -41,8 +41,8 @@ EXIT_GATE = 4
 _CONFIG_BATCH_TYPES = {
     "jobs": ("a whole number >= 1", lambda v: _is_int(v) and v >= 1),
     "scheduler": ("an address string", lambda v: isinstance(v, str)),
-    "output": ("a .h5 file name", lambda v: isinstance(v, str) and _ends(v, ".h5", ".hdf5")),
-    "summary": ("a .csv or .json name", lambda v: isinstance(v, str) and _ends(v, ".csv", ".json")),
+    "output": ("a .h5 file name", lambda v: _ends(v, HDF5_NAME.suffixes)),
+    "summary": ("a .csv or .json name", lambda v: _ends(v, SUMMARY_NAME.suffixes)),
     "band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "detect_band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "channels": ("a list of channel names", lambda v: _is_names(v)),
@@ -53,8 +53,8 @@ _CONFIG_BATCH_TYPES = {
 }
 
 
-def _ends(name: str, *suffixes: str) -> bool:
-    return name.lower().endswith(suffixes)
+def _ends(value: object, suffixes: tuple[str, ...]) -> bool:
+    return isinstance(value, str) and value.lower().endswith(suffixes)
 
 
 def _is_number(value: object) -> bool:

@@ -114,6 +114,7 @@ def suffix_callback(suffixes: tuple[str, ...], what: str):
             )
         return value
 
+    callback.suffixes = suffixes
     return callback
 
 

@@ -138,14 +138,19 @@ def _pickle_by_file(effect: Effect, protocol: int):
     source = cls.__dict__.get("source_file")
     if source is None:  # a subclass defined outside the file: pickled by reference
         return object.__reduce_ex__(effect, protocol)
-    return (effect_from_file, (source, cls.__qualname__, dict(effect.__dict__)))
+    return (effect_from_file, (source, cls.__module__, cls.__qualname__, dict(effect.__dict__)))
 
 
-def effect_from_file(path: str, qualname: str, state: dict) -> Effect:
-    """The effect of class ``qualname`` in effect file ``path``, with instance ``state``
-    (how an effect from a user file unpickles: :func:`_pickle_by_file`)."""
-    cls = next((c for c in load_effect_file(path) if c.__qualname__ == qualname), None)
-    if cls is None:
+def effect_from_file(path: str, module_name: str, qualname: str, state: dict) -> Effect:
+    """The effect of class ``qualname`` in effect file ``path`` (module ``module_name``),
+    with instance ``state``: how an effect from a user file unpickles
+    (:func:`_pickle_by_file`). The file is loaded only where its module is not yet."""
+    module = sys.modules.get(module_name)
+    if module is None:
+        load_effect_file(path)
+        module = sys.modules[_module_name(Path(path))]  # this machine's name for the file
+    cls = getattr(module, qualname, None)
+    if not (inspect.isclass(cls) and issubclass(cls, Effect)):
         raise ModelError(f"{path}: no longer defines effect class {qualname}")
     effect = cls.__new__(cls)
     effect.__dict__.update(state)

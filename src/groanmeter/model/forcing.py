@@ -179,7 +179,7 @@ class Tabulated(Forcing):
                 header = 0
             except ValueError:
                 header = first + 1  # a line of names: the data start after it
-            table = np.loadtxt(path, delimiter=delimiter, comments="#", ndmin=2, skiprows=header)
+            table = np.loadtxt(lines[header:], delimiter=delimiter, comments="#", ndmin=2)
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise ModelError(f"{path}: unreadable force history ({exc})") from None
         if table.shape[1] < 2:

@@ -438,7 +438,7 @@ class ModelSpec:
         if not (isinstance(listed, list) and all(isinstance(f, str) for f in listed)):
             raise ModelError(f"[plugins] effect_files = {listed!r} is not a list of file names")
         # absolute, so a file written elsewhere (fit -o out/f.toml) finds them again
-        files = [str((base_dir / f).resolve()) for f in plugins.get("effect_files", [])]
+        files = [str((base_dir / f).resolve()) for f in listed]
         files += [str(Path(f).resolve()) for f in effect_files]
         for path in files:
             load_effect_file(path)
