@@ -61,6 +61,87 @@ def test_cycle_spread_of_a_jittered_train():
     assert cycle.spread == pytest.approx(expected, rel=0.05)
 
 
+@pytest.mark.parametrize("alternation", [0.0, 0.02, 0.05, 0.09])
+def test_a_period_doubled_train_is_read_one_cycle_per_slip(alternation):
+    """Slips alternating in spacing (a period doubling) are each a slip onset: the rate stays
+    the slip rate as the alternation grows, instead of halving at some threshold of it."""
+    mean = 1 / 31.0
+    periods = mean * (1 + alternation * np.resize([1.0, -1.0], 41))  # 41 slips: 40 cycles
+    x, onsets = impulse_train(periods, 0.008)
+    cycle = phase_averaged_cycle(x, FS, steady=False)
+    assert cycle.n_cycles == 40
+    assert cycle.frequency_hz == pytest.approx(31.0, rel=0.01)
+    np.testing.assert_allclose(cycle.impulses.slip_onset_s, onsets[:-1], atol=1 / FS)
+    assert cycle.mean_slip_s == pytest.approx(0.008, abs=1.5 / FS)
+    steady = phase_averaged_cycle(x, FS)  # every slip's cycle within the steady tolerance
+    assert steady.n_cycles >= 30 and steady.frequency_hz == pytest.approx(31.0, rel=0.01)
+
+
+def test_a_strongly_alternating_train_is_read_one_cycle_per_period():
+    """Slips 40 and 24 ms apart: per slip, no cycle would lie within the steady tolerance of
+    the median; the orbit is read one cycle per period (two slips), steadily."""
+    periods = np.resize([0.040, 0.024], 41)
+    x, onsets = impulse_train(periods, 0.008)
+    cycle = phase_averaged_cycle(x, FS)
+    assert cycle.frequency_hz == pytest.approx(1 / 0.064, rel=0.01)
+    assert cycle.n_cycles >= 15
+
+
+def test_a_period_doubled_smooth_breakaway_is_read_one_cycle_per_slip():
+    """A smooth breakaway (a kink, no jump) with alternating slip spacing: only the re-sticks
+    jump, every other one mid-period; each slip is still a cycle, cut at its kink."""
+    mean, slip = 1 / 31.0, 0.008
+    periods = mean * (1 + 0.08 * np.resize([1.0, -1.0], 41))
+    onsets = 0.01 + np.concatenate([[0.0], np.cumsum(periods)])
+    t = np.arange(int((onsets[-1] + 0.01) * FS)) / FS
+    x = np.zeros(t.size)
+    for start in onsets[:-1]:
+        inside = (t >= start) & (t < start + slip)
+        tau = (t[inside] - start) / slip  # leaves the sticking value with a kink, in the
+        x[inside] = 2 * tau - 3 * tau**2  # sense of the re-stick jump, which closes the slip
+    cycle = phase_averaged_cycle(x, FS, steady=False)
+    assert cycle.frequency_hz == pytest.approx(31.0, rel=0.01)
+    assert cycle.n_cycles >= 38
+    nearest = np.min(np.abs(cycle.impulses.slip_onset_s[:, None] - onsets[None, :-1]), axis=1)
+    assert np.max(nearest) < 0.5e-3
+
+
+def test_a_period_doubled_caliper_mode_orbit_gives_every_slip_as_an_onset():
+    """A model on a period-2 orbit (a caliper mode; the slips 34 and 30.5 ms apart): the
+    features' onsets are the simulator's slips, and the orbit is read at the slip rate."""
+    from groanmeter.effects.registry import parse_effect
+
+    p = ModelParams(mu_k=0.42, kb=77580.0, kt=20050.0, dt=690.7)
+    forcing = CaseII(p.slip_line_force_n, gamma=231.9, tau_s=0.2)
+    mode = parse_effect("caliper_mode:Jc=0.1197,kc=95170,cc=5.584")
+    result = simulate(ModelSystem(p, forcing, [mode], duration_s=1.6), fs_hz=16000.0)
+    slips = result.transition_times("slip")
+    slips = slips[slips > 0.8]
+    gaps = np.diff(slips)
+    assert abs(np.mean(gaps[::2]) - np.mean(gaps[1::2])) > 0.05 * np.mean(gaps)  # period 2
+    features = extract_features(result.to_recording(), window=(0.8, 1.6))
+    assert features.overall.frequency_hz == pytest.approx(1 / np.mean(gaps), rel=0.01)
+    cycle = phase_averaged_cycle(result.accel_g(2)[int(0.8 * 16000) :], 16000.0)
+    onsets = cycle.impulses.slip_onset_s + 0.8
+    nearest = np.min(np.abs(onsets[:, None] - slips[None, :]), axis=1)
+    assert np.max(nearest) < 0.5e-3
+    assert cycle.n_cycles >= 0.8 * (slips.size - 1)
+
+
+@pytest.mark.parametrize("drift", [0.03, 0.06])
+def test_a_drifting_period_is_not_taken_for_the_slips_duration(drift):
+    """A release whose period still drifts (+-3 or 6 % over the event) while every slip lasts
+    7 ms: the spacing of the two transitions is sharp and the period's peak is spread, yet
+    the slips alone are the onsets, and the steady cycles are read at their own rate."""
+    periods = 0.0277 * (1 + drift * np.linspace(-1, 1, 45))
+    x, onsets = impulse_train(periods, 0.007)
+    impulses = find_impulses(x, FS)
+    np.testing.assert_allclose(impulses.slip_onset_s, onsets[:-1], atol=1 / FS)
+    cycle = phase_averaged_cycle(x, FS)
+    assert cycle.n_cycles >= 20
+    assert cycle.mean_slip_s == pytest.approx(0.007, abs=1.5 / FS)
+
+
 def test_given_impulse_times_are_used():
     x, onsets = impulse_train(np.full(20, 0.02), 0.006)
     cycle = phase_averaged_cycle(x, FS, impulse_times_s=onsets[:-1])

@@ -73,8 +73,11 @@ def test_friction_growing_with_slip_speed_is_found():
     assert best.reduction >= 0.5 and best.r > 0.9
     other = next(t for t in sig.terms if t.quantity == "caliper_displacement")
     assert other.reduction < 0.2
-    assert sig.part == "slip" and sig.near == "re-stick"  # friction ~ |v| peaks late in the slip
-    assert 0 < sig.near_distance_ms < 1e3 * sig.period_s * sig.slip_fraction
+    # friction ~ |v| acts through the slip, most in its second half; the residual's mean
+    # position there was 0.75 of the slip (next to the re-stick, beyond 2/3) and is 0.63 since
+    # the train period is summed within each jump class (a baseline 0.0548 instead of 0.0538)
+    assert sig.part == "slip" and sig.position > 0.5, sig.lines()
+    assert sig.near in ("", "re-stick")
     assert sig.error == baseline.error
     assert any("slip speed |v|" in line for line in sig.lines())
 

@@ -65,6 +65,11 @@ SMOOTH_ONSET_RATIO = 0.5
 #: The jumps between the chain's members are a class of their own (the other transition)
 #: when they lie between at least this fraction of its members (:func:`_classify_jumps`).
 MIN_CLASS_SHARE = 0.25
+#: Where in its period the second transition of a period-2 orbit lies for the orbit to be
+#: read one cycle per slip (:func:`_period_two`): the alternation moves it from the middle,
+#: and within 0.5 +- STEADY_TOLERANCE / 2 every slip's cycle stays within STEADY_TOLERANCE of
+#: the median (:func:`steady_run`); a stronger alternation is read one cycle per period.
+SECOND_SLIP_PHASE = (0.5 - STEADY_TOLERANCE / 2, 0.5 + STEADY_TOLERANCE / 2)
 #: Distance in samples of the samples that measure a jump's step from it
 #: (:func:`step_sizes`): a jump of the features' 1.5 kHz band-limited signal at 8 kHz
 #: spreads over about one sample each side.
@@ -321,7 +326,9 @@ def pulse_autocorrelation(index: np.ndarray, weights: np.ndarray, n_lags: int) -
     return np.bincount(bins[b] - bins[a], weights=value[a] * value[b], minlength=n_lags)
 
 
-def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
+def train_period_s(
+    times_s: np.ndarray, weights: np.ndarray, classes: np.ndarray | None = None
+) -> float:
     """The repetition period (s) of a weighted pulse train, NaN when there is none.
 
     The autocorrelation of the pulses (on a 0.1 ms grid, each pulse weighted
@@ -331,6 +338,14 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     sizes a and b correlates a^2 + b^2 with itself at the period and only ab
     at the jump spacings, so the period wins; a multiple of the period
     overlaps fewer pulses and loses.
+
+    ``classes`` (one label per pulse, e.g. the side each jump lands on) drops
+    the products between pulses of different classes: then the spacing of
+    the two transitions, the slip's duration, correlates nothing. That matters
+    when the period drifts (a release whose level still moves): the slip
+    lasts the same, the stick does not, so the spacing stays sharp while the
+    period's peak spreads over the lags, and the spacing was taken for the
+    period (both transitions read as slip onsets, no steady cycle left).
     """
     if times_s.size < 3:
         return float("nan")
@@ -342,7 +357,14 @@ def train_period_s(times_s: np.ndarray, weights: np.ndarray) -> float:
     index = np.round((times_s - times_s[0]) / step).astype(int)
     lo, hi = int(1.0 / (MAX_STICK_SLIP_HZ * step)), int(1.0 / (MIN_STICK_SLIP_HZ * step))
     # the lags up to hi + 4 are all that the smoothing and the peak's refinement read
-    corr = pulse_autocorrelation(index, weights, min(index[-1] + 1, hi + 5))
+    n_lags = min(index[-1] + 1, hi + 5)
+    if classes is None:
+        corr = pulse_autocorrelation(index, weights, n_lags)
+    else:
+        corr = sum(
+            pulse_autocorrelation(index[classes == c], weights[classes == c], n_lags)
+            for c in np.unique(classes)
+        )
     window = ndimage.uniform_filter1d(corr, size=9)  # pulses jitter by a bin: sum neighbours
     lags = window[lo : min(hi, corr.size)]
     if lags.size == 0 or not lags.max() > PERIOD_CONTRAST * max(float(np.median(lags)), 1e-300):
@@ -372,12 +394,12 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
     either (a smooth breakaway's kinks): then the chain alone is voted on, and a chain
     of re-sticks leaves no slip-onset jump at all (a smooth breakaway: its
     onsets are kinks, :func:`_kink_onsets`). An orbit with two slips per period
-    (period 2) gets one onset per period. Without a period (fewer than 3 jumps,
-    no train) the per-jump vote is kept.
+    (period 2, :func:`_period_two`) gets both as onsets, one cycle per slip.
+    Without a period (fewer than 3 jumps, no train) the per-jump vote is kept.
     """
     side = _jump_side(x, peaks, fs_hz)
     times = peaks / fs_hz
-    period = train_period_s(times, heights)
+    period = train_period_s(times, heights, side > 0)
     if not np.isfinite(period):
         return side > 0, False
     chain = _chain(times, heights, period)
@@ -397,10 +419,52 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
     if not others.any():
         slips = in_chain if np.median(side[in_chain]) > 0 else np.zeros(peaks.size, dtype=bool)
         return slips, True
-    slips = in_chain if np.median(side[in_chain]) >= np.median(side[others]) else others
+    twice = _period_two(times, side, chain, others)
+    if twice > 0:
+        slips = in_chain | others  # period 2: both classes break away, one cycle per slip
+    elif twice < 0:
+        return np.zeros(peaks.size, dtype=bool), True  # period 2, both re-stick: smooth onsets
+    else:
+        slips = in_chain if np.median(side[in_chain]) >= np.median(side[others]) else others
     # before and after the chain (a release's irregular start and end) each jump votes
     outside = (times < times[chain[0]] - 0.5 * period) | (times > times[chain[-1]] + 0.5 * period)
     return np.where(outside, side > 0, slips), True
+
+
+def _period_two(times: np.ndarray, side: np.ndarray, chain: np.ndarray, others: np.ndarray) -> int:
+    """+1 when the other class is a second slip onset per period, -1 a second re-stick
+    of a smooth breakaway, 0 neither (a period-1 orbit: the classes are the two transitions).
+
+    Near a period doubling the slips alternate (e.g. 34 and 30.5 ms apart), the
+    train's period spans two slips, and the chain takes every other one. Read
+    as one cycle per period, the orbit's frequency would halve at a threshold of
+    the alternation that the physics crosses smoothly, and features that jump by
+    a factor 2 make calibration basins needles. The other class is the chain's
+    own transition again when it votes on the chain's side (:func:`_jump_side`)
+    and lies mid-period (:data:`SECOND_SLIP_PHASE`) in most periods; second slip
+    onsets also need a re-stick (a jump leaving from the mean) after each slip,
+    which a re-stick landing beyond the mean, the other reading of a positive
+    vote, does not leave.
+    """
+    chain_side, other_side = np.median(side[chain]), np.median(side[others])
+    if np.sign(chain_side) != np.sign(other_side) or chain_side == 0:
+        return 0
+    slipping = chain_side > 0
+    lo, hi = SECOND_SLIP_PHASE
+    restick = side < 0
+    periods = 0
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+        middle = np.flatnonzero(others[a + 1 : b]) + a + 1
+        if middle.size != 1:
+            continue
+        m = int(middle[0])
+        if not lo <= (times[m] - times[a]) / (times[b] - times[a]) <= hi:
+            continue
+        if not slipping or (restick[a + 1 : m].any() and restick[m + 1 : b].any()):
+            periods += 1
+    if periods < 0.5 * (chain.size - 1):
+        return 0
+    return 1 if slipping else -1
 
 
 def _chain(times: np.ndarray, heights: np.ndarray, period: float) -> np.ndarray:
