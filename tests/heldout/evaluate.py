@@ -12,8 +12,9 @@ groanmeter's defaults (``groanmeter.compare.diagnose.diagnose``, candidates on
 one process (the slow suite's way: the same verdicts, more per hour). Per recording
 the result holds the hidden effects and brake channel (from the truth), the
 verdict, the baseline error, the named model's error and its reduction, the
-wall time, and what diagnose said about effects it could not test. The table
-counts verdicts per hidden cause.
+wall time, and what diagnose said about effects it could not test; a recording
+that diagnose refuses (its one-line error, e.g. no steady stick-slip cycles) gets
+the verdict ``error`` and the message. The table counts verdicts per hidden cause.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ def expected(hidden: list[str], brake_channel: str | None) -> str:
 def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     """Diagnose one held-out recording (the CLI's defaults) and compare with its truth."""
     from groanmeter.compare.diagnose import diagnose
+    from groanmeter.errors import GroanmeterError
     from groanmeter.executors import make_executor
     from groanmeter.io import open_recording
     from groanmeter.sim.fast import load_kernels
@@ -50,8 +52,26 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     brake = truth.get("brake_channel")
     load_kernels()
     started = time.perf_counter()
-    with open_recording(path) as recording, make_executor(jobs) as executor:
-        result = diagnose(recording, map_fn=executor.simulation_map())
+    try:
+        with open_recording(path) as recording, make_executor(jobs) as executor:
+            result = diagnose(recording, map_fn=executor.simulation_map())
+    except GroanmeterError as exc:  # what `groanmeter diagnose` reports in one line, exit 1
+        return {
+            "recording": path.name,
+            "hidden": hidden,
+            "brake_channel": brake,
+            "expected": expected(hidden, brake),
+            "verdict": "error",
+            "error": str(exc),
+            "effects": [],
+            "path": "",
+            "baseline_error": None,
+            "fitted_error": None,
+            "reduction": None,
+            "round_reductions": [],
+            "not_tested": {},
+            "wall_time_s": time.perf_counter() - started,
+        }
     named = result.named
     not_tested = {
         c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"

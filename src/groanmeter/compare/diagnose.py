@@ -91,8 +91,8 @@ class Settings:
     seed : int
     """
 
-    noise_floor: float = 0.10
-    score_margin: float = 12.0
+    noise_floor: float = 0.06
+    score_margin: float = 14.0
     min_reduction: float = 0.40
     cycle_dof: int = 12
     bank_starts: int = 4
