@@ -457,32 +457,17 @@ def _test_index(name):
     return TEST_INDEX.get(name, len(TEST_INDEX) + FEATURE_EFFECTS.index(name))
 
 
-#: What diagnose measurably does NOT achieve on the held-out recordings (reason as
-#: measured; docs/guide/synth-diagnose.md), as strict=False xfails. Measured once per
-#: change, after the thresholds had been fixed on dev seeds, and not tuned: here on
-#: 2026-12-17 with noise_floor 0.08, min_reduction 0.40, score_margin 11, on 2026-12-18
-#: with 0.09, 0.35 and 9, and again after the order-ratio change with 0.10, 0.40, 12.
-_CALIPER_GAP = (
-    "measured: on this vehicle-family recording the calibrated baseline leaves 0.402 "
-    "(only event 3 enters E; the others have fewer than 3 steady cycles) and the "
-    "caliper_mode fit (Jc 0.089, kc 91.5 kN m/rad hidden) removes 24 % (0.306, score "
-    "-1.9): unexplained. The held-out caliper_mode recordings (round 3): 2 of 4 named, "
-    "both halving the error"
-)
+#: What diagnose measurably does NOT achieve on these recordings (reason as measured), as a
+#: strict=False xfail. Measured once per change, after the thresholds had been fixed on dev
+#: seeds, and not tuned. The caliper_mode recording here was unexplained (0.402; only one of
+#: its events had 3 steady cycles) until the cycle fixes of 2026-12-22; it now passes.
 _LAG_GAP = (
     "measured (2026-12-18, after the order-ratio change, score_margin 12): the timing "
     "test's baseline puts the groan +95 ms (onset) and +204 ms (end) off; hydraulic_lag "
     "tau_h 0.113 s cuts the RMS timing residual from 166.8 to 93.5 ms, score -7.2: not "
     "named. Before the change (margin 9) it was named. Eight times (4 events) carry little "
-    "evidence; the held-out round 3 timed neither lag with a force channel"
+    "evidence; the held-out rounds 3 and 5 timed neither lag with a force channel"
 )
-RANKING_GAPS: dict[str, str] = {"caliper_mode": _CALIPER_GAP}
-VERDICT_GAPS: dict[str, str] = {"caliper_mode": _CALIPER_GAP}
-
-
-def _gap(name, gaps):
-    reason = gaps.get(name)
-    return [pytest.mark.xfail(reason=reason, strict=False)] if reason else []
 
 
 def _diagnose_on_two_workers(rec, **kw):
@@ -503,10 +488,7 @@ def _diagnosed(index, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "index,name",
-    [pytest.param(_test_index(n), n, marks=_gap(n, RANKING_GAPS)) for n in FEATURE_EFFECTS],
-)
+@pytest.mark.parametrize("index,name", [(_test_index(n), n) for n in FEATURE_EFFECTS])
 def test_right_effect_halves_the_error_and_ranks_first(index, name):
     effect, result = _diagnosed(index, name)
     right = next(c for c in result.candidates if c.effect == name)
@@ -517,10 +499,7 @@ def test_right_effect_halves_the_error_and_ranks_first(index, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "index,name",
-    [pytest.param(_test_index(n), n, marks=_gap(n, VERDICT_GAPS)) for n in FEATURE_EFFECTS],
-)
+@pytest.mark.parametrize("index,name", [(_test_index(n), n) for n in FEATURE_EFFECTS])
 def test_hidden_effect_is_the_verdict(index, name):
     effect, result = _diagnosed(index, name)
     assert result.verdict == name, (effect, result.reason)

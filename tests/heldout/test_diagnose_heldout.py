@@ -52,30 +52,30 @@ def test_controls_give_none_on_95_percent(heldout):
     assert len(wrong) <= 1, wrong  # >= 95 % of 20
 
 
-#: What the one evaluation of these sets (round 3, 2026-12-18, thresholds re-derived on the
-#: development family and committed before the sets existed; README, "Does diagnose hold
-#: ...") measured where issue 12's or 14's criterion is not met. These stay as expected
-#: failures, not loosened tests: the criterion is the issue's.
+#: What the one evaluation of these sets (round 5, 2026-12-22, thresholds 0.06 / 0.40 / 14
+#: re-derived on the development family and committed before the sets existed; README, "Does
+#: diagnose hold ...") measured where issue 12's or 14's criterion is not met. These stay as
+#: expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "stribeck": (
-        "measured: 3 of 4 named, each falling >= 50 % (effects-01 -73 %, effects-02 -86 %, "
-        "effects-03 -80 %); effects-00 unexplained (baseline 0.163, no candidate past both "
-        "thresholds)"
+        "measured: 1 of 4 named (effects-00 -50 %); effects-01 unexplained (baseline 0.107), "
+        "effects-02 unexplained (0.206, force channel), effects-03 none (the calibrated "
+        "baseline 0.0328 is inside the 0.06 floor)"
     ),
     "caliper_mode": (
-        "measured: 2 of 4 named (effects-04 -85 %, effects-07 -69 %); effects-06 none (the "
-        "calibrated baseline 0.0882 is inside the 0.10 floor), effects-05 unexplained (0.417)"
+        "measured: 3 of 4 named (effects-04 -84 %, effects-05 -93 %, effects-06 -56 %); "
+        "effects-07 unexplained (baseline 0.0891, force channel)"
     ),
     "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
     "torque_ripple": (
-        "measured: effects-12 (a ripple at 25 Hz with a force channel) got caliper_mode, "
-        "0.0825 -> 0.0376 (-54 %); effects-13 none"
+        "measured: effects-13 (a ripple with a force channel) got caliper_mode, 0.118 -> "
+        "0.0548 (-54 %); effects-12 none"
     ),
     "two_effects": (
-        "measured: no pair found whole. stribeck+caliper_mode: caliper_mode first (0.554 -> "
-        "0.258, -53 %), then nothing; pad_viscous+caliper_mode: pad_viscous only (0.116 -> "
-        "0.0597, -49 %); stribeck+pad_viscous: stribeck only (0.202 -> 0.075, -63 %); "
-        "caliper_mode+hydraulic_lag: unexplained (0.108)"
+        "measured: no pair found whole. stribeck+caliper_mode: stribeck first (0.281 -> "
+        "0.113, -60 %), then nothing; pad_viscous+caliper_mode: unexplained (0.303); "
+        "stribeck+pad_viscous: stribeck only (0.135 -> 0.0494, -63 %); "
+        "caliper_mode+hydraulic_lag: caliper_mode (0.411 -> 0.165, -60 %), the lag not timed"
     ),
 }
 
