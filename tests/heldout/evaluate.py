@@ -51,16 +51,19 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     hidden = [e["name"] for e in truth["effects"]]
     brake = truth.get("brake_channel")
     load_kernels()
+    truth_of = {
+        "recording": path.name,
+        "hidden": hidden,
+        "brake_channel": brake,
+        "expected": expected(hidden, brake),
+    }
     started = time.perf_counter()
     try:
         with open_recording(path) as recording, make_executor(jobs) as executor:
             result = diagnose(recording, map_fn=executor.simulation_map())
     except GroanmeterError as exc:  # what `groanmeter diagnose` reports in one line, exit 1
         return {
-            "recording": path.name,
-            "hidden": hidden,
-            "brake_channel": brake,
-            "expected": expected(hidden, brake),
+            **truth_of,
             "verdict": "error",
             "error": str(exc),
             "effects": [],
@@ -77,10 +80,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"
     }
     return {
-        "recording": path.name,
-        "hidden": hidden,
-        "brake_channel": brake,
-        "expected": expected(hidden, brake),
+        **truth_of,
         "verdict": result.verdict,
         "effects": result.effects,
         "path": result.path,

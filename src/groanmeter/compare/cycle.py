@@ -361,10 +361,8 @@ def train_period_s(
     if classes is None:
         corr = pulse_autocorrelation(index, weights, n_lags)
     else:
-        corr = sum(
-            pulse_autocorrelation(index[classes == c], weights[classes == c], n_lags)
-            for c in np.unique(classes)
-        )
+        masks = (classes == c for c in np.unique(classes))
+        corr = sum(pulse_autocorrelation(index[m], weights[m], n_lags) for m in masks)
     window = ndimage.uniform_filter1d(corr, size=9)  # pulses jitter by a bin: sum neighbours
     lags = window[lo : min(hi, corr.size)]
     if lags.size == 0 or not lags.max() > PERIOD_CONTRAST * max(float(np.median(lags)), 1e-300):
@@ -454,10 +452,10 @@ def _period_two(times: np.ndarray, side: np.ndarray, chain: np.ndarray, others: 
     restick = side < 0
     periods = 0
     for a, b in zip(chain[:-1], chain[1:], strict=True):
-        middle = np.flatnonzero(others[a + 1 : b]) + a + 1
-        if middle.size != 1:
+        middle = np.flatnonzero(others[a + 1 : b])  # at most one: the interval's largest
+        if middle.size == 0:
             continue
-        m = int(middle[0])
+        m = a + 1 + int(middle[0])
         if not lo <= (times[m] - times[a]) / (times[b] - times[a]) <= hi:
             continue
         if not slipping or (restick[a + 1 : m].any() and restick[m + 1 : b].any()):
