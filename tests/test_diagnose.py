@@ -26,6 +26,7 @@ import pytest
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
+from groanmeter.compare import timing
 from groanmeter.compare.diagnose import (
     Candidate,
     Settings,
@@ -287,26 +288,56 @@ def test_a_feature_candidate_nests_the_baseline(short_drive, tiny_calibration):
 
 
 # -- force timing --------------------------------------------------------------------
+def _late_force(rec, delay_s):
+    """``rec`` with its force reading ``delay_s`` later (the first sample held)."""
+    data = np.stack([rec.read(i) for i in range(len(rec.channels))], axis=1)
+    k = rec.channel_index("normal_force")
+    shift = int(round(delay_s * rec.sample_rate_hz))
+    data[:, k] = np.r_[np.full(shift, data[0, k]), data[:-shift, k]]
+    return ArrayRecording(data, rec.sample_rate_hz, rec.channels)
+
+
+@functools.cache
+def _timed(effects: tuple, force_delay_s: float = 0.0):
+    rec, truth = _recording(
+        list(effects), seed=5, force=True, n_events=4, duration_s=15.0, fs_hz=16000.0
+    )
+    if force_delay_s:
+        rec = _late_force(rec, force_delay_s)
+    params = ModelParams(**truth["base_params"])
+    return force_timing_test(rec, "caliper", brake_input(rec), params, get_effect("hydraulic_lag"))
+
+
 def test_force_timing_finds_a_hidden_hydraulic_lag_and_not_a_missing_one():
-    """Driven by the measured force, a 80 ms lag delays onset and end of both groans:
-    the timing test recovers it (80 ms) with a score beyond the margin; on the same drive
-    without a lag the effect does not pay for its parameter."""
-    lag = get_effect("hydraulic_lag")
-    scores = {}
-    for effects in ([], ["hydraulic_lag:tau_h=0.08"]):
-        rec, truth = _recording(
-            effects, seed=5, force=True, n_events=2, duration_s=8.0, fs_hz=16000.0
-        )
-        params = ModelParams(**truth["base_params"])
-        outcome = force_timing_test(rec, "caliper", brake_input(rec), params, lag)
-        assert set(outcome.params) == {"tau_h", "model"}
-        assert outcome.error <= outcome.baseline_error
-        assert "Timed against the measured force 'normal_force' over 2 events" in outcome.note
-        scores[bool(effects)] = outcome
-    found, control = scores[True], scores[False]
-    assert found.params["tau_h"] == pytest.approx(0.08, rel=0.15)
+    """Driven by the measured force, an 80 ms lag delays onset and end of all four groans:
+    the timing test recovers it (80 ms behind the reading) with a score beyond the margin;
+    on the same drive without a lag the effect does not pay for its parameter."""
+    found, control = _timed(("hydraulic_lag:tau_h=0.08",)), _timed(())
+    # the times show the brake's lag behind the reading (the reading is on time here)
+    for outcome in (found, control):
+        assert set(outcome.params) == {"tau_h", "model", "sensor_lag_s"}
+        assert "Timed against the measured force 'normal_force' over 4 events" in outcome.note
+    relative_s = found.params["tau_h"] - found.params["sensor_lag_s"]
+    assert relative_s == pytest.approx(0.08, rel=0.15), found.note
     assert found.score < -Settings.score_margin < control.score
-    assert found.error < 0.2 * found.baseline_error
+    assert found.error <= (1 - Settings.min_reduction) * found.baseline_error
+    # the lag's vanishing limit is 5 ms, more than the control's 3.5 ms RMS: no nesting
+    assert control.error >= control.baseline_error
+
+
+def test_a_late_force_reading_is_the_sensor_not_a_hydraulic_lag(monkeypatch):
+    """A force reading 25 ms later than the force in the brake (a sensor chain's lag) on a
+    drive without any lag: the model driven by it groans late, the opposite of what a
+    hydraulic lag does, so the baseline's sensor lag takes it up and the lag does not pay
+    for its parameter. Without the sensor lag the same reading leaves the groan times off
+    by more than 10 ms RMS. (The fitted lag itself is loose: on 2 events mu_s and the
+    sensor lag trade off within the 2 ms RMS residual.)"""
+    late = _timed((), force_delay_s=0.025)
+    assert late.score > -Settings.score_margin, late.note
+    assert late.baseline_error < 0.005, late.note  # the 25 ms are taken up
+    assert "the reading" in late.note and "ms late" in late.note
+    monkeypatch.setattr(timing, "SENSOR_LAG_MAX_S", 0.0)
+    assert _timed.__wrapped__((), force_delay_s=0.025).baseline_error > 0.01
 
 
 # -- the CLI -------------------------------------------------------------------------

@@ -15,6 +15,18 @@ verdict, the baseline error, the named model's error and its reduction, the
 wall time, and what diagnose said about effects it could not test; a recording
 that diagnose refuses (its one-line error, e.g. no steady stick-slip cycles) gets
 the verdict ``error`` and the message. The table counts verdicts per hidden cause.
+
+**The oracle** (:func:`oracle`): on a recording whose hidden effects are all
+feature-tested built-ins, the true model (every parameter the generator drew,
+the effects at their true values) is fitted in diagnose's own comparison with
+only the unmeasured pedal free (the forcing level), once with the effects and
+once without. Its error with them is the least any model in diagnose's space can
+reach, and the fall from without to with is how much of the effect this
+comparison can see at all in that recording. The effect is *visible* when the
+fall is at least issue 12's 50 %: the per-effect criterion is then the issue's
+(named, error down >= 50 %); an effect that even the truth cannot show is to be
+reported as not explained (``none`` or ``unexplained``), never as another
+effect.
 """
 
 from __future__ import annotations
@@ -31,12 +43,47 @@ import click
 #: What each hidden effect must give: named (features or force timing), or reported as not
 #: identifiable (the verdict is then the calibrated baseline's: none).
 IDENTIFIABLE = {"stribeck", "caliper_mode", "pad_viscous"}
+#: The oracle's fall (without -> with the true effects) at which an effect is visible.
+VISIBLE_FALL = 0.5
 
 
 def expected(hidden: list[str], brake_channel: str | None) -> str:
     """The verdict a recording should get: ``none``, an effect, effects joined by ``+``."""
     named = [e for e in hidden if e in IDENTIFIABLE or (e == "hydraulic_lag" and brake_channel)]
     return "+".join(named) if named else "none"
+
+
+def oracle(measured, truth: dict) -> dict | None:
+    """The true model's error in diagnose's comparison, with and without its effects
+    (module docstring), or None when an effect is not a feature-tested built-in."""
+    from groanmeter.compare.diagnose import Settings
+    from groanmeter.compare.fit import fit
+    from groanmeter.compare.simulation import COMPARE_FS_HZ
+    from groanmeter.compare.space import LEVEL
+    from groanmeter.compare.starts import bank_starts
+    from groanmeter.effects.registry import get_effect
+    from groanmeter.errors import GroanmeterError
+    from groanmeter.model.spec import ModelSpec
+
+    hidden = truth["effects"]
+    if not hidden or any(e["name"] not in IDENTIFIABLE for e in hidden):
+        return None
+    effects = [get_effect(e["name"])(**{k: v for k, v in e.items() if k != "name"}) for e in hidden]
+    without = ModelSpec(fs_hz=COMPARE_FS_HZ).with_values(truth["params"])
+    starts = bank_starts(measured, [LEVEL], Settings.bank_starts)
+    errors = {}
+    for label, spec in (("without", without), ("with", without.with_effects(effects))):
+        try:
+            errors[label] = fit(measured, spec, free=[LEVEL], starts=starts, refine=(0.1,)).error
+        except GroanmeterError:  # no steady stick-slip at any level: the truth shows nothing
+            return None
+    fall = 1.0 - errors["with"] / errors["without"]
+    return {
+        "error_without": errors["without"],
+        "error_with": errors["with"],
+        "fall": fall,
+        "visible": fall >= VISIBLE_FALL,
+    }
 
 
 def diagnose_recording(path: Path, jobs: int = 2) -> dict:
@@ -56,6 +103,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         "hidden": hidden,
         "brake_channel": brake,
         "expected": expected(hidden, brake),
+        "oracle": None,
     }
     started = time.perf_counter()
     try:
@@ -75,6 +123,8 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
             "not_tested": {},
             "wall_time_s": time.perf_counter() - started,
         }
+    wall_time_s = time.perf_counter() - started
+    truth_of["oracle"] = oracle(result.measured, truth)
     named = result.named
     not_tested = {
         c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"
@@ -89,7 +139,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         "reduction": None if named is None else 1.0 - result.fitted_error / result.baseline.error,
         "round_reductions": [None if r.named is None else r.named.reduction for r in result.rounds],
         "not_tested": not_tested,
-        "wall_time_s": time.perf_counter() - started,
+        "wall_time_s": wall_time_s,
     }
 
 

@@ -9,6 +9,15 @@ breakaway threshold, eq. 7) moves them in opposite directions.
 effect's parameters (candidate) to the onset and end times of all events and
 compares them with the information criterion (n = 2 n_events independent
 times).
+
+The force *sensor* lags too: a load cell or line-pressure transducer behind a
+DAQ low-pass reads the force late by up to tens of ms. Its lag is a nuisance
+of both fits, between 0 and :data:`SENSOR_LAG_MAX_S` (the model is driven by
+the reading advanced by it). It has a sign the hydraulic lag does not share: a
+late reading makes the model groan late (onset and end), a lag in the brake
+makes the brake groan late, so the one cannot stand in for the other (a
+28 ms sensor lag on a recording without any effect was timed as a hydraulic
+lag before the nuisance was there).
 """
 
 from __future__ import annotations
@@ -38,6 +47,11 @@ TIMING_MAX_NFEV = 12
 #: Residual scale of the robust (soft L1) timing loss, s: the end of a groan is
 #: sometimes a late isolated spike of a dying orbit, which must not dominate.
 TIMING_SCALE_S = 0.03
+#: Largest lag of the force reading behind the force in the brake, s (a first-order sensor
+#: chain with a corner down to 4 Hz; synth's vehicle family draws 10-30 ms).
+SENSOR_LAG_MAX_S = 0.04
+#: Nuisance parameters of both fits: mu_s, the sensor lag.
+N_NUISANCE = 2
 
 
 @dataclass(frozen=True)
@@ -92,16 +106,17 @@ def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
 
 
 def _simulated_times(
-    params: ModelParams, effects: Sequence[Effect], events, cutoff_g: float
+    params: ModelParams, effects: Sequence[Effect], events, cutoff_g: float, sensor_lag_s: float
 ) -> np.ndarray:
-    """[onset, end] (s, recording time) of the first/last |caliper| > cutoff per event."""
+    """[onset, end] (s, recording time) of the first/last |caliper| > cutoff per event, the
+    model driven by the force reading advanced by ``sensor_lag_s``."""
     from groanmeter.model.forcing import Tabulated
     from groanmeter.model.system import CALIPER, ModelSystem
     from groanmeter.sim import simulate
 
     times = []
     for e in events:
-        forcing = Tabulated(e.time_s, e.force_n, source="measured force")
+        forcing = Tabulated(e.time_s - sensor_lag_s, e.force_n, source="measured force")
         system = ModelSystem(params, forcing, effects, duration_s=float(e.time_s[-1]))
         result = simulate(system, fs_hz=TIMING_FS_HZ)
         spikes = np.flatnonzero(np.abs(result.accel_g(CALIPER)) > cutoff_g)
@@ -126,7 +141,8 @@ def force_timing_test(
     window around each detected event, and the first and last caliper sample
     beyond the detection cutoff give the simulated onset and end. Baseline:
     mu_s free (it moves the breakaway threshold, so onset and end move in
-    opposite directions). Candidate: mu_s and the effect's parameters. Both
+    opposite directions) and the sensor lag (0 .. :data:`SENSOR_LAG_MAX_S`).
+    Candidate: those and the effect's parameters. Both
     are fitted by bounded least squares on the 2 n_events timing residuals
     (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`); the score is the
     BIC difference with n = 2 n_events independent times.
@@ -143,23 +159,21 @@ def force_timing_test(
     specs = list(cls.parameters.items())
 
     def unpack(u):
-        mu_s = mu_lo + float(np.clip(u[0], 0, 1)) * (mu_hi - mu_lo)
+        u = np.clip(u, 0, 1)
+        mu_s = mu_lo + float(u[0]) * (mu_hi - mu_lo)
         values = {}
-        for (key, spec), ui in zip(specs, u[1:], strict=False):
+        for (key, spec), ui in zip(specs, u[N_NUISANCE:], strict=False):
             lo = max(spec.lo, 1e-6 * max(spec.hi, 1.0))
-            values[key] = float(lo * (spec.hi / lo) ** float(np.clip(ui, 0, 1)))
-        return params.replace(mu_s=mu_s), values
+            values[key] = float(lo * (spec.hi / lo) ** float(ui))
+        return params.replace(mu_s=mu_s), float(u[1]) * SENSOR_LAG_MAX_S, values
 
     def residual(u, with_effect):
-        p, values = unpack(u)
+        p, sensor_lag_s, values = unpack(u)
         effects = [cls(**values)] if with_effect else []
-        return _simulated_times(p, effects, events, cutoff) - measured
+        return _simulated_times(p, effects, events, cutoff, sensor_lag_s) - measured
 
-    def fit(with_effect):
-        n_par = 1 + (len(specs) if with_effect else 0)
-        starts = [np.full(n_par, 0.5)]
-        if with_effect:  # coarse scan of the effect's range, mu_s at the middle
-            starts = [np.r_[0.5, np.full(n_par - 1, q)] for q in (0.2, 0.4, 0.6, 0.8)]
+    def fit(with_effect, starts):
+        n_par = N_NUISANCE + (len(specs) if with_effect else 0)
         scored = [(float(np.sum(residual(u, with_effect) ** 2)), u) for u in starts]
         u_best = min(scored, key=lambda item: item[0])[1]
         sol = optimize.least_squares(
@@ -174,14 +188,24 @@ def force_timing_test(
         )
         return sol.x, sol.fun
 
-    u_b, r_b = fit(False)
-    u_c, r_c = fit(True)
+    # the times are steps in the parameters: coarse scans first (the sensor lag; the
+    # effect's range from its vanishing limit, from the baseline's nuisances and from the
+    # middle: the effect's lag and the sensor's trade off), then the candidate nests the
+    # baseline, so the baseline is refitted from the candidate's nuisances too
+    lags = (0.125, 0.375, 0.625, 0.875)
+    u_b, r_b = fit(False, [np.array([0.5, q]) for q in lags])
+    scan = [np.full(len(specs), q) for q in (0.0, 0.2, 0.4, 0.6, 0.8)]
+    fits = [fit(True, [np.r_[u, q] for q in scan]) for u in (u_b, np.full(N_NUISANCE, 0.5))]
+    u_c, r_c = min(fits, key=lambda f: float(np.sum(f[1] ** 2)))
+    u_n, r_n = fit(False, [u_c[:N_NUISANCE]])
+    if np.sum(r_n**2) < np.sum(r_b**2):
+        u_b, r_b = u_n, r_n
     n = measured.size
     rss_b, rss_c = float(np.sum(r_b**2)), float(np.sum(r_c**2))
     floor = (1.0 / TIMING_FS_HZ) ** 2 * n  # one sample per time: the resolution
     score = n * math.log(max(rss_c, floor) / max(rss_b, floor)) + len(specs) * math.log(n)
-    p_c, values = unpack(u_c)
-    p_b, _ = unpack(u_b)
+    p_c, lag_c, values = unpack(u_c)
+    p_b, lag_b, _ = unpack(u_b)
     onset_delay = float(np.mean(r_b[0::2]))
     end_delay = float(np.mean(r_b[1::2]))
     source = (
@@ -192,16 +216,18 @@ def force_timing_test(
     note = (
         f"addresses: {cls.signature}. Timed against the measured force "
         f"{source} over {len(events)} events: the baseline (mu_s refitted to "
-        f"{p_b.mu_s:.4f}) puts the groan {-1000 * onset_delay:+.0f} ms (onset) and "
+        f"{p_b.mu_s:.4f}, the reading {1000 * lag_b:.0f} ms late) puts the groan "
+        f"{-1000 * onset_delay:+.0f} ms (onset) and "
         f"{-1000 * end_delay:+.0f} ms (end) off the measurement; with {cls.name} "
         + ", ".join(f"{k}={v:.4g}" for k, v in values.items())
         + f" the RMS timing residual is {1000 * math.sqrt(rss_c / n):.1f} ms "
-        f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms), score {score:+.1f}."
+        f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms; the reading {1000 * lag_c:.0f} ms "
+        f"late), score {score:+.1f}."
     )
     return TimingResult(
         error=math.sqrt(rss_c / n),
         baseline_error=math.sqrt(rss_b / n),
         score=score,
-        params={**values, "model": {"mu_s": p_c.mu_s}},
+        params={**values, "model": {"mu_s": p_c.mu_s}, "sensor_lag_s": lag_c},
         note=note,
     )
