@@ -26,7 +26,8 @@ comparison can see at all in that recording. The effect is *visible* when the
 fall is at least issue 12's 50 %: the per-effect criterion is then the issue's
 (named, error down >= 50 %); an effect that even the truth cannot show is to be
 reported as not explained (``none`` or ``unexplained``), never as another
-effect.
+effect. Nor can diagnose be asked to name an effect that its calibrated baseline
+already fits within the noise floor of recordings without one (:func:`visible`).
 """
 
 from __future__ import annotations
@@ -180,6 +181,37 @@ def confusion_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def visible(result: dict, noise_floor: float) -> bool:
+    """Whether diagnose can be asked to name the recording's effects: the truth shows them
+    (the oracle's fall >= :data:`VISIBLE_FALL`) and the calibrated baseline without them
+    is not already as close as a recording without any effect (its error above
+    ``noise_floor``)."""
+    o = result["oracle"]
+    return bool(o and o["visible"] and (result["baseline_error"] or 0.0) > noise_floor)
+
+
+def oracle_table(results: list[dict], noise_floor: float) -> str:
+    """Markdown: per recording with an oracle, what the truth shows against the verdict."""
+    lines = [
+        "| recording | hidden | brake | true model: without -> with effects | visible | "
+        "calibrated baseline | verdict | error fall |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        o = r["oracle"]
+        if o is None:
+            continue
+        fall = "" if r["reduction"] is None else f"{-100 * r['reduction']:.0f} %"
+        base = r["baseline_error"]
+        lines.append(
+            f"| {r['recording']} | {'+'.join(r['hidden'])} | {r['brake_channel'] or ''} | "
+            f"{o['error_without']:.3f} -> {o['error_with']:.3f} ({-100 * o['fall']:.0f} %) | "
+            f"{'yes' if visible(r, noise_floor) else 'no'} | "
+            f"{'' if base is None else f'{base:.3f}'} | {r['verdict']} | {fall} |"
+        )
+    return "\n".join(lines)
+
+
 @click.command()
 @click.argument("set_dirs", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--jobs", type=int, default=2, show_default=True)
@@ -202,7 +234,9 @@ def main(set_dirs, jobs, recordings_at_once, out, table):
     for result in outcomes:  # one line as each recording is done
         results.append(result)
         click.echo(json.dumps(result), err=False)
-    text = confusion_table(results)
+    from groanmeter.compare.diagnose import Settings
+
+    text = confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
     click.echo(text)
     if out is not None:
         out.write_text(json.dumps(results, indent=1))

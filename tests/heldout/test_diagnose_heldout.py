@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import pytest
 
+from groanmeter.compare.diagnose import Settings
+
 from .evaluate import (
     IDENTIFIABLE,
     confusion_table,
     diagnose_recordings,
+    oracle_table,
     recordings,
+    visible,
 )
 from .generator import generate_set
 
@@ -29,7 +33,7 @@ def heldout(tmp_path_factory) -> list[dict]:
         generate_set(name, root / name, jobs=2)
         paths += recordings(root / name)
     results = list(diagnose_recordings(paths, jobs=2))
-    table = confusion_table(results)
+    table = confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
     (root / "confusion.md").write_text(table + "\n")
     print(f"\n{table}\n(written to {root / 'confusion.md'})")
     return results
@@ -94,6 +98,28 @@ def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, 
     for r in found:
         assert r["verdict"] == effect, (r["recording"], r["verdict"], r["path"])
         assert r["reduction"] >= 0.5, (r["recording"], r["path"])
+
+
+@pytest.mark.slow
+def test_every_effect_the_truth_shows_is_named_and_its_error_falls_by_half(heldout):
+    """Per recording, by the oracle (evaluate.py): where the true model in diagnose's own
+    comparison shows the effect (its error falls >= 50 % with it) and the calibrated
+    baseline is not already within the noise floor, the effect is named and the error
+    falls by half."""
+    shown = [r for r in heldout if len(r["hidden"]) == 1 and visible(r, Settings.noise_floor)]
+    assert len(shown) >= 6, [r["recording"] for r in shown]
+    for r in shown:
+        assert r["verdict"] == r["hidden"][0], (r["recording"], r["verdict"], r["path"])
+        assert r["reduction"] >= 0.5, (r["recording"], r["path"])
+
+
+@pytest.mark.slow
+def test_an_effect_the_truth_cannot_show_is_not_named_as_another(heldout):
+    """Where even the true model cannot show its effect, the verdict is `none`,
+    `unexplained` or (by chance) the effect itself: never another effect."""
+    hidden = [r for r in heldout if r["oracle"] is not None and not r["oracle"]["visible"]]
+    for r in hidden:
+        assert r["verdict"] in ("none", "unexplained", *r["hidden"]), (r["recording"], r["path"])
 
 
 @pytest.mark.slow
