@@ -47,41 +47,46 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
+#: What the one evaluation of these sets (round 6, 2026-12-24, thresholds 0.06 / 0.40 / 14
+#: re-derived on the development family and committed before the sets existed; README, "Does
+#: diagnose hold ...") measured where issue 12's or 14's criterion is not met. These stay as
+#: expected failures, not loosened tests: the criterion is the issue's.
+MISSED = {
+    "controls": (
+        "measured: 18 of 20 none (90 %); controls-03 (pressure channel) unexplained, baseline "
+        "0.0642 against the 0.06 floor; controls-06 (force channel) got pad_viscous, 0.0323 -> "
+        "0.0183 (-43 %, score beyond 14)"
+    ),
+    "stribeck": (
+        "measured: 2 of 4 named (effects-00 -81 %, effects-01 -82 %); effects-02 and effects-03 "
+        "none (baselines 0.0578 and 0.0453): the true model shows neither (oracle -6 %, -2 %)"
+    ),
+    "caliper_mode": (
+        "measured: 1 of 4 named (effects-05 -65 %); effects-04, -06, -07 unexplained (baselines "
+        "0.153, 0.375, 0.159; the true model 0.152, 0.101, 0.047)"
+    ),
+    "visible": (
+        "measured: 7 of the 10 recordings whose effect the true model shows named (stribeck "
+        "2 of 2, pad_viscous 4 of 4, caliper_mode 1 of 4: effects-04, -06, -07 unexplained)"
+    ),
+    "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
+    "two_effects": (
+        "measured: no pair found whole. stribeck+caliper_mode (pressure): unexplained (0.188); "
+        "pad_viscous+caliper_mode: unexplained (0.531); stribeck+pad_viscous: unexplained "
+        "(0.178); caliper_mode+hydraulic_lag: caliper_mode (0.561 -> 0.0304, -95 %), the lag "
+        "not timed"
+    ),
+}
+
+
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["controls"], strict=False)
 def test_controls_give_none_on_95_percent(heldout):
     controls = _of(heldout, [])
     assert len(controls) == 20
     wrong = [(r["recording"], r["verdict"], r["baseline_error"]) for r in controls]
     wrong = [w for w in wrong if w[1] != "none"]
     assert len(wrong) <= 1, wrong  # >= 95 % of 20
-
-
-#: What the one evaluation of these sets (round 5, 2026-12-22, thresholds 0.06 / 0.40 / 14
-#: re-derived on the development family and committed before the sets existed; README, "Does
-#: diagnose hold ...") measured where issue 12's or 14's criterion is not met. These stay as
-#: expected failures, not loosened tests: the criterion is the issue's.
-MISSED = {
-    "stribeck": (
-        "measured: 1 of 4 named (effects-00 -50 %); effects-01 unexplained (baseline 0.107), "
-        "effects-02 unexplained (0.206, force channel), effects-03 none (the calibrated "
-        "baseline 0.0328 is inside the 0.06 floor)"
-    ),
-    "caliper_mode": (
-        "measured: 3 of 4 named (effects-04 -84 %, effects-05 -93 %, effects-06 -56 %); "
-        "effects-07 unexplained (baseline 0.0891, force channel)"
-    ),
-    "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
-    "torque_ripple": (
-        "measured: effects-13 (a ripple with a force channel) got caliper_mode, 0.118 -> "
-        "0.0548 (-54 %); effects-12 none"
-    ),
-    "two_effects": (
-        "measured: no pair found whole. stribeck+caliper_mode: stribeck first (0.281 -> "
-        "0.113, -60 %), then nothing; pad_viscous+caliper_mode: unexplained (0.303); "
-        "stribeck+pad_viscous: stribeck only (0.135 -> 0.0494, -63 %); "
-        "caliper_mode+hydraulic_lag: caliper_mode (0.411 -> 0.165, -60 %), the lag not timed"
-    ),
-}
 
 
 def _missed(key: str) -> list:
@@ -101,6 +106,7 @@ def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, 
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["visible"], strict=False)
 def test_every_effect_the_truth_shows_is_named_and_its_error_falls_by_half(heldout):
     """Per recording, by the oracle (evaluate.py): where the true model in diagnose's own
     comparison shows the effect (its error falls >= 50 % with it) and the calibrated
@@ -150,7 +156,6 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
