@@ -5,6 +5,7 @@ Usage::
     python benchmarks/diagnose_bench.py --recording REC.wav [--jobs 2]
     python benchmarks/diagnose_bench.py [--effect caliper_mode] [--seed 1] [--jobs 2]
     python benchmarks/diagnose_bench.py --controls 1-20 [--effects 1-5] [--jobs 2] [--out dev.jsonl]
+    python benchmarks/diagnose_bench.py --force-controls 1-20 [--jobs 2] [--out dev.jsonl]
 
 The first two forms print one JSON line: the wall time of the diagnosis
 (baseline, banks, every candidate on ``--jobs`` processes), the time of one
@@ -26,6 +27,11 @@ rounded up to the next 0.05; ``score_margin``, the most negative score any
 candidate reached on a control, rounded away from zero to a whole number
 (at least 6, "strong" on the Kass-Raftery scale). Each threshold alone then
 keeps every control from being named.
+
+The fourth form diagnoses controls drawn with a force channel, testing only
+the force-path effects (the force-timing test), and prints ``timing_margin``
+by the same rule over the timing scores that are evidence (a baseline within
+``TIMING_VALID_S``).
 """
 
 from __future__ import annotations
@@ -39,8 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
-from groanmeter.compare.diagnose import diagnose
+from groanmeter.compare.diagnose import acts_on_force_path, diagnose
 from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
+from groanmeter.compare.timing import TIMING_VALID_S
+from groanmeter.effects.registry import available_effects
 from groanmeter.executors import make_executor
 from groanmeter.io import ArrayRecording, open_recording
 from groanmeter.model.spec import ModelSpec
@@ -87,20 +95,33 @@ def _summary(result, wall_s: float, unit_s: float, **extra) -> dict:
     }
 
 
-def _run(rec, jobs: int, **extra) -> dict:
+def _run(rec, jobs: int, candidates=None, **extra) -> dict:
     load_kernels()
     unit_s = _unit_s()
     started = time.perf_counter()
     with make_executor(jobs) as executor:
-        result = diagnose(rec, map_fn=lambda fn, items: executor.map(fn, items))
-    return _summary(result, time.perf_counter() - started, unit_s, jobs=jobs, **extra)
+        result = diagnose(
+            rec, candidates=candidates, map_fn=lambda fn, items: executor.map(fn, items)
+        )
+    summary = _summary(result, time.perf_counter() - started, unit_s, jobs=jobs, **extra)
+    timed = [c for c in result.candidates if c.tested == "force timing"]
+    summary["timing"] = {
+        c.effect: {"score": c.score, "baseline_s": c.baseline_error, "error_s": c.error}
+        for c in timed
+    }
+    return summary
 
 
-def _synth(effect: str, seed: int, variation: str):
+def _synth(effect: str, seed: int, variation: str, force: bool = False):
     rng = np.random.default_rng(1000 + seed)
     effects = [] if effect == "none" else [random_effect(effect, rng)]
     data, channels, truth = synthesize(
-        effects=effects, seed=seed, n_events=4, duration_s=15, variation=variation
+        effects=effects,
+        seed=seed,
+        n_events=4,
+        duration_s=15,
+        variation=variation,
+        force_channel=force,
     )
     return ArrayRecording(data, truth["sample_rate_hz"], channels), [repr(e) for e in effects]
 
@@ -114,12 +135,18 @@ def main() -> None:
     parser.add_argument("--variation", choices=("nominal", "vehicle"), default="vehicle")
     parser.add_argument("--controls", metavar="A-B", help="diagnose control seeds A..B")
     parser.add_argument("--effects", metavar="A-B", help="... and effect seeds A..B")
+    parser.add_argument(
+        "--force-controls", metavar="A-B", help="control seeds A..B with a force channel"
+    )
     parser.add_argument("--out", type=Path, help="append the JSON lines here")
     args = parser.parse_args()
 
     if args.recording is not None:
         with open_recording(args.recording) as rec:
             print(json.dumps(_run(rec, args.jobs, recording=str(args.recording))))
+        return
+    if args.force_controls:
+        _force_controls(args)
         return
     if not args.controls:
         rec, hidden = _synth(args.effect, args.seed, args.variation)
@@ -153,6 +180,36 @@ def main() -> None:
                 "min_reduction": math.ceil(largest_reduction * 20 - 1e-9) / 20,
                 "score_margin": max(6.0, float(math.ceil(-most_negative_score))),
                 "verdicts": {f"{r['effect']} {r['seed']}": r["verdict"] for r in runs},
+            }
+        )
+    )
+
+
+def _force_controls(args) -> None:
+    """Controls with a force channel, the force-path effects only: ``timing_margin``."""
+    force_path = [n for n, cls in available_effects().items() if acts_on_force_path(cls)]
+    scores = []
+    for seed in _seeds(args.force_controls):
+        rec, _ = _synth("none", seed, args.variation, force=True)
+        run = _run(rec, args.jobs, candidates=force_path, effect="none", seed=seed, force=True)
+        scores += [
+            t["score"]
+            for t in run["timing"].values()
+            if t["score"] is not None and t["baseline_s"] <= TIMING_VALID_S
+        ]
+        line = json.dumps(run)
+        print(line, flush=True)
+        if args.out is not None:
+            with open(args.out, "a") as handle:
+                handle.write(line + "\n")
+    most_negative = min(scores, default=0.0)
+    print(
+        json.dumps(
+            {
+                "n_force_controls": len(_seeds(args.force_controls)),
+                "n_timing_evidence": len(scores),
+                "most_negative_timing_score": most_negative,
+                "timing_margin": max(6.0, float(math.ceil(-most_negative))),
             }
         )
     )

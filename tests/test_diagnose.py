@@ -385,8 +385,9 @@ def test_cli_text_names_the_thresholds(wav, tiny_calibration):
     assert any(line.startswith("verdict: ") for line in lines)
     s = tiny_calibration
     assert (
-        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g}, at least "
-        f"{100 * s.min_reduction:.0f} % of the baseline error removed"
+        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g} (force "
+        f"timing -{s.timing_margin:g}), at least {100 * s.min_reduction:.0f} % of the baseline "
+        "error removed"
     ) in lines
     assert lines[-1].startswith("time: ")  # no -o: no next command
 

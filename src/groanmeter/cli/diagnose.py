@@ -195,8 +195,9 @@ def _echo_text(result, output, next_command) -> None:
             click.echo(f"  {line}")
     s = result.settings
     click.echo(
-        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g}, "
-        f"at least {100 * s.min_reduction:.0f} % of the baseline error removed"
+        f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g} "
+        f"(force timing -{s.timing_margin:g}), at least {100 * s.min_reduction:.0f} % of the "
+        "baseline error removed"
     )
     click.echo(f"time: {result.wall_time_s:.1f} s")
     if next_command is not None:

@@ -27,8 +27,11 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
    harmonics (:data:`Settings.cycle_dof`) and every other component as one
    (:func:`effective_observations`).
 4. **Verdict.** The best-scoring candidate whose score is below
-   -``score_margin`` and that removes at least ``min_reduction`` of the
-   baseline error (each threshold alone is past every development control);
+   -``score_margin`` (a force-timing candidate: -``timing_margin``) and that
+   removes at least ``min_reduction`` of the baseline error (each threshold
+   alone is past every development control); a timing test whose baseline
+   is more than :data:`~groanmeter.compare.timing.TIMING_VALID_S` off is no
+   evidence;
    else ``none`` when the calibrated baseline is within the noise floor, and
    ``unexplained``, with the residual's signature, when it is not. The
    thresholds are set by rule from development recordings without any hidden
@@ -55,7 +58,7 @@ from groanmeter.compare.starts import (
     neutral_effect,
     search_bounds,
 )
-from groanmeter.compare.timing import force_timing_test
+from groanmeter.compare.timing import TIMING_VALID_S, force_timing_test
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
 from groanmeter.errors import GroanmeterError
@@ -75,6 +78,9 @@ class Settings:
         forward selection.
     score_margin : float
         A candidate must improve BIC by more than this.
+    timing_margin : float
+        The same for a force-timing candidate (its own rule, on development
+        controls with a force channel).
     min_reduction : float
         ... and remove at least this fraction of the baseline error.
     cycle_dof : int
@@ -93,6 +99,7 @@ class Settings:
 
     noise_floor: float = 0.06
     score_margin: float = 14.0
+    timing_margin: float = 15.0
     min_reduction: float = 0.40
     cycle_dof: int = 12
     bank_starts: int = 4
@@ -684,17 +691,29 @@ def _round(measured, recording, channel, baseline, free, registry, settings, map
     n_eff = effective_observations(baseline.discrepancy, settings.cycle_dof)
     by_name = {c.effect: c for c in results}
     _score_fits(fitted, by_name, baseline, n_eff, len(free))
+    no_evidence: set[str] = set()
     for cls in timing:
         cand = by_name[cls.name.lower()]
         outcome = force_timing_test(recording, channel, measured.brake, baseline.spec.params, cls)
         cand.error, cand.baseline_error = outcome.error, outcome.baseline_error
         cand.score, cand.params, cand.note = outcome.score, outcome.params, outcome.note
+        if not outcome.evidence:
+            no_evidence.add(cand.effect)
+            cand.note += (
+                f" No evidence either way: the baseline's groan times are "
+                f"{outcome.baseline_error:.2f} s RMS off the measured force, more than any "
+                f"lag searched ({TIMING_VALID_S:g} s); its thresholds are wrong, not its timing."
+            )
         say(f"{cand.effect}: force timing score {cand.score:+.1f}")
     for cand in results:
         if cand.score is None:
             continue
+        timed = cand.tested == "force timing"
+        margin = settings.timing_margin if timed else settings.score_margin
         cand.explains = (
-            cand.score < -settings.score_margin and (cand.reduction or 0) >= settings.min_reduction
+            cand.effect not in no_evidence
+            and cand.score < -margin
+            and (cand.reduction or 0) >= settings.min_reduction
         )
         if cand.tested == "features":
             cand.note = _feature_note(cand, settings)

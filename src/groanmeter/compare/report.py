@@ -279,7 +279,8 @@ def diagnosis_page(diagnosis) -> HtmlReport:
     page.heading("Candidates (round 1, on the calibrated paper model)")
     page.paragraph(
         f"score = BIC(candidate) - BIC(baseline); an effect explains the discrepancy when its "
-        f"score is below -{s.score_margin:g} and it removes at least "
+        f"score is below -{s.score_margin:g} (force timing: -{s.timing_margin:g}) and it "
+        f"removes at least "
         f"{100 * s.min_reduction:.0f} % of the baseline error."
     )
     page.table(

@@ -52,6 +52,12 @@ TIMING_SCALE_S = 0.03
 SENSOR_LAG_MAX_S = 0.04
 #: Nuisance parameters of both fits: mu_s, the sensor lag.
 N_NUISANCE = 2
+#: The test is evidence only when the baseline times the groans within this RMS, s: the
+#: longest lag searched is 0.2 s, so a baseline further off has the wrong thresholds (mu_k
+#: from a steady-mode calibration), and a lag that "fixes" it changes whether the orbit
+#: survives, not when it starts and ends (a synth control with a force channel went
+#: 1.56 s -> 78 ms RMS with a 66 ms lag).
+TIMING_VALID_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,12 @@ class TimingResult:
     score: float
     params: dict
     note: str
+
+    @property
+    def evidence(self) -> bool:
+        """Whether the baseline times the groans closely enough to weigh a lag
+        (:data:`TIMING_VALID_S`)."""
+        return self.baseline_error <= TIMING_VALID_S
 
 
 @dataclass(frozen=True)
