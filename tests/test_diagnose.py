@@ -340,6 +340,19 @@ def test_a_late_force_reading_is_the_sensor_not_a_hydraulic_lag(monkeypatch):
     assert _timed.__wrapped__((), force_delay_s=0.025).baseline_error > 0.01
 
 
+def test_force_timing_off_by_more_than_any_lag_is_no_evidence(tiny_calibration):
+    """A force reading 0.6 s late (far beyond the 40 ms a sensor may lag, and the 0.2 s a
+    lag is searched over): the baseline's groan times are off by more than any lag, so
+    whatever the candidate scores, it is no evidence and names nothing."""
+    rec, _ = _recording((), seed=5, force=True, n_events=2, duration_s=8.0, fs_hz=16000.0)
+    result = diagnose(_late_force(rec, 0.6), candidates=["hydraulic_lag"])
+    (lag,) = result.candidates
+    assert lag.tested == "force timing" and lag.score is not None
+    assert lag.baseline_error > timing.TIMING_VALID_S
+    assert not lag.explains and result.verdict != "hydraulic_lag"
+    assert "No evidence either way" in lag.note
+
+
 # -- the CLI -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def wav(tmp_path_factory):
