@@ -16,6 +16,7 @@ the four events without steady cycles.
 """
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +30,16 @@ HIDDEN = "rotor_mode:Je=0.2,ke=80000,ce=1"
 SEED = 1
 
 
-def groanmeter(*args: str) -> str:
+def groanmeter(*args: str, cache: Path) -> str:
+    """Run the CLI as a user does, with the user effect's bank cached in ``cache`` (not in
+    the user's ~/.cache)."""
+    env = {**os.environ, "GROANMETER_CACHE": str(cache)}
     done = subprocess.run(
-        [sys.executable, "-m", "groanmeter", *args], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "groanmeter", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stdout
@@ -43,11 +51,13 @@ def runs(tmp_path_factory) -> tuple[dict, dict]:
     tmp = tmp_path_factory.mktemp("unknown_effect")
     effect_file = tmp / "my_effect.py"
     effect_file.write_text(EXAMPLE.read_text())
-    rec = tmp / "rec.wav"
+    rec, cache = tmp / "rec.wav", tmp / "cache"
     groanmeter("synth", "--effect-file", str(effect_file), "--effect", HIDDEN,
-               "--seed", str(SEED), "-o", str(rec))  # fmt: skip
-    library = json.loads(groanmeter("diagnose", str(rec), "--json"))
-    user = json.loads(groanmeter("diagnose", str(rec), "--effect-file", str(effect_file), "--json"))
+               "--seed", str(SEED), "-o", str(rec), cache=cache)  # fmt: skip
+    library = json.loads(groanmeter("diagnose", str(rec), "--json", cache=cache))
+    user = json.loads(
+        groanmeter("diagnose", str(rec), "--effect-file", str(effect_file), "--json", cache=cache)
+    )
     return library, user
 
 
