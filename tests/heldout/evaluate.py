@@ -83,7 +83,7 @@ def oracle(measured, truth: dict) -> dict | None:
         "error_without": errors["without"],
         "error_with": errors["with"],
         "fall": fall,
-        "visible": fall >= VISIBLE_FALL,
+        "shows_effect": fall >= VISIBLE_FALL,
     }
 
 
@@ -187,7 +187,7 @@ def visible(result: dict, noise_floor: float) -> bool:
     is not already as close as a recording without any effect (its error above
     ``noise_floor``)."""
     o = result["oracle"]
-    return bool(o and o["visible"] and (result["baseline_error"] or 0.0) > noise_floor)
+    return bool(o and o["shows_effect"] and (result["baseline_error"] or 0.0) > noise_floor)
 
 
 def oracle_table(results: list[dict], noise_floor: float) -> str:
@@ -212,6 +212,13 @@ def oracle_table(results: list[dict], noise_floor: float) -> str:
     return "\n".join(lines)
 
 
+def tables(results: list[dict]) -> str:
+    """The confusion table, then the oracle table (at diagnose's noise floor)."""
+    from groanmeter.compare.diagnose import Settings
+
+    return confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
+
+
 @click.command()
 @click.argument("set_dirs", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--jobs", type=int, default=2, show_default=True)
@@ -234,9 +241,7 @@ def main(set_dirs, jobs, recordings_at_once, out, table):
     for result in outcomes:  # one line as each recording is done
         results.append(result)
         click.echo(json.dumps(result), err=False)
-    from groanmeter.compare.diagnose import Settings
-
-    text = confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
+    text = tables(results)
     click.echo(text)
     if out is not None:
         out.write_text(json.dumps(results, indent=1))

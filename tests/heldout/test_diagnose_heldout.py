@@ -18,8 +18,8 @@ from .evaluate import (
     IDENTIFIABLE,
     confusion_table,
     diagnose_recordings,
-    oracle_table,
     recordings,
+    tables,
     visible,
 )
 from .generator import generate_set
@@ -33,7 +33,7 @@ def heldout(tmp_path_factory) -> list[dict]:
         generate_set(name, root / name, jobs=2)
         paths += recordings(root / name)
     results = list(diagnose_recordings(paths, jobs=2))
-    table = confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
+    table = tables(results)
     (root / "confusion.md").write_text(table + "\n")
     print(f"\n{table}\n(written to {root / 'confusion.md'})")
     return results
@@ -123,7 +123,7 @@ def test_every_effect_the_truth_shows_is_named_and_its_error_falls_by_half(heldo
 def test_an_effect_the_truth_cannot_show_is_not_named_as_another(heldout):
     """Where even the true model cannot show its effect, the verdict is `none`,
     `unexplained` or (by chance) the effect itself: never another effect."""
-    hidden = [r for r in heldout if r["oracle"] is not None and not r["oracle"]["visible"]]
+    hidden = [r for r in heldout if r["oracle"] is not None and not r["oracle"]["shows_effect"]]
     for r in hidden:
         assert r["verdict"] in ("none", "unexplained", *r["hidden"]), (r["recording"], r["path"])
 

@@ -58,7 +58,7 @@ from groanmeter.compare.starts import (
     neutral_effect,
     search_bounds,
 )
-from groanmeter.compare.timing import TIMING_VALID_S, force_timing_test
+from groanmeter.compare.timing import force_timing_test
 from groanmeter.effects.base import Effect
 from groanmeter.effects.registry import available_effects, get_effect, load_effect_file
 from groanmeter.errors import GroanmeterError
@@ -699,11 +699,6 @@ def _round(measured, recording, channel, baseline, free, registry, settings, map
         cand.score, cand.params, cand.note = outcome.score, outcome.params, outcome.note
         if not outcome.evidence:
             no_evidence.add(cand.effect)
-            cand.note += (
-                f" No evidence either way: the baseline's groan times are "
-                f"{outcome.baseline_error:.2f} s RMS off the measured force, more than any "
-                f"lag searched ({TIMING_VALID_S:g} s); its thresholds are wrong, not its timing."
-            )
         say(f"{cand.effect}: force timing score {cand.score:+.1f}")
     for cand in results:
         if cand.score is None:

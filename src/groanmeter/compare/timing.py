@@ -207,11 +207,13 @@ def force_timing_test(
     lags = (0.125, 0.375, 0.625, 0.875)
     u_b, r_b = fit(False, [np.array([0.5, q]) for q in lags])
     scan = [np.full(len(specs), q) for q in (0.0, 0.2, 0.4, 0.6, 0.8)]
+
+    def rss(f):
+        return float(np.sum(f[1] ** 2))
+
     fits = [fit(True, [np.r_[u, q] for q in scan]) for u in (u_b, np.full(N_NUISANCE, 0.5))]
-    u_c, r_c = min(fits, key=lambda f: float(np.sum(f[1] ** 2)))
-    u_n, r_n = fit(False, [u_c[:N_NUISANCE]])
-    if np.sum(r_n**2) < np.sum(r_b**2):
-        u_b, r_b = u_n, r_n
+    u_c, r_c = min(fits, key=rss)
+    u_b, r_b = min([(u_b, r_b), fit(False, [u_c[:N_NUISANCE]])], key=rss)
     n = measured.size
     rss_b, rss_c = float(np.sum(r_b**2)), float(np.sum(r_c**2))
     floor = (1.0 / TIMING_FS_HZ) ** 2 * n  # one sample per time: the resolution
@@ -236,9 +238,16 @@ def force_timing_test(
         f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms; the reading {1000 * lag_c:.0f} ms "
         f"late), score {score:+.1f}."
     )
+    baseline_error = math.sqrt(rss_b / n)
+    if baseline_error > TIMING_VALID_S:
+        note += (
+            f" No evidence either way: the baseline's groan times are {baseline_error:.2f} s "
+            f"RMS off the measured force, more than any lag searched ({TIMING_VALID_S:g} s); "
+            "its thresholds are wrong, not its timing."
+        )
     return TimingResult(
         error=math.sqrt(rss_c / n),
-        baseline_error=math.sqrt(rss_b / n),
+        baseline_error=baseline_error,
         score=score,
         params={**values, "model": {"mu_s": p_c.mu_s}, "sensor_lag_s": lag_c},
         note=note,
