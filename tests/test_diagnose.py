@@ -23,6 +23,7 @@ import types
 
 import numpy as np
 import pytest
+from _example_effects import effects_with_examples
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
@@ -54,6 +55,8 @@ from groanmeter.synth import random_effect, synthesize, write_synth
 #: Seeds never used while developing diagnose (module docstring).
 TEST_SEEDS = [int(s % 100000) + 100 for s in np.random.SeedSequence(20261213).generate_state(8)]
 PAPER = ModelSpec(params=ModelParams(dt=200.0), fs_hz=COMPARE_FS_HZ)
+#: Built-in effects and the documented examples: the candidate contract covers both.
+WITH_EXAMPLES = effects_with_examples()
 
 
 def _recording(effects=(), seed=TEST_SEEDS[0], force=False, **kw):
@@ -134,9 +137,9 @@ def test_a_calibration_without_stick_slip_is_passed_over(monkeypatch):
     assert same is baseline and origin is None
 
 
-@pytest.mark.parametrize("name", sorted(available_effects()))
+@pytest.mark.parametrize("name", sorted(WITH_EXAMPLES))
 def test_candidates_start_at_the_vanishing_limit_inside_their_box(name):
-    cls = available_effects()[name]
+    cls = WITH_EXAMPLES[name]
     start = neutral_effect(cls)
     box = search_bounds(cls)
     assert set(box) == {f"{cls.name}.{k}" for k in cls.parameters}
@@ -170,12 +173,12 @@ def test_hint_starts_cross_the_effect_points_with_the_level_line():
 
 
 @pytest.mark.parametrize(
-    "name", sorted(n for n, c in available_effects().items() if c.identifiable_from_acceleration)
+    "name", sorted(n for n, c in WITH_EXAMPLES.items() if c.identifiable_from_acceleration)
 )
 def test_vanishing_limits_leave_the_baseline_features(name):
     """A candidate nests the baseline: at its lower bounds the effect barely moves the
     features (the fit's error scale), at forcing levels on both orbit types."""
-    neutral = neutral_effect(available_effects()[name])
+    neutral = neutral_effect(WITH_EXAMPLES[name])
     for level in (150.0, 320.0):
         base = run_release(PAPER, level, target_hz=85.0).features
         with_limit = run_release(PAPER.with_effects([neutral]), level, target_hz=85.0).features

@@ -250,3 +250,10 @@ def test_cli_simulate_loads_the_example_with_effect_file(tmp_path, clean_user_re
     assert model["effects"] == [
         {"effect": "pad_temperature", "params": {"temperature_c": 200.0, "fade_per_100c": 0.08}}
     ]
+
+
+def test_no_effect_file_stays_registered_from_another_module():
+    """Every test module is imported before any test runs: one that registered an effect
+    file at import gave every later diagnose one more candidate (the CI held-out run)."""
+    loaded = [name for name, cls in available_effects().items() if cls.source_file]
+    assert loaded == []

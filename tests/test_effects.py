@@ -13,15 +13,15 @@ from __future__ import annotations
 
 import inspect
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _example_effects import EXAMPLE_FILES, effects_with_examples, register_examples
 
 from groanmeter.effects.base import Effect
 from groanmeter.effects.caliper_mode import CaliperMode
 from groanmeter.effects.hydraulic_lag import HydraulicLag, first_order_lag
-from groanmeter.effects.registry import available_effects, load_effect_file, parse_effect
+from groanmeter.effects.registry import available_effects, parse_effect
 from groanmeter.effects.torque_ripple import TorqueRipple
 from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII, Constant, Tabulated
@@ -30,10 +30,16 @@ from groanmeter.model.parameters import ModelParams
 from groanmeter.model.system import CALIPER, EFFECT_GRID_S, ROTOR, ModelSystem
 from groanmeter.sim import simulate
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_effect.py"
-load_effect_file(EXAMPLE)
-load_effect_file(EXAMPLE.with_name("rotor_mode.py"))  # the guide's effect (unknown-effect.md)
-EFFECTS = sorted(available_effects())
+EXAMPLE = EXAMPLE_FILES[0]
+EFFECTS = sorted(effects_with_examples())
+
+
+@pytest.fixture(autouse=True)
+def examples_registered():
+    """The examples are registered for each of this module's tests."""
+    register_examples()
+
+
 SOLVER = "fast"
 FS_HZ = 8192.0
 HOOKS = (

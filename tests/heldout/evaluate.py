@@ -90,11 +90,15 @@ def oracle(measured, truth: dict) -> dict | None:
 def diagnose_recording(path: Path, jobs: int = 2) -> dict:
     """Diagnose one held-out recording (the CLI's defaults) and compare with its truth."""
     from groanmeter.compare.diagnose import diagnose
+    from groanmeter.effects.registry import available_effects
     from groanmeter.errors import GroanmeterError
     from groanmeter.executors import make_executor
     from groanmeter.io import open_recording
     from groanmeter.sim.fast import load_kernels
 
+    loaded = sorted(n for n, cls in available_effects().items() if cls.source_file)
+    if loaded:  # each is one more candidate, and the baseline is polished from its fit too
+        raise RuntimeError(f"effect files are registered in this process: {', '.join(loaded)}")
     truth = json.loads(path.with_name(path.stem + ".truth.json").read_text())
     hidden = [e["name"] for e in truth["effects"]]
     brake = truth.get("brake_channel")
