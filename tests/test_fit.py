@@ -47,6 +47,7 @@ from groanmeter.compare.space import (
     CALIBRATION_RANGES,
     LEVEL,
     LEVEL_BOUNDS_N,
+    MU_K_RATIO_RANGE,
     ParameterSpace,
 )
 from groanmeter.compare.starts import hint_starts
@@ -164,7 +165,16 @@ def test_parameter_space_bounds():
     space = ParameterSpace.create(spec, ["mu_k", "kb", "cd", LEVEL, key])
     by_name = {p.name: p for p in space.parameters}
     assert space.names == ["mu_k", "kb", "cd", LEVEL, f"{effect.name}.{key}"]
+    ratio = (by_name["mu_k"].lo / spec.params.mu_s, by_name["mu_k"].hi / spec.params.mu_s)
+    assert ratio == pytest.approx(MU_K_RATIO_RANGE)  # mu_s held: mu_k a fraction of it
     assert by_name["mu_k"].hi < spec.params.mu_s  # mu_k stays below mu_s
+    other = spec.with_values({"mu_s": 0.7})  # a known mu_s (--set) moves the range with it
+    mu_k = ParameterSpace.create(other, ["mu_k"]).parameters[0]
+    assert (mu_k.lo, mu_k.hi) == pytest.approx(
+        (0.7 * MU_K_RATIO_RANGE[0], 0.7 * MU_K_RATIO_RANGE[1])
+    )
+    both = {p.name: p for p in ParameterSpace.create(spec, ["mu_k", "mu_s"]).parameters}
+    assert (both["mu_k"].lo, both["mu_k"].hi) == CALIBRATION_RANGES["mu_k"]  # mu_s free too
     assert (by_name["kb"].lo, by_name["kb"].hi) == CALIBRATION_RANGES["kb"]
     assert (by_name["cd"].lo, by_name["cd"].hi) == CALIBRATION_RANGES["cd"]
     assert (by_name[LEVEL].lo, by_name[LEVEL].hi) == LEVEL_BOUNDS_N and by_name[LEVEL].log_scale

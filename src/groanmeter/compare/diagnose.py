@@ -206,7 +206,9 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
             )
         )
         nested = job.baseline.with_effects([neutral_effect(cls)])
-        bounds = {**box, **recalibration_bounds(job.baseline_values, s.recalibration_range)}
+        within = ParameterSpace.create(nested, job.free).bounds()
+        recalibration = recalibration_bounds(job.baseline_values, s.recalibration_range, within)
+        bounds = {**box, **recalibration}
         fits.append(
             fit(
                 job.measured,
@@ -274,9 +276,18 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
     return CandidateFit(job.effect, best, len(names), used, elapsed, job.free)
 
 
-def recalibration_bounds(values: dict[str, float], factor: float) -> dict[str, tuple[float, float]]:
-    """Boxes of the calibrated values around an origin: value / and * ``factor``."""
-    return {k: (v / factor, v * factor) for k, v in values.items() if v > 0}
+def recalibration_bounds(
+    values: dict[str, float], factor: float, within: dict[str, tuple[float, float]]
+) -> dict[str, tuple[float, float]]:
+    """Boxes of the calibrated values around an origin: value / and * ``factor``, inside
+    ``within`` (the calibration's own bounds: a candidate's recalibration stays where
+    vehicles are, as the baseline's did)."""
+    out = {}
+    for k, v in values.items():
+        if v > 0:
+            lo, hi = within.get(k, (-math.inf, math.inf))
+            out[k] = (max(v / factor, lo), min(v * factor, hi))
+    return out
 
 
 # -- results ------------------------------------------------------------------------

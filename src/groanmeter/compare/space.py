@@ -14,8 +14,10 @@ Bounds. :data:`CALIBRATION_RANGES` holds the ranges in which real vehicles
 and test rigs vary the model parameters that calibration frees
 (docs/design/calibration.md says which parameters the features can tell
 apart and why the others are held); an effect parameter takes its
-``EffectParam`` bounds; any other model parameter start/2 .. 2 start. mu_k
-stays below mu_s.
+``EffectParam`` bounds; any other model parameter start/2 .. 2 start. With
+mu_s held (the default), mu_k is bounded as a fraction of it,
+:data:`MU_K_RATIO_RANGE`: the features see mu_k / mu_s, and a ratio outside
+what vehicles do lets the baseline absorb a missing effect.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ LEVEL_BOUNDS_N = (5.0, 600.0)
 FALL_BOUNDS_S = (0.05, 1.0)
 #: Where vehicles put the model parameters calibration frees (absolute bounds).
 CALIBRATION_RANGES: dict[str, tuple[float, float]] = {
-    "mu_k": (0.22, 0.58),
+    "mu_k": (0.22, 0.58),  # when mu_s is free too; held mu_s: MU_K_RATIO_RANGE
     "mu_s": (0.45, 0.8),
     "kb": (50000.0, 86000.0),
     "kt": (16000.0, 28000.0),
@@ -49,6 +51,9 @@ CALIBRATION_RANGES: dict[str, tuple[float, float]] = {
     "cd": (0.6, 1.8),
     "Td": (65.0, 90.0),
 }
+#: mu_k / mu_s calibrated with mu_s held: vehicles' 0.6-0.75 (issue 12) with a margin of
+#: 0.1. The old 0.37-0.97 let round 6's caliper modes be absorbed at 0.38 (truth 0.65).
+MU_K_RATIO_RANGE = (0.5, 0.85)
 #: What calibration frees by default (docs/design/calibration.md): the friction ratio
 #: (mu_k, with mu_s held: without a force channel only mu_k / mu_s and the depth of the
 #: release are seen), the brake and tire stiffnesses, the vehicle damping and the level.
@@ -157,7 +162,9 @@ class ParameterSpace:
                 start = starts.get(name, 0.2)
             elif name in described:
                 start = starts.get(name, spec.value(name))
-                if name in CALIBRATION_RANGES:
+                if name == "mu_k" and "mu_s" not in free:
+                    lo, hi = (r * spec.params.mu_s for r in MU_K_RATIO_RANGE)
+                elif name in CALIBRATION_RANGES:
                     lo, hi = CALIBRATION_RANGES[name]
                 elif start > 0:
                     lo, hi = start / RELATIVE_RANGE, start * RELATIVE_RANGE
