@@ -125,7 +125,9 @@ def test_refinement_resolves_what_the_coarse_search_leaves(fits):
 def test_mu_k_is_recovered_when_the_level_is_known(measured_at_start_level):
     result = fit(measured_at_start_level, START, free=["mu_k"], budget=16, refine=())
     assert result.error < FLOOR < 0.1 < result.error_before
-    assert result.values["mu_k"] == pytest.approx(0.40, rel=0.02)
+    # E is flat from mu_k 0.391 (0.0093) to the true 0.400 (0.0093) and jumps to 0.033 at
+    # 0.405 (measured): the fit lands anywhere in that valley, 2.5 % wide
+    assert result.values["mu_k"] == pytest.approx(0.40, rel=0.025)
     assert result.spec.forcing.values["gamma"] == DEFAULT_LEVEL_N
 
 

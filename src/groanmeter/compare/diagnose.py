@@ -97,10 +97,10 @@ class Settings:
     seed : int
     """
 
-    noise_floor: float = 0.06
-    score_margin: float = 14.0
-    timing_margin: float = 15.0
-    min_reduction: float = 0.40
+    noise_floor: float = 0.07
+    score_margin: float = 6.0
+    timing_margin: float = 7.0
+    min_reduction: float = 0.30
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
