@@ -87,19 +87,20 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their sixth
-#: round (0x...05xx). Each earlier round was diagnosed once and then seen while a fix was
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their seventh
+#: round (0x...06xx). Each earlier round was diagnosed once and then seen while a fix was
 #: found: round 1 (0x...0001-0004, 2026-12-17) the cycle extraction; round 2
 #: (0x...0101-0104, 2026-12-18) the engine-idle lock of the order ratios; round 3
 #: (0x...0201-0204, 2026-12-18) a period-2 orbit read at half its slip rate; round 4
 #: (0x...0301-0304, 2026-12-22) a drifting period taken for the slip's duration; round 5
 #: (0x...0401-0404, 2026-12-22) the force sensor's lag in the force-timing test, and the
-#: oracle. None of them tests anything held out any more.
+#: oracle; round 6 (0x...0501-0504, 2026-12-24) mu_k bounded to what vehicles do. None of
+#: them tests anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0501,
-    "effects": 0x6E0D_C0A7_0502,
-    "two_effects": 0x6E0D_C0A7_0503,
-    "unknown_effect": 0x6E0D_C0A7_0504,
+    "controls": 0x6E0D_C0A7_0601,
+    "effects": 0x6E0D_C0A7_0602,
+    "two_effects": 0x6E0D_C0A7_0603,
+    "unknown_effect": 0x6E0D_C0A7_0604,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
