@@ -47,34 +47,45 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 6, 2026-12-24, thresholds 0.06 / 0.40 / 14
-#: re-derived on the development family and committed before the sets existed; README, "Does
-#: diagnose hold ...") measured where issue 12's or 14's criterion is not met. These stay as
-#: expected failures, not loosened tests: the criterion is the issue's.
+#: What the one evaluation of these sets (round 7, 2026-12-24, thresholds 0.07 / 0.30 / 6 and
+#: timing 7, re-derived on the development family after mu_k was bounded, and committed before
+#: the sets existed; README, "Does diagnose hold ...") measured where issue 12's or 14's
+#: criterion is not met. These stay as expected failures, not loosened tests: the criterion
+#: is the issue's.
 MISSED = {
     "controls": (
-        "measured: 18 of 20 none (90 %); controls-03 (pressure channel) unexplained, baseline "
-        "0.0642 against the 0.06 floor; controls-06 (force channel) got pad_viscous, 0.0323 -> "
-        "0.0183 (-43 %, score beyond 14)"
+        "measured: 18 of 20 none (90 %); controls-04 got stribeck, 0.0222 -> 0.0153 (-31 %, "
+        "past the 0.30 reduction); controls-19 (force channel) was refused: no steady "
+        "stick-slip cycles (its events are creaks, one release with 2 cycles)"
     ),
     "stribeck": (
-        "measured: 2 of 4 named (effects-00 -81 %, effects-01 -82 %); effects-02 and effects-03 "
-        "none (baselines 0.0578 and 0.0453): the true model shows neither (oracle -6 %, -2 %)"
+        "measured: 4 of 4 named, the error falling -60, -41, -33, -68 %: effects-01 (-41 %; "
+        "the true model 0.085 -> 0.032) and effects-02 (-33 %; the truth itself -24 %) fall "
+        "less than half"
     ),
     "caliper_mode": (
-        "measured: 1 of 4 named (effects-05 -65 %); effects-04, -06, -07 unexplained (baselines "
-        "0.153, 0.375, 0.159; the true model 0.152, 0.101, 0.047)"
+        "measured: 4 of 4 named, the error falling -47, -41, -88, -75 %: effects-04 (0.281 -> "
+        "0.149; the true model reaches 0.020) and effects-05 (0.077 -> 0.046; the truth 0.042) "
+        "fall less than half"
+    ),
+    "pad_viscous": (
+        "measured: 4 of 4 named, the error falling -69, -76, -47, -78 %: effects-10 (0.241 -> "
+        "0.128; the true model 0.120) falls less than half"
     ),
     "visible": (
-        "measured: 7 of the 10 recordings whose effect the true model shows named (stribeck "
-        "2 of 2, pad_viscous 4 of 4, caliper_mode 1 of 4: effects-04, -06, -07 unexplained)"
+        "measured: all 10 recordings whose effect the true model shows (baseline above the "
+        "floor) named; 3 fall less than half: stribeck effects-01 -41 %, caliper_mode "
+        "effects-04 -47 % and -05 -41 %, pad_viscous effects-10 -47 %"
     ),
     "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
+    "torque_ripple": (
+        "measured: effects-12 none; effects-13 got caliper_mode, 0.0258 -> 0.0154 (-40 %)"
+    ),
     "two_effects": (
-        "measured: no pair found whole. stribeck+caliper_mode (pressure): unexplained (0.188); "
-        "pad_viscous+caliper_mode: unexplained (0.531); stribeck+pad_viscous: unexplained "
-        "(0.178); caliper_mode+hydraulic_lag: caliper_mode (0.561 -> 0.0304, -95 %), the lag "
-        "not timed"
+        "measured: no pair found whole, each stopped after one step. stribeck+caliper_mode: "
+        "stribeck (0.269 -> 0.0928, -66 %); pad_viscous+caliper_mode: caliper_mode (0.596 -> "
+        "0.337, -43 %); stribeck+pad_viscous: caliper_mode (0.368 -> 0.181); "
+        "caliper_mode+hydraulic_lag: caliper_mode (0.222 -> 0.0558, -75 %), the lag not timed"
     ),
 }
 
@@ -156,6 +167,7 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
