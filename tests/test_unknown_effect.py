@@ -77,13 +77,13 @@ def test_the_library_does_not_explain_a_rotor_mode(runs):
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "measured (2026-12-22, thresholds 0.06 / 0.40 / 14): the library leaves 0.137, "
-        "unexplained, with the residual while sticking at 116 Hz; the rotor_mode candidate "
-        "reaches only 0.136 (score +8.7; before that day's cycle fixes 0.109, -24 %). The true "
-        "model scores E 0.0495 in compare, but the calibrated baseline (dt 562, true 246; "
-        "mu_k/mu_s 0.90, true 0.70) plus the true mode scores 0.298: the candidate's search "
+        "measured (2026-12-24, mu_k 0.5-0.85 of mu_s, thresholds 0.07 / 0.30 / 6): the library "
+        "leaves 0.143, unexplained, with the residual while sticking at 116 Hz; the rotor_mode "
+        "candidate reaches 0.114 (-20 %, score -0.3; with mu_k unbounded 0.136, +8.7). The true "
+        "model scores E 0.0495 in compare, but the calibrated baseline (dt 396, true 246; "
+        "mu_k/mu_s 0.76, true 0.70) plus the true mode scores 0.272: the candidate's search "
         "cannot leave the baseline's calibration (x1.3 box). With dt and mu_s given as known, "
-        "the baseline calibrates to 0.149 and rotor_mode removes 3 % (score +7.7). diagnose's "
+        "the baseline calibrates to 0.147 and rotor_mode removes 10 % (score +4.7). diagnose's "
         "search, not the effect, is short"
     ),
 )
