@@ -505,19 +505,6 @@ def _test_index(name):
     return TEST_INDEX.get(name, len(TEST_INDEX) + FEATURE_EFFECTS.index(name))
 
 
-#: What diagnose measurably does NOT achieve on these recordings (reason as measured), as a
-#: strict=False xfail. Measured once per change, after the thresholds had been fixed on dev
-#: seeds, and not tuned. The caliper_mode recording here was unexplained (0.402; only one of
-#: its events had 3 steady cycles) until the cycle fixes of 2026-12-22; it now passes.
-_LAG_GAP = (
-    "measured (2026-12-18, after the order-ratio change, score_margin 12): the timing "
-    "test's baseline puts the groan +95 ms (onset) and +204 ms (end) off; hydraulic_lag "
-    "tau_h 0.113 s cuts the RMS timing residual from 166.8 to 93.5 ms, score -7.2: not "
-    "named. Before the change (margin 9) it was named. Eight times (4 events) carry little "
-    "evidence; the held-out rounds 3 and 5 timed neither lag with a force channel"
-)
-
-
 def _diagnose_on_two_workers(rec, **kw):
     from concurrent.futures import ProcessPoolExecutor
 
@@ -561,8 +548,11 @@ def test_control_recording_without_effect_is_none():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=_LAG_GAP, strict=False)
 def test_hydraulic_lag_with_force_channel_is_timed():
+    """Measured 2026-12-24 (mu_k bounded, timing margin 7): the baseline puts the groan
+    +99 ms (onset) and +211 ms (end) off; tau_h 0.176 s (true 0.141) cuts the RMS timing
+    residual from 168.8 to 44.2 ms, score -19.4. With mu_k unbounded and margin 12 it was
+    -7.2, not named."""
     rng = np.random.default_rng(np.random.SeedSequence([20261213, 99]))
     effect = random_effect("hydraulic_lag", rng)
     rec, _ = _recording([effect], seed=TEST_SEEDS[3], force=True)
