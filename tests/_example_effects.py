@@ -21,8 +21,7 @@ def effects_with_examples() -> dict[str, type[Effect]]:
     CI the held-out baselines were polished from its calibration too).
     """
     saved = dict(registry.EFFECTS._registered)
-    for path in EXAMPLE_FILES:
-        load_effect_file(path)
+    register_examples()
     effects = available_effects()
     registry.EFFECTS._registered = saved
     return effects
