@@ -324,8 +324,39 @@ def test_force_timing_finds_a_hidden_hydraulic_lag_and_not_a_missing_one():
     assert relative_s == pytest.approx(0.08, rel=0.15), found.note
     assert found.score < -Settings.score_margin < control.score
     assert found.error <= (1 - Settings.min_reduction) * found.baseline_error
-    # the lag's vanishing limit is 5 ms, more than the control's 3.5 ms RMS: no nesting
-    assert control.error >= control.baseline_error
+    # the lag's vanishing limit (5 ms) times this control at 6.9 ms against the baseline's
+    # 3.5 ms, but the candidate nests the baseline: scored as it, paying only for tau_h
+    assert control.error == control.baseline_error, control.note
+    assert control.score == pytest.approx(math.log(8))  # k ln n: one parameter, 8 times
+    assert "scored as the baseline" in control.note
+
+
+def test_force_timing_keeps_its_start_when_the_descent_ends_worse(monkeypatch):
+    """The robust (soft-L1) descent can end at a worse plain RSS than it began, and the
+    score compares plain RSS: each fit keeps the better of its start and its end, so the
+    candidate nests the baseline's start (round 7's two_effects-03 had ended at 81.0 ms
+    against the baseline's 45.6 ms). A descent sabotaged to end in the far corner of the
+    box gives the same result as no descent at all."""
+    from scipy import optimize
+
+    real = optimize.least_squares
+
+    def ending_at(corner):
+        def fake(fun, x0, args=(), **kwargs):
+            x = np.ones_like(x0) if corner else np.asarray(x0, float)
+            return optimize.OptimizeResult(x=x, fun=fun(x, *args))
+
+        return fake
+
+    outcomes = []
+    for corner in (True, False):
+        monkeypatch.setattr(optimize, "least_squares", ending_at(corner))
+        outcomes.append(_timed.__wrapped__(("hydraulic_lag:tau_h=0.08",)))
+    monkeypatch.setattr(optimize, "least_squares", real)
+    sabotaged, undescended = outcomes
+    assert sabotaged.baseline_error == undescended.baseline_error
+    assert sabotaged.error == undescended.error and sabotaged.score == undescended.score
+    assert sabotaged.params["sensor_lag_s"] < timing.SENSOR_LAG_MAX_S  # not the corner
 
 
 def test_a_late_force_reading_is_the_sensor_not_a_hydraulic_lag(monkeypatch):

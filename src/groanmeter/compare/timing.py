@@ -156,8 +156,10 @@ def force_timing_test(
     opposite directions) and the sensor lag (0 .. :data:`SENSOR_LAG_MAX_S`).
     Candidate: those and the effect's parameters. Both
     are fitted by bounded least squares on the 2 n_events timing residuals
-    (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`); the score is the
-    BIC difference with n = 2 n_events independent times.
+    (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`), each keeping the
+    better of its start and end by plain RSS; the score is the BIC difference
+    with n = 2 n_events independent times, the candidate's RSS at most the
+    baseline's (it nests it, as a feature candidate does).
 
     Returns
     -------
@@ -184,10 +186,16 @@ def force_timing_test(
         effects = [cls(**values)] if with_effect else []
         return _simulated_times(p, effects, events, cutoff, sensor_lag_s) - measured
 
+    def rss(fitted):
+        """Plain sum of squared timing residuals (s^2) of a (u, residuals) pair."""
+        return float(np.sum(fitted[1] ** 2))
+
     def fit(with_effect, starts):
+        """The best start refined by the robust descent; the better of the two by plain RSS
+        (the score's measure: the soft-L1 descent can end worse than it began)."""
         n_par = N_NUISANCE + (len(specs) if with_effect else 0)
-        scored = [(float(np.sum(residual(u, with_effect) ** 2)), u) for u in starts]
-        u_best = min(scored, key=lambda item: item[0])[1]
+        scored = [(u, residual(u, with_effect)) for u in starts]
+        u_best, r_best = min(scored, key=rss)
         sol = optimize.least_squares(
             residual,
             u_best,
@@ -198,7 +206,7 @@ def force_timing_test(
             loss="soft_l1",
             f_scale=TIMING_SCALE_S,
         )
-        return sol.x, sol.fun
+        return min([(u_best, r_best), (np.clip(sol.x, 0, 1), sol.fun)], key=rss)
 
     # the times are steps in the parameters: coarse scans first (the sensor lag; the
     # effect's range from its vanishing limit, from the baseline's nuisances and from the
@@ -207,15 +215,14 @@ def force_timing_test(
     lags = (0.125, 0.375, 0.625, 0.875)
     u_b, r_b = fit(False, [np.array([0.5, q]) for q in lags])
     scan = [np.full(len(specs), q) for q in (0.0, 0.2, 0.4, 0.6, 0.8)]
-
-    def rss(f):
-        return float(np.sum(f[1] ** 2))
-
     fits = [fit(True, [np.r_[u, q] for q in scan]) for u in (u_b, np.full(N_NUISANCE, 0.5))]
     u_c, r_c = min(fits, key=rss)
     u_b, r_b = min([(u_b, r_b), fit(False, [u_c[:N_NUISANCE]])], key=rss)
     n = measured.size
-    rss_b, rss_c = float(np.sum(r_b**2)), float(np.sum(r_c**2))
+    rss_b, fitted_rss_c = float(np.sum(r_b**2)), float(np.sum(r_c**2))
+    # the candidate nests the baseline (the effect's vanishing limit): never worse than it,
+    # as in the feature scores; the step-like times can leave its descent above it
+    rss_c = min(fitted_rss_c, rss_b)
     floor = (1.0 / TIMING_FS_HZ) ** 2 * n  # one sample per time: the resolution
     score = n * math.log(max(rss_c, floor) / max(rss_b, floor)) + len(specs) * math.log(n)
     p_c, lag_c, values = unpack(u_c)
@@ -234,10 +241,15 @@ def force_timing_test(
         f"{-1000 * onset_delay:+.0f} ms (onset) and "
         f"{-1000 * end_delay:+.0f} ms (end) off the measurement; with {cls.name} "
         + ", ".join(f"{k}={v:.4g}" for k, v in values.items())
-        + f" the RMS timing residual is {1000 * math.sqrt(rss_c / n):.1f} ms "
+        + f" the RMS timing residual is {1000 * math.sqrt(fitted_rss_c / n):.1f} ms "
         f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms; the reading {1000 * lag_c:.0f} ms "
         f"late), score {score:+.1f}."
     )
+    if fitted_rss_c > rss_b:
+        note += (
+            " The search ended above the baseline, which the effect's vanishing limit "
+            "contains: scored as the baseline."
+        )
     baseline_error = math.sqrt(rss_b / n)
     if baseline_error > TIMING_VALID_S:
         note += (
