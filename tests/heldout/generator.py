@@ -87,20 +87,21 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their seventh
-#: round (0x...06xx). Each earlier round was diagnosed once and then seen while a fix was
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their eighth
+#: round (0x...07xx). Each earlier round was diagnosed once and then seen while a fix was
 #: found: round 1 (0x...0001-0004, 2026-12-17) the cycle extraction; round 2
 #: (0x...0101-0104, 2026-12-18) the engine-idle lock of the order ratios; round 3
 #: (0x...0201-0204, 2026-12-18) a period-2 orbit read at half its slip rate; round 4
 #: (0x...0301-0304, 2026-12-22) a drifting period taken for the slip's duration; round 5
 #: (0x...0401-0404, 2026-12-22) the force sensor's lag in the force-timing test, and the
-#: oracle; round 6 (0x...0501-0504, 2026-12-24) mu_k bounded to what vehicles do. None of
-#: them tests anything held out any more.
+#: oracle; round 6 (0x...0501-0504, 2026-12-24) mu_k bounded to what vehicles do; round 7
+#: (0x...0601-0604, 2026-12-24) the force-timing candidate's nesting. None of them tests
+#: anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0601,
-    "effects": 0x6E0D_C0A7_0602,
-    "two_effects": 0x6E0D_C0A7_0603,
-    "unknown_effect": 0x6E0D_C0A7_0604,
+    "controls": 0x6E0D_C0A7_0701,
+    "effects": 0x6E0D_C0A7_0702,
+    "two_effects": 0x6E0D_C0A7_0703,
+    "unknown_effect": 0x6E0D_C0A7_0704,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
@@ -131,16 +132,18 @@ class RecordingSpec:
 
 
 def _set_specs() -> dict[str, list[RecordingSpec]]:
+    # round 8: 6 per identifiable effect and 30 controls (4 and 20 before: one recording
+    # swung a criterion more than a fix did), 3 lags with a force channel (2 before)
     effects = (
-        [RecordingSpec(("stribeck",))] * 4
-        + [RecordingSpec(("caliper_mode",))] * 4
-        + [RecordingSpec(("pad_viscous",))] * 4
+        [RecordingSpec(("stribeck",))] * 6
+        + [RecordingSpec(("caliper_mode",))] * 6
+        + [RecordingSpec(("pad_viscous",))] * 6
         + [RecordingSpec(("torque_ripple",), brake_channel="force")] * 2
-        + [RecordingSpec(("hydraulic_lag",), brake_channel="force")] * 2
+        + [RecordingSpec(("hydraulic_lag",), brake_channel="force")] * 3
         + [RecordingSpec(("hydraulic_lag",), brake_channel=None)]
     )
     return {
-        "controls": [RecordingSpec()] * 20,
+        "controls": [RecordingSpec()] * 30,
         "effects": effects,
         "two_effects": [
             RecordingSpec(("stribeck", "caliper_mode")),
@@ -156,7 +159,7 @@ def _set_specs() -> dict[str, list[RecordingSpec]]:
         # benchmarks/campaign_bench.py: the held-out kinds, drawn apart from the
         # evaluated sets so that timing runs never diagnose them
         "campaign": [RecordingSpec()] * 10
-        + [effects[i] for i in (0, 1, 4, 5, 8, 9, 12, 13, 14, 16)],
+        + [effects[i] for i in (0, 1, 6, 7, 12, 13, 18, 19, 20, 23)],
         "smoke": [
             RecordingSpec((), brake_channel="force", n_releases=2, duration_s=8.0),
             RecordingSpec(("stribeck",), brake_channel=None, n_releases=2, duration_s=8.0),

@@ -22,7 +22,7 @@ from .evaluate import (
     tables,
     visible,
 )
-from .generator import generate_set
+from .generator import SETS, generate_set
 
 
 @pytest.fixture(scope="session")
@@ -94,10 +94,10 @@ MISSED = {
 @pytest.mark.xfail(reason=MISSED["controls"], strict=False)
 def test_controls_give_none_on_95_percent(heldout):
     controls = _of(heldout, [])
-    assert len(controls) == 20
+    assert len(controls) == len(SETS["controls"])
     wrong = [(r["recording"], r["verdict"], r["baseline_error"]) for r in controls]
     wrong = [w for w in wrong if w[1] != "none"]
-    assert len(wrong) <= 1, wrong  # >= 95 % of 20
+    assert len(wrong) <= 0.05 * len(controls), wrong  # >= 95 % none
 
 
 def _missed(key: str) -> list:
@@ -110,7 +110,7 @@ def _missed(key: str) -> list:
 )
 def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, effect):
     found = _of(heldout, [effect])
-    assert len(found) == 4
+    assert len(found) == sum(1 for s in SETS["effects"] if s.effects == (effect,))
     for r in found:
         assert r["verdict"] == effect, (r["recording"], r["verdict"], r["path"])
         assert r["reduction"] >= 0.5, (r["recording"], r["path"])
@@ -143,7 +143,7 @@ def test_an_effect_the_truth_cannot_show_is_not_named_as_another(heldout):
 @pytest.mark.xfail(reason=MISSED["hydraulic_lag"], strict=False)
 def test_a_hydraulic_lag_with_a_force_channel_is_timed_and_named(heldout):
     found = _of(heldout, ["hydraulic_lag"], brake=True)
-    assert len(found) == 2
+    assert len(found) == 3
     for r in found:
         assert r["verdict"] == "hydraulic_lag", (r["recording"], r["verdict"])
 

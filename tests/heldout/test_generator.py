@@ -433,20 +433,28 @@ def test_float_wav_has_no_write_time(short_recording, tmp_path):
 def test_sets_have_the_stated_sizes():
     sizes = {name: len(specs) for name, specs in SETS.items()}
     assert sizes == {
-        "controls": 20,
-        "effects": 17,
+        "controls": 30,
+        "effects": 24,
         "two_effects": 4,
         "unknown_effect": 3,
         "smoke": 3,
         "campaign": 20,
     }
     effects = [spec.effects for spec in SETS["effects"]]
-    assert effects.count(("hydraulic_lag",)) == 3
+    assert effects.count(("hydraulic_lag",)) == 4
     assert [s.brake_channel for s in SETS["effects"] if s.effects == ("hydraulic_lag",)] == [
+        "force",
         "force",
         "force",
         None,
     ]
+    # the campaign keeps its kinds: 2 of each identifiable effect, 2 ripples, 2 lags (one
+    # with a force channel), 10 controls
+    kinds = [(s.effects, s.brake_channel) for s in SETS["campaign"]]
+    assert kinds.count(((), "draw")) == 10
+    for name in ("stribeck", "caliper_mode", "pad_viscous", "torque_ripple"):
+        assert sum(1 for e, _ in kinds if e == (name,)) == 2
+    assert (("hydraulic_lag",), "force") in kinds and (("hydraulic_lag",), None) in kinds
     seeds = {recording_seed(name, i).generate_state(2).tobytes() for name in SETS for i in range(3)}
     assert len(seeds) == 3 * len(SETS)
 
