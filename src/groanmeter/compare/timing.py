@@ -227,8 +227,26 @@ def force_timing_test(
     score = n * math.log(max(rss_c, floor) / max(rss_b, floor)) + len(specs) * math.log(n)
     p_c, lag_c, values = unpack(u_c)
     p_b, lag_b, _ = unpack(u_b)
-    onset_delay = float(np.mean(r_b[0::2]))
-    end_delay = float(np.mean(r_b[1::2]))
+    baseline_error = math.sqrt(rss_b / n)
+    note = _note(
+        cls, brake, len(events), r_b, (p_b.mu_s, lag_b), (values, lag_c, fitted_rss_c), score
+    )
+    return TimingResult(
+        error=math.sqrt(rss_c / n),
+        baseline_error=baseline_error,
+        score=score,
+        params={**values, "model": {"mu_s": p_c.mu_s}, "sensor_lag_s": lag_c},
+        note=note,
+    )
+
+
+def _note(cls, brake, n_events, r_b, baseline, candidate, score) -> str:
+    """What the timing test found, in words: the baseline's onset/end offsets (from its
+    residuals ``r_b``, s), ``baseline`` = (mu_s, sensor lag s), ``candidate`` = (effect
+    values, sensor lag s, its own RSS s^2), and why a result is scored as it is."""
+    (mu_s_b, lag_b), (values, lag_c, fitted_rss_c) = baseline, candidate
+    n = r_b.size
+    rss_b = float(np.sum(r_b**2))
     source = (
         repr(brake.channel)
         if brake.quantity == "force" and brake.n_per_unit == 1.0
@@ -236,10 +254,11 @@ def force_timing_test(
     )
     note = (
         f"addresses: {cls.signature}. Timed against the measured force "
-        f"{source} over {len(events)} events: the baseline (mu_s refitted to "
-        f"{p_b.mu_s:.4f}, the reading {1000 * lag_b:.0f} ms late) puts the groan "
-        f"{-1000 * onset_delay:+.0f} ms (onset) and "
-        f"{-1000 * end_delay:+.0f} ms (end) off the measurement; with {cls.name} "
+        f"{source} over {n_events} events: the baseline (mu_s refitted to "
+        f"{mu_s_b:.4f}, the reading {1000 * lag_b:.0f} ms late) puts the groan "
+        f"{-1000 * float(np.mean(r_b[0::2])):+.0f} ms (onset) and "
+        f"{-1000 * float(np.mean(r_b[1::2])):+.0f} ms (end) off the measurement; with "
+        f"{cls.name} "
         + ", ".join(f"{k}={v:.4g}" for k, v in values.items())
         + f" the RMS timing residual is {1000 * math.sqrt(fitted_rss_c / n):.1f} ms "
         f"(baseline {1000 * math.sqrt(rss_b / n):.1f} ms; the reading {1000 * lag_c:.0f} ms "
@@ -257,10 +276,4 @@ def force_timing_test(
             f"RMS off the measured force, more than any lag searched ({TIMING_VALID_S:g} s); "
             "its thresholds are wrong, not its timing."
         )
-    return TimingResult(
-        error=math.sqrt(rss_c / n),
-        baseline_error=baseline_error,
-        score=score,
-        params={**values, "model": {"mu_s": p_c.mu_s}, "sensor_lag_s": lag_c},
-        note=note,
-    )
+    return note
