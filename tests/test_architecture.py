@@ -22,14 +22,16 @@ import groanmeter
 
 PACKAGE_DIR = Path(groanmeter.__file__).parent
 
-#: Plumbing every room may use: the version, the errors, the registry and executor patterns.
-PLUMBING = {"package", "errors", "registry", "executors"}
+#: Plumbing every room may use: the version, the errors, the registry and executor patterns,
+#: the TOML reader.
+PLUMBING = {"package", "errors", "registry", "executors", "tomlfile"}
 
 #: Room -> the rooms (or single modules) it may import besides itself and PLUMBING, bottom up.
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "registry": set(),
     "executors": set(),
+    "tomlfile": set(),
     "io": set(),  # Recording, readers, writers (also of simulation results)
     "effects": set(),
     "model": {"effects"},

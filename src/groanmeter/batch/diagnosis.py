@@ -44,6 +44,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from groanmeter.errors import GroanmeterError, RecordingError, failure_line
+from groanmeter.tomlfile import is_number
 
 #: Bumped whenever the stored diagnosis layout or what a diagnosis holds changes meaning.
 DIAGNOSIS_SCHEMA_VERSION = 1
@@ -121,7 +122,7 @@ class DiagnoseSettings:
             if name not in fields:
                 continue
             expected = type(getattr(base, name))
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            if not is_number(value):
                 raise GroanmeterError(f"[diagnose] {name} = {value!r} is not a number")
             if expected is int and value != int(value):
                 raise GroanmeterError(f"[diagnose] {name} = {value!r} is not a whole number")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import tomllib
 from pathlib import Path
 
 import click
@@ -28,6 +27,7 @@ from groanmeter.cli.options import (
     progress_enabled,
 )
 from groanmeter.errors import GroanmeterError
+from groanmeter.tomlfile import is_number, read_toml
 
 log = logging.getLogger("groanmeter.batch")
 
@@ -46,8 +46,8 @@ _CONFIG_BATCH_TYPES = {
     "band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "detect_band": ('"LO-HI" or [LO, HI] in Hz', lambda v: isinstance(v, str | list)),
     "channels": ("a list of channel names", lambda v: _is_names(v)),
-    "cutoff_fraction": ("a number", lambda v: _is_number(v)),
-    "spectrum_max_hz": ("a number", lambda v: _is_number(v)),
+    "cutoff_fraction": ("a number", is_number),
+    "spectrum_max_hz": ("a number", is_number),
     "keep_going": ("true or false", lambda v: isinstance(v, bool)),
     "diagnose": ("true or false", lambda v: isinstance(v, bool)),
 }
@@ -55,10 +55,6 @@ _CONFIG_BATCH_TYPES = {
 
 def _ends(value: object, suffixes: tuple[str, ...]) -> bool:
     return isinstance(value, str) and value.lower().endswith(suffixes)
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _is_int(value: object) -> bool:
@@ -73,7 +69,7 @@ def _band(value: object, name: str, config_path) -> tuple[float, float] | None:
     if value is None:
         return None
     if isinstance(value, list):
-        if not (len(value) == 2 and all(_is_number(v) for v in value)):
+        if not (len(value) == 2 and all(is_number(v) for v in value)):
             raise GroanmeterError(
                 f"{config_path}: [batch] {name} = {value!r} is not [LO, HI] in Hz"
             )
@@ -141,10 +137,7 @@ def check_bands(recordings, settings) -> None:
 
 def load_config(path: Path) -> dict:
     """The ``[batch]`` and ``[gate]`` tables of a TOML config, checked for unknown keys."""
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise GroanmeterError(f"{path}: unreadable config ({exc})") from None
+    data = read_toml(path, "config")
     unknown_tables = sorted(set(data) - {"batch", "gate", "diagnose"})
     if unknown_tables:
         raise GroanmeterError(

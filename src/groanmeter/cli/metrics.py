@@ -13,6 +13,7 @@ from groanmeter.analysis import events as ev
 from groanmeter.analysis import metrics as mt
 from groanmeter.cli.options import (
     CSV_NAME,
+    FIGURE_NAME,
     band_option,
     check_detection_recording,
     echo_json,
@@ -210,6 +211,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     "--plot",
     "plot_path",
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=FIGURE_NAME,
     help="Also write the events ranked by sqrt(Q4) per channel as a bar chart "
     "(paper Fig. 10; PNG/SVG/PDF by suffix).",
 )
@@ -252,10 +254,6 @@ def command(
         raise click.UsageError("give --reference or --reference-window, not both")
     recording, events_source, detection = _events_source(recording, events_source)
     check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
-    if plot_path is not None:
-        from groanmeter.plots.figure import check_figure_path
-
-        check_figure_path(plot_path)  # before the analysis, naming the user's path
     rec = open_recording(recording)
     with rec:
         measured = [rec.channel(c).name for c in channels] or ev.default_channels(rec)

@@ -17,12 +17,12 @@ Non-physical or unknown values raise :class:`~groanmeter.errors.ModelError`
 from __future__ import annotations
 
 import functools
-import tomllib
 from pathlib import Path
 
 import click
 
 from groanmeter.errors import GroanmeterError, ModelError
+from groanmeter.tomlfile import read_toml
 
 #: Keys of the command's kwargs that the decorators below add.
 PARAM_KEYS = ("params_file", "param_sets", "param_flags")
@@ -320,13 +320,7 @@ def spec_from_options(opts: dict, *, default_fs_hz: float = 48000.0, forcing: bo
     values = {**dict(opts.get("param_sets") or {}), **dict(opts.get("param_flags") or {})}
     file_model: list[str] = []
     if opts.get("params_file"):
-        path = Path(opts["params_file"])
-        if not path.is_file():
-            raise ModelError(f"{path}: no such parameter file")
-        try:
-            doc = tomllib.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ModelError(f"{path}: unreadable parameter file ({exc})") from None
+        doc = read_toml(Path(opts["params_file"]), "parameter file", ModelError)
         table = doc.get("model", {k: v for k, v in doc.items() if not isinstance(v, dict)})
         file_model = list(table) if isinstance(table, dict) else []
     from groanmeter.effects.registry import load_effect_file

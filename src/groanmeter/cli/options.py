@@ -124,6 +124,21 @@ CSV_NAME = suffix_callback((".csv",), "a CSV table")
 SUMMARY_NAME = suffix_callback((".csv", ".json"), "a summary")
 
 
+def FIGURE_NAME(ctx, param, value):
+    """A click callback refusing a figure path whose suffix names no figure format, before
+    any work (:func:`groanmeter.plots.figure.check_figure_path`; imported only then, so the
+    CLI starts without matplotlib)."""
+    if value is None:
+        return value
+    from groanmeter.plots.figure import check_figure_path
+
+    try:
+        check_figure_path(value)
+    except GroanmeterError as exc:
+        raise click.BadParameter(str(exc)) from None
+    return value
+
+
 def check_finite_options(opts: dict) -> None:
     """click.BadParameter naming the flag of the first float option that is inf or NaN
     (``--duration inf``, ``--set mu_k=nan``, ``--gamma inf``...)."""

@@ -10,6 +10,7 @@ import click
 from groanmeter.analysis import events as ev
 from groanmeter.analysis.timehistory import time_history
 from groanmeter.cli.options import (
+    FIGURE_NAME,
     band_option,
     check_detection_recording,
     echo_json,
@@ -38,6 +39,7 @@ def _time_cb(ctx, param, value):
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
+    callback=FIGURE_NAME,
     help="Figure file (PNG, SVG or PDF by suffix).",
 )
 @click.option(

@@ -20,6 +20,7 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
+    FIGURE_NAME,
     HDF5_NAME,
     check_finite_options,
     check_simulation_size,
@@ -101,6 +102,7 @@ def check_normal_force(system) -> None:
     "plot_path",
     type=click.Path(dir_okay=False),
     default=None,
+    callback=FIGURE_NAME,
     help="Time-history figure (Fn, slip velocity, rotor and caliper accel. in g, "
     "sticking shaded; paper Figs. 22-25), format from the suffix.",
 )
@@ -141,10 +143,6 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
             f"{wav}: needs a .wav name and a whole-number --fs (got {spec.fs_hz:g} Hz)",
             param_hint="--wav",
         )
-    if plot_path:
-        from groanmeter.plots.figure import check_figure_path
-
-        check_figure_path(plot_path)  # before the run, not after it
     if spec.substeps != 1 and spec.solver != "fast":
         raise click.BadParameter("--substeps applies to --solver fast only")
     system = spec.system()

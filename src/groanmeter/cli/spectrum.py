@@ -7,6 +7,7 @@ import logging
 import click
 
 from groanmeter.cli.options import (
+    FIGURE_NAME,
     channel_option,
     check_window_options,
     echo_json,
@@ -73,6 +74,7 @@ def _search_callback(ctx, param, value):
     "plot_path",
     type=click.Path(dir_okay=False),
     default=None,
+    callback=FIGURE_NAME,
     metavar="FILE",
     help="Write a figure (PNG by suffix): narrowband with orders, band-limited bars.",
 )

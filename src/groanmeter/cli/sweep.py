@@ -19,6 +19,7 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
+    FIGURE_NAME,
     HDF5_NAME,
     check_finite_options,
     check_simulation_size,
@@ -105,7 +106,13 @@ def _jobs(ctx, param, value):
     callback=_jobs,
     help="Worker processes (default: the CPU count).",
 )
-@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Map figure (PNG/PDF/SVG).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    callback=FIGURE_NAME,
+    help="Map figure (PNG/PDF/SVG).",
+)
 @click.option(
     "--data",
     type=click.Path(dir_okay=False),
@@ -138,10 +145,6 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
                 f"{name}={float(bad[0])!r} is not a finite number", param_hint="--vary"
             )
     check_outputs([output, data], inputs=model_inputs(model))
-    if output:
-        from groanmeter.plots.figure import check_figure_path
-
-        check_figure_path(output)  # before the run, not after it
     if model.get("force_from"):
         raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
     options = {**model, "fs_hz": fs_hz, "solver": solver}

@@ -7,6 +7,7 @@ import logging
 import click
 
 from groanmeter.cli.options import (
+    FIGURE_NAME,
     HDF5_NAME,
     check_window_options,
     echo_json,
@@ -34,6 +35,7 @@ log = logging.getLogger(__name__)
     "output",
     type=click.Path(dir_okay=False),
     default=None,
+    callback=FIGURE_NAME,
     metavar="FILE.png",
     help="Figure: 3-D waterfall of stacked spectra and a spectrogram with the "
     "dominant-frequency track (format by suffix).",
@@ -124,10 +126,6 @@ def command(
     if low_cut_hz >= max_hz:
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
     check_outputs([output, data_path], inputs=[recording, events_source])
-    if output is not None:
-        from groanmeter.plots.figure import check_figure_path
-
-        check_figure_path(output)  # before the analysis, naming the user's path
     with open_recording(recording) as rec:
         rec.check_samples()
         window = select_window(

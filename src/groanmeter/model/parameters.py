@@ -10,9 +10,7 @@ results (docs/model.md section 3).
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 
 from groanmeter.errors import ModelError
 
@@ -83,22 +81,3 @@ class ModelParams:
 
     def to_dict(self) -> dict[str, float]:
         return {name: getattr(self, name) for name in self.names()}
-
-
-def load_params_toml(path: str | Path) -> tuple[ModelParams, dict]:
-    """Model parameters from a TOML file, and its other tables (e.g. ``[effects]``).
-
-    The file has a ``[model]`` table (or top-level keys) of parameter values;
-    anything not given keeps the paper's default.
-    """
-    path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ModelError(f"{path}: unreadable parameter file ({exc})") from None
-    table = doc.get("model", {k: v for k, v in doc.items() if not isinstance(v, dict)})
-    rest = {k: v for k, v in doc.items() if isinstance(v, dict) and k != "model"}
-    try:
-        return ModelParams().replace(**table), rest
-    except ModelError as exc:
-        raise ModelError(f"{path}: {exc}") from None

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +41,7 @@ from groanmeter.effects.registry import get_effect, load_effect_file, parse_effe
 from groanmeter.errors import ModelError
 from groanmeter.model.forcing import CaseI, CaseII, Constant, Forcing, Tabulated
 from groanmeter.model.parameters import ModelParams
+from groanmeter.tomlfile import is_number, read_toml
 
 #: The paper's tire/vehicle damping dt (N m s/rad) per forcing kind (docs/model.md section 2.1):
 #: 600 for Case I (also the ModelParams default, kept for a constant or a measured
@@ -384,7 +384,7 @@ class ModelSpec:
         source = ""
         if params_file is not None:
             source = str(params_file)
-            doc = _read_toml(Path(params_file))
+            doc = read_toml(Path(params_file), "parameter file", ModelError)
         try:
             return cls._assemble(
                 doc,
@@ -504,19 +504,10 @@ def _numbers(table: str, values: Mapping, *, skip: Sequence[str] = ()) -> Mappin
     """``values``, each checked to be a TOML number (a string or list is a ModelError naming
     the table and key, not a traceback from ``float``)."""
     for key, value in values.items():
-        if key not in skip and (isinstance(value, bool) or not isinstance(value, int | float)):
+        if key not in skip and not is_number(value):
             where = f"{table} " if table else ""
             raise ModelError(f"{where}{key} = {value!r} is not a number")
     return values
-
-
-def _read_toml(path: Path) -> dict:
-    if not path.is_file():
-        raise ModelError(f"{path}: no such parameter file")
-    try:
-        return tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ModelError(f"{path}: unreadable parameter file ({exc})") from None
 
 
 def _unknown_name(name: str, spec: ModelSpec) -> str:
