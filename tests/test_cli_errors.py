@@ -170,24 +170,3 @@ def test_nan_or_inf_anywhere_is_refused_by_every_command(tmp_path, bad):
     assert batch.exit_code == 1, batch.output
     assert f"FAILED {path}: channel 'ch1' has NaN/inf samples (first at 2.500000 s)" in batch.output
 
-
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["metrics", "{rec}", "--plot", "{tmp}/q.txt"],
-        ["spectrum", "{rec}", "--plot", "{tmp}/q.txt"],
-        ["waterfall", "{rec}", "-o", "{tmp}/q.txt"],
-        ["plot", "{rec}", "-o", "{tmp}/q.txt"],
-        ["simulate", "--case", "I", "--plot", "{tmp}/q.txt"],
-        ["sweep", "--case", "II", "--vary", "gamma=20:600:20", "-o", "{tmp}/q.txt"],
-    ],
-)
-def test_a_figure_name_without_a_figure_suffix_is_refused_before_any_work(rec, tmp_path, args):
-    """Every command that writes a figure checks its suffix while parsing (one callback):
-    a usage error naming the path and the formats, and nothing written."""
-    args = [a.format(rec=rec, tmp=tmp_path) for a in args]
-    before = sorted(tmp_path.iterdir())
-    result = CliRunner().invoke(cli, args)
-    error = _one_line(result, "q.txt", "unknown figure format '.txt'", ".png", code=2)
-    assert "Invalid value" in error
-    assert sorted(tmp_path.iterdir()) == before

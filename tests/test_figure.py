@@ -57,10 +57,19 @@ def test_the_suffix_picks_the_format_case_insensitively(tmp_path):
         # these two named their temporary part file, after the analysis
         ["waterfall", str(SAMPLES / "groan-run.wav"), "--event", "2", "-o"],
         ["metrics", str(SAMPLES / "groan-run.wav"), "--plot"],
+        # these two refused it only after the analysis (one callback checks all six now)
+        ["spectrum", str(SAMPLES / "groan-run.wav"), "--event", "2", "--plot"],
+        ["plot", str(SAMPLES / "groan-run.wav"), "-o"],
     ],
 )
 @pytest.mark.parametrize("name", ["x.xyz", "noext"])
-def test_cli_refuses_a_bad_figure_suffix_before_running(tmp_path, args, name):
+def test_cli_refuses_a_bad_figure_suffix_before_running(tmp_path, args, name, monkeypatch):
+    """One line naming the path, exit 1, nothing written, and no analysis or run first."""
+    def no_reading(*_args, **_kwargs):
+        raise AssertionError("the recording was opened before the figure name was checked")
+
+    for module in ("groanmeter.io", "groanmeter.cli.plot", "groanmeter.cli.metrics"):
+        monkeypatch.setattr(f"{module}.open_recording", no_reading)
     out = tmp_path / name
     result = CliRunner().invoke(cli, [*args, str(out)])
     assert result.exit_code == 1

@@ -47,45 +47,45 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 7, 2026-12-24, thresholds 0.07 / 0.30 / 6 and
-#: timing 7, re-derived on the development family after mu_k was bounded, and committed before
-#: the sets existed; README, "Does diagnose hold ...") measured where issue 12's or 14's
-#: criterion is not met. These stay as expected failures, not loosened tests: the criterion
-#: is the issue's.
+#: What the one evaluation of these sets (round 8, 2026-12-24, thresholds 0.07 / 0.30 / 6 and
+#: timing 7, derived on the development family and committed before the sets existed;
+#: README, "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
+#: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "controls": (
-        "measured: 18 of 20 none (90 %); controls-04 got stribeck, 0.0222 -> 0.0153 (-31 %, "
-        "past the 0.30 reduction); controls-19 (force channel) was refused: no steady "
-        "stick-slip cycles (its events are creaks, one release with 2 cycles)"
+        "measured: 27 of 30 none (90 %); controls-01 got stribeck, 0.165 -> 0.0597 (-64 %; its "
+        "three releases groan on orbits of 28.9, 77.5 and 36.8 Hz); controls-25 (force "
+        "channel) unexplained, 0.0705 against the 0.07 floor; controls-26 (force channel) got "
+        "pad_viscous, 0.0276 -> 0.0181 (-34 %)"
     ),
     "stribeck": (
-        "measured: 4 of 4 named, the error falling -60, -41, -33, -68 %: effects-01 (-41 %; "
-        "the true model 0.085 -> 0.032) and effects-02 (-33 %; the truth itself -24 %) fall "
-        "less than half"
+        "measured: 6 of 6 named, the error falling -85, -77, -33, -54, -63, -35 %: effects-02 "
+        "(0.072 -> 0.048; the true model 0.073 -> 0.029) and effects-05 (0.081 -> 0.053; the "
+        "truth itself -47 %) fall less than half"
     ),
     "caliper_mode": (
-        "measured: 4 of 4 named, the error falling -47, -41, -88, -75 %: effects-04 (0.281 -> "
-        "0.149; the true model reaches 0.020) and effects-05 (0.077 -> 0.046; the truth 0.042) "
-        "fall less than half"
+        "measured: 5 of 6 named, each falling by more than half (-86, -69, -84, -92, -75 %); "
+        "effects-06 (force channel) unexplained: baseline 0.092, the true model 0.178 -> 0.065"
     ),
     "pad_viscous": (
-        "measured: 4 of 4 named, the error falling -69, -76, -47, -78 %: effects-10 (0.241 -> "
-        "0.128; the true model 0.120) falls less than half"
+        "measured: 6 of 6 named, the error falling -88, -83, -77, -92, -84, -48 %: effects-17 "
+        "(0.0595 -> 0.0311; the truth itself -40 %) falls less than half"
     ),
     "visible": (
-        "measured: all 10 recordings whose effect the true model shows (baseline above the "
-        "floor) named; 3 fall less than half: stribeck effects-01 -41 %, caliper_mode "
-        "effects-04 -47 % and -05 -41 %, pad_viscous effects-10 -47 %"
+        "measured: of the 15 recordings whose effect the true model shows, 14 named and 13 "
+        "falling by half; stribeck effects-02 fell -33 % (the truth -61 %), caliper_mode "
+        "effects-06 was unexplained"
     ),
-    "hydraulic_lag": "measured: 0 of 2 timed and named; effects-14 and effects-15 none",
-    "torque_ripple": (
-        "measured: effects-12 none; effects-13 got caliper_mode, 0.0258 -> 0.0154 (-40 %)"
+    "hydraulic_lag": (
+        "measured: 2 of 3 timed and named (effects-20: RMS timing 97 -> 29 ms; effects-22: "
+        "109 -> 18 ms); effects-21 got stribeck, 0.0808 -> 0.0516 (-36 %)"
     ),
     "two_effects": (
-        "measured: no pair found whole, each stopped after one step. stribeck+caliper_mode: "
-        "stribeck (0.269 -> 0.0928, -66 %); pad_viscous+caliper_mode: caliper_mode (0.596 -> "
-        "0.337, -43 %); stribeck+pad_viscous: caliper_mode (0.368 -> 0.181); "
-        "caliper_mode+hydraulic_lag: caliper_mode (0.222 -> 0.0558, -75 %), the lag not timed"
+        "measured: 1 of 3 identifiable pairs found whole: pad_viscous+caliper_mode gave "
+        "baseline 0.543 -> +caliper_mode 0.252 (-54 %) -> +pad_viscous 0.0913 (-64 %); "
+        "stribeck+caliper_mode stopped at caliper_mode (0.495 -> 0.339, -32 %), "
+        "stribeck+pad_viscous was unexplained (0.104; the truth 0.025); caliper_mode+"
+        "hydraulic_lag: caliper_mode (0.415 -> 0.118, -72 %), the lag not timed"
     ),
 }
 
@@ -167,7 +167,6 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])

@@ -126,16 +126,12 @@ SUMMARY_NAME = suffix_callback((".csv", ".json"), "a summary")
 
 def FIGURE_NAME(ctx, param, value):
     """A click callback refusing a figure path whose suffix names no figure format, before
-    any work (:func:`groanmeter.plots.figure.check_figure_path`; imported only then, so the
-    CLI starts without matplotlib)."""
-    if value is None:
-        return value
-    from groanmeter.plots.figure import check_figure_path
+    any work: the one-line error of :func:`groanmeter.plots.figure.check_figure_path`,
+    naming the path (imported only then, so the CLI starts without matplotlib)."""
+    if value is not None:
+        from groanmeter.plots.figure import check_figure_path
 
-    try:
         check_figure_path(value)
-    except GroanmeterError as exc:
-        raise click.BadParameter(str(exc)) from None
     return value
 
 
