@@ -169,4 +169,3 @@ def test_nan_or_inf_anywhere_is_refused_by_every_command(tmp_path, bad):
     batch = CliRunner().invoke(cli, ["batch", str(path), "--channel", "ch0", "-o", str(store)])
     assert batch.exit_code == 1, batch.output
     assert f"FAILED {path}: channel 'ch1' has NaN/inf samples (first at 2.500000 s)" in batch.output
-

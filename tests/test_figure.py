@@ -65,6 +65,7 @@ def test_the_suffix_picks_the_format_case_insensitively(tmp_path):
 @pytest.mark.parametrize("name", ["x.xyz", "noext"])
 def test_cli_refuses_a_bad_figure_suffix_before_running(tmp_path, args, name, monkeypatch):
     """One line naming the path, exit 1, nothing written, and no analysis or run first."""
+
     def no_reading(*_args, **_kwargs):
         raise AssertionError("the recording was opened before the figure name was checked")
 
