@@ -13,8 +13,8 @@ from groanmeter.analysis import events as ev
 from groanmeter.analysis import metrics as mt
 from groanmeter.cli.options import (
     CSV_NAME,
-    FIGURE_NAME,
     band_option,
+    check_command_outputs,
     check_detection_recording,
     echo_json,
     events_option,
@@ -25,7 +25,6 @@ from groanmeter.cli.options import (
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
 from groanmeter.io.atomic import atomic_outputs, atomic_path
-from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger(__name__)
 
@@ -211,7 +210,6 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     "--plot",
     "plot_path",
     type=click.Path(dir_okay=False, path_type=Path),
-    callback=FIGURE_NAME,
     help="Also write the events ranked by sqrt(Q4) per channel as a bar chart "
     "(paper Fig. 10; PNG/SVG/PDF by suffix).",
 )
@@ -253,7 +251,9 @@ def command(
     if reference_path is not None and reference_window is not None:
         raise click.UsageError("give --reference or --reference-window, not both")
     recording, events_source, detection = _events_source(recording, events_source)
-    check_outputs([csv_path, plot_path], inputs=[recording, reference_path, events_source])
+    check_command_outputs(
+        [csv_path], figures=[plot_path], inputs=[recording, reference_path, events_source]
+    )
     rec = open_recording(recording)
     with rec:
         measured = [rec.channel(c).name for c in channels] or ev.default_channels(rec)

@@ -124,15 +124,19 @@ CSV_NAME = suffix_callback((".csv",), "a CSV table")
 SUMMARY_NAME = suffix_callback((".csv", ".json"), "a summary")
 
 
-def FIGURE_NAME(ctx, param, value):
-    """A click callback refusing a figure path whose suffix names no figure format, before
-    any work: the one-line error of :func:`groanmeter.plots.figure.check_figure_path`,
-    naming the path (imported only then, so the CLI starts without matplotlib)."""
-    if value is not None:
-        from groanmeter.plots.figure import check_figure_path
+def check_command_outputs(outputs, *, figures=(), inputs=()) -> None:
+    """A command's outputs checked before any work: none replaces an input or another
+    output (:func:`groanmeter.io.outputs.check_outputs`), then each figure path names a
+    figure format (:func:`groanmeter.plots.figure.check_figure_path`, imported only when
+    there is one, so the CLI starts without matplotlib). ``None`` entries are skipped."""
+    from groanmeter.io.outputs import check_outputs
 
-        check_figure_path(value)
-    return value
+    check_outputs([*outputs, *figures], inputs=inputs)
+    for path in figures:
+        if path is not None:
+            from groanmeter.plots.figure import check_figure_path
+
+            check_figure_path(path)
 
 
 def check_finite_options(opts: dict) -> None:

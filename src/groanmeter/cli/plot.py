@@ -10,8 +10,8 @@ import click
 from groanmeter.analysis import events as ev
 from groanmeter.analysis.timehistory import time_history
 from groanmeter.cli.options import (
-    FIGURE_NAME,
     band_option,
+    check_command_outputs,
     check_detection_recording,
     echo_json,
     events_option,
@@ -20,7 +20,6 @@ from groanmeter.cli.options import (
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io import open_recording
-from groanmeter.io.outputs import check_outputs
 from groanmeter.plots.timehistory import WIDTH_PX, plot_time_history
 
 log = logging.getLogger(__name__)
@@ -39,7 +38,6 @@ def _time_cb(ctx, param, value):
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    callback=FIGURE_NAME,
     help="Figure file (PNG, SVG or PDF by suffix).",
 )
 @click.option(
@@ -95,7 +93,7 @@ def command(
     """
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise click.BadParameter(f"--end {end_s:g} must be after --start {start_s:g}")
-    check_outputs([output], inputs=[recording, events_source])
+    check_command_outputs([], figures=[output], inputs=[recording, events_source])
     rec = open_recording(recording)
     with rec:
         rec.check_samples()

@@ -20,8 +20,8 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
-    FIGURE_NAME,
     HDF5_NAME,
+    check_command_outputs,
     check_finite_options,
     check_simulation_size,
     echo_json,
@@ -29,7 +29,6 @@ from groanmeter.cli.options import (
     model_inputs,
 )
 from groanmeter.io.atomic import atomic_outputs
-from groanmeter.io.outputs import check_outputs
 from groanmeter.io.soundfile_reader import sidecar_path
 
 log = logging.getLogger(__name__)
@@ -102,7 +101,6 @@ def check_normal_force(system) -> None:
     "plot_path",
     type=click.Path(dir_okay=False),
     default=None,
-    callback=FIGURE_NAME,
     help="Time-history figure (Fn, slip velocity, rotor and caliper accel. in g, "
     "sticking shaded; paper Figs. 22-25), format from the suffix.",
 )
@@ -134,7 +132,9 @@ def command(output, wav, plot_path, window_s, as_json, **opts):
 
     check_finite_options(opts)
     wav_sidecar = None if not wav else sidecar_path(wav)
-    check_outputs([output, wav, wav_sidecar, plot_path], inputs=model_inputs(opts))
+    check_command_outputs(
+        [output, wav, wav_sidecar], figures=[plot_path], inputs=model_inputs(opts)
+    )
     spec, _ = spec_from_options(opts)
     if spec.forcing is None:  # the paper's Case I sample event (and its dt, 600)
         spec, _ = spec_from_options({**opts, "case": "I"})

@@ -7,8 +7,8 @@ import logging
 import click
 
 from groanmeter.cli.options import (
-    FIGURE_NAME,
     channel_option,
+    check_command_outputs,
     check_window_options,
     echo_json,
     json_option,
@@ -74,7 +74,6 @@ def _search_callback(ctx, param, value):
     "plot_path",
     type=click.Path(dir_okay=False),
     default=None,
-    callback=FIGURE_NAME,
     metavar="FILE",
     help="Write a figure (PNG by suffix): narrowband with orders, band-limited bars.",
 )
@@ -121,10 +120,9 @@ def command(
     """
     from groanmeter.analysis.spectra import spectra_report
     from groanmeter.io import open_recording
-    from groanmeter.io.outputs import check_outputs
 
     check_window_options(event, start_s, end_s, events_source)
-    check_outputs([plot_path], inputs=[recording, events_source])
+    check_command_outputs([], figures=[plot_path], inputs=[recording, events_source])
     with open_recording(recording) as rec:
         rec.check_samples()
         report = spectra_report(

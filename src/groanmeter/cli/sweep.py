@@ -19,8 +19,8 @@ from groanmeter.cli.model_options import (
     spec_from_options,
 )
 from groanmeter.cli.options import (
-    FIGURE_NAME,
     HDF5_NAME,
+    check_command_outputs,
     check_finite_options,
     check_simulation_size,
     echo_json,
@@ -30,7 +30,6 @@ from groanmeter.cli.options import (
 )
 from groanmeter.errors import GroanmeterError
 from groanmeter.io.atomic import atomic_outputs
-from groanmeter.io.outputs import check_outputs
 
 log = logging.getLogger("groanmeter.sweep")
 
@@ -110,7 +109,6 @@ def _jobs(ctx, param, value):
     "-o",
     "--output",
     type=click.Path(dir_okay=False),
-    callback=FIGURE_NAME,
     help="Map figure (PNG/PDF/SVG).",
 )
 @click.option(
@@ -144,7 +142,7 @@ def command(grid, fs_hz, solver, jobs, output, data, as_json, **model):
             raise click.BadParameter(
                 f"{name}={float(bad[0])!r} is not a finite number", param_hint="--vary"
             )
-    check_outputs([output, data], inputs=model_inputs(model))
+    check_command_outputs([data], figures=[output], inputs=model_inputs(model))
     if model.get("force_from"):
         raise GroanmeterError("--force-from: a measured force history cannot be swept; use --case")
     options = {**model, "fs_hz": fs_hz, "solver": solver}

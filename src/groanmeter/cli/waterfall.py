@@ -7,8 +7,8 @@ import logging
 import click
 
 from groanmeter.cli.options import (
-    FIGURE_NAME,
     HDF5_NAME,
+    check_command_outputs,
     check_window_options,
     echo_json,
     json_option,
@@ -35,7 +35,6 @@ log = logging.getLogger(__name__)
     "output",
     type=click.Path(dir_okay=False),
     default=None,
-    callback=FIGURE_NAME,
     metavar="FILE.png",
     help="Figure: 3-D waterfall of stacked spectra and a spectrogram with the "
     "dominant-frequency track (format by suffix).",
@@ -120,12 +119,11 @@ def command(
     from groanmeter.analysis.waterfall import recording_waterfall, write_waterfall_hdf5
     from groanmeter.io import open_recording
     from groanmeter.io.atomic import atomic_outputs
-    from groanmeter.io.outputs import check_outputs
 
     check_window_options(event, start_s, end_s, events_source)
     if low_cut_hz >= max_hz:
         raise click.BadParameter(f"{low_cut_hz=} must be < {max_hz=}", param_hint="--low-cut")
-    check_outputs([output, data_path], inputs=[recording, events_source])
+    check_command_outputs([data_path], figures=[output], inputs=[recording, events_source])
     with open_recording(recording) as rec:
         rec.check_samples()
         window = select_window(
