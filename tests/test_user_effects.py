@@ -127,3 +127,30 @@ def test_rotor_mode_agrees_with_the_held_out_generators_independent_one():
     f_ours = 1 / np.median(np.diff(cycles(ours, 0.5, 1.5)[:, 0]))
     f_theirs = 1 / np.median(np.diff(cycles(theirs, 0.5, 1.5)[:, 0]))
     assert f_ours == pytest.approx(f_theirs, rel=1e-6)
+
+
+def test_a_spawned_worker_that_cannot_load_an_effect_file_says_so(tmp_path, monkeypatch):
+    """Where workers are spawned (no fork: macOS, Windows) a worker loads the user's effect
+    file itself; a file gone from disk fails the task with the reason, not as "a worker
+    process died" (the items go pickled, as to Dask)."""
+    import multiprocessing
+
+    from groanmeter.effects import registry
+    from groanmeter.executors import ProcessExecutor, TaskLoadError
+
+    monkeypatch.setattr(registry.EFFECTS, "_registered", dict(registry.EFFECTS._registered))
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    gone = tmp_path / "spawn_gone_effect.py"
+    gone.write_text(ROTOR_MODE.read_text().replace('name = "rotor_mode"', 'name = "rotor_spawn"'))
+    load_effect_file(gone)
+    p = ModelParams(dt=200)
+    effect = parse_effect("rotor_spawn:Je=0.12,ke=90000,ce=1.5")
+    system = ModelSystem(p, CaseII(p.slip_line_force_n, gamma=300), [effect], duration_s=0.1)
+    with ProcessExecutor(2) as executor:  # the file there: the same run as in this process
+        (there,) = executor.map(simulate, [system])
+    np.testing.assert_array_equal(there.accel, simulate(system).accel)
+    gone.unlink()
+    with ProcessExecutor(2) as executor:
+        with pytest.raises(TaskLoadError, match=r"spawn_gone_effect.py: no such effect file"):
+            list(executor.map(simulate, [system, system]))
+    assert executor._pickled

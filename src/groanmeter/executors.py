@@ -209,15 +209,20 @@ class ProcessExecutor(Executor):
         self.n_workers = int(n_workers)
         self._initializer = initializer
         self._pool: ProcessPoolExecutor | None = None
+        #: Spawned workers (no fork) start from scratch: their items go pickled, so one
+        #: they cannot load fails its task with the reason, not as "a worker died".
+        self._pickled = False
         self._pending: set[Future] = set()
         self._chunk_of: dict[Future, list] = {}
 
     def _start(self) -> ProcessPoolExecutor:
         if self._pool is None:
             methods = multiprocessing.get_all_start_methods()
+            context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+            self._pickled = context.get_start_method() != "fork"
             self._pool = ProcessPoolExecutor(
                 max_workers=self.n_workers,
-                mp_context=multiprocessing.get_context("fork" if "fork" in methods else None),
+                mp_context=context,
                 initializer=_worker_init,
                 initargs=(self._initializer,),
             )
@@ -236,7 +241,11 @@ class ProcessExecutor(Executor):
                 chunk = next(chunks, None)
                 if chunk is None:
                     return
-                future = pool.submit(_apply, fn, chunk)
+                future = (
+                    pool.submit(_apply_pickled, fn, pickle.dumps(chunk))
+                    if self._pickled
+                    else pool.submit(_apply, fn, chunk)
+                )
                 self._pending.add(future)
                 self._chunk_of[future] = chunk
                 index_of[future] = next_submit
@@ -403,18 +412,20 @@ def _apply(fn: Callable, chunk: list) -> list:
 
 
 class TaskLoadError(GroanmeterError):
-    """A Dask worker could not unpickle its task's items (an effect file missing there)."""
+    """A Dask or spawned worker could not unpickle its task's items (an effect file missing
+    there)."""
 
 
 def _apply_pickled(fn: Callable, blob: bytes) -> list:
-    """Dask worker side of a task: its chunk arrives pickled and is unpickled here, so a
-    chunk the worker cannot load fails this task with the reason (Dask itself would drop
-    the worker's connection and the run would hang)."""
+    """Dask or spawned worker side of a task: its chunk arrives pickled and is unpickled
+    here, so a chunk the worker cannot load fails this task with the reason (Dask itself
+    would drop the worker's connection and the run would hang; a local pool would report a
+    dead worker)."""
     try:
         chunk = pickle.loads(blob)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure, named in the message
         raise TaskLoadError(
-            f"a Dask worker cannot load its task ({type(exc).__name__}: {exc}); "
+            f"a worker cannot load its task ({type(exc).__name__}: {exc}); "
             "workers need groanmeter and the same files at the same paths"
         ) from None
     return _apply(fn, chunk)
