@@ -132,10 +132,11 @@ def check_command_outputs(outputs, *, figures=(), inputs=()) -> None:
     from groanmeter.io.outputs import check_outputs
 
     check_outputs([*outputs, *figures], inputs=inputs)
-    for path in figures:
-        if path is not None:
-            from groanmeter.plots.figure import check_figure_path
+    figures = [path for path in figures if path is not None]
+    if figures:
+        from groanmeter.plots.figure import check_figure_path
 
+        for path in figures:
             check_figure_path(path)
 
 

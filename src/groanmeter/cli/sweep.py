@@ -105,12 +105,7 @@ def _jobs(ctx, param, value):
     callback=_jobs,
     help="Worker processes (default: the CPU count).",
 )
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False),
-    help="Map figure (PNG/PDF/SVG).",
-)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Map figure (PNG/PDF/SVG).")
 @click.option(
     "--data",
     type=click.Path(dir_okay=False),
