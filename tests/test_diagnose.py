@@ -35,6 +35,7 @@ from groanmeter.compare.diagnose import (
     effective_observations,
     information_criterion,
     polish_baseline,
+    required_reduction,
 )
 from groanmeter.compare.discrepancy import compare_features
 from groanmeter.compare.features import brake_input
@@ -290,6 +291,36 @@ def test_a_feature_candidate_nests_the_baseline(short_drive, tiny_calibration):
     assert cand.note.startswith("addresses: ")
 
 
+def test_a_baseline_within_the_floor_needs_the_larger_reduction():
+    s = Settings()
+    assert s.floor_reduction > s.min_reduction
+    assert required_reduction(s.noise_floor + 0.01, s) == s.min_reduction
+    assert required_reduction(s.noise_floor, s) == s.floor_reduction
+    assert required_reduction(0.01, s, timed=True) == s.min_reduction  # timing: not E
+
+
+@pytest.mark.parametrize("floor", [0.0, 1.0])
+def test_the_floor_rule_decides_the_same_fit(short_drive, tiny_calibration, floor):
+    """The same candidate fit, every other threshold passed: named when the baseline is
+    above the floor, not named (and told why) when the baseline is within it."""
+    settings = dataclasses.replace(
+        tiny_calibration,
+        noise_floor=floor,
+        score_margin=-1e9,
+        min_reduction=0.0,
+        floor_reduction=0.999,
+        max_effects=1,
+    )
+    result = diagnose(short_drive, candidates=["pad_viscous"], settings=settings)
+    (cand,) = result.candidates
+    assert cand.reduction is not None and cand.reduction < 0.999
+    if floor == 0.0:
+        assert cand.explains and result.verdict == "pad_viscous"
+    else:
+        assert not cand.explains and result.verdict == "none"
+        assert "of an error already within the noise floor 1" in cand.note
+
+
 # -- force timing --------------------------------------------------------------------
 def _late_force(rec, delay_s):
     """``rec`` with its force reading ``delay_s`` later (the first sample held)."""
@@ -434,7 +465,7 @@ def test_cli_text_names_the_thresholds(wav, tiny_calibration):
     assert (
         f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g} (force "
         f"timing -{s.timing_margin:g}), at least {100 * s.min_reduction:.0f} % of the baseline "
-        "error removed"
+        f"error removed ({100 * s.floor_reduction:.0f} % of a baseline within the floor)"
     ) in lines
     assert lines[-1].startswith("time: ")  # no -o: no next command
 

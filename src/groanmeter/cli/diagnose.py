@@ -197,7 +197,7 @@ def _echo_text(result, output, next_command) -> None:
     click.echo(
         f"thresholds: noise floor {s.noise_floor:g}, score below -{s.score_margin:g} "
         f"(force timing -{s.timing_margin:g}), at least {100 * s.min_reduction:.0f} % of the "
-        "baseline error removed"
+        f"baseline error removed ({100 * s.floor_reduction:.0f} % of a baseline within the floor)"
     )
     click.echo(f"time: {result.wall_time_s:.1f} s")
     if next_command is not None:

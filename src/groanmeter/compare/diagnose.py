@@ -29,7 +29,8 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
 4. **Verdict.** The best-scoring candidate whose score is below
    -``score_margin`` (a force-timing candidate: -``timing_margin``) and that
    removes at least ``min_reduction`` of the baseline error (each threshold
-   alone is past every development control); a timing test whose baseline
+   alone is past every development control), or ``floor_reduction`` when the
+   baseline is already within the noise floor; a timing test whose baseline
    is more than :data:`~groanmeter.compare.timing.TIMING_VALID_S` off is no
    evidence;
    else ``none`` when the calibrated baseline is within the noise floor, and
@@ -83,6 +84,9 @@ class Settings:
         controls with a force channel).
     min_reduction : float
         ... and remove at least this fraction of the baseline error.
+    floor_reduction : float
+        ... or at least this fraction when the calibrated baseline is already within
+        ``noise_floor`` (a feature candidate; :func:`required_reduction`).
     cycle_dof : int
         Independent observations credited to the phase-averaged cycle.
     bank_starts : int
@@ -101,6 +105,7 @@ class Settings:
     score_margin: float = 6.0
     timing_margin: float = 7.0
     min_reduction: float = 0.30
+    floor_reduction: float = 0.45
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
@@ -119,6 +124,21 @@ def effective_observations(discrepancy: Discrepancy, cycle_dof: int = Settings.c
     ``cycle_dof`` (its resolved harmonics), every other weighted component as one."""
     present = [name for name, c in discrepancy.components.items() if c.weight > 0]
     return sum(cycle_dof if name == "cycle" else 1 for name in present if name in WEIGHTS)
+
+
+def required_reduction(baseline_error: float, settings: Settings, *, timed: bool = False) -> float:
+    """The fraction of the baseline error a candidate must remove to explain it.
+
+    ``min_reduction``; for a feature candidate on a baseline already within the
+    noise floor, ``floor_reduction``: there the paper model is as close as
+    recordings without a missing effect get, and held-out controls below the floor
+    lost up to 43 % of their error to a re-calibrating candidate (docs/design/
+    diagnose.md, Thresholds). A force-timing candidate's reduction is of its timing
+    residual, which the floor does not measure.
+    """
+    if timed or baseline_error > settings.noise_floor:
+        return settings.min_reduction
+    return max(settings.min_reduction, settings.floor_reduction)
 
 
 def information_criterion(error: float, n_params: int, n_eff: int) -> float:
@@ -716,13 +736,14 @@ def _round(measured, recording, channel, baseline, free, registry, settings, map
             continue
         timed = cand.tested == "force timing"
         margin = settings.timing_margin if timed else settings.score_margin
+        need = required_reduction(baseline.error, settings, timed=timed)
         cand.explains = (
             cand.effect not in no_evidence
             and cand.score < -margin
-            and (cand.reduction or 0) >= settings.min_reduction
+            and (cand.reduction or 0) >= need
         )
         if cand.tested == "features":
-            cand.note = _feature_note(cand, settings)
+            cand.note = _feature_note(cand, settings, need)
     verdict, reason = _verdict(baseline, results, free, settings)
     return Round(
         baseline=baseline,
@@ -877,7 +898,7 @@ def polish_baseline(
     ), origin
 
 
-def _feature_note(cand: Candidate, settings: Settings) -> str:
+def _feature_note(cand: Candidate, settings: Settings, need: float) -> str:
     head = f"addresses: {cand.signature}. "
     if cand.error is None:
         return head + cand.note
@@ -887,11 +908,16 @@ def _feature_note(cand: Candidate, settings: Settings) -> str:
     )
     if cand.explains:
         return head + f"The data show it: {change}, score {cand.score:+.1f}."
-    why = (
-        "the fall does not pay for its parameters"
-        if cand.score >= -settings.score_margin
-        else f"it removes less than {100 * settings.min_reduction:.0f} % of the error"
-    )
+    if cand.score >= -settings.score_margin:
+        why = "the fall does not pay for its parameters"
+    elif need > settings.min_reduction:
+        why = (
+            f"it removes less than {100 * need:.0f} % of an error already within the noise "
+            f"floor {settings.noise_floor:g}"
+        )
+    else:
+        why = f"it removes less than {100 * need:.0f} % of the error"
+
     return head + f"The data do not show it: {change}, score {cand.score:+.1f}; {why}."
 
 

@@ -280,7 +280,9 @@ def diagnosis_page(diagnosis) -> HtmlReport:
     page.paragraph(
         f"score = BIC(candidate) - BIC(baseline); an effect explains the discrepancy when its "
         f"score is below -{s.score_margin:g} (force timing: -{s.timing_margin:g}) and it "
-        f"removes at least {100 * s.min_reduction:.0f} % of the baseline error."
+        f"removes at least {100 * s.min_reduction:.0f} % of the baseline error "
+        f"({100 * s.floor_reduction:.0f} % when the baseline is already within the noise floor "
+        f"{s.noise_floor:g})."
     )
     page.table(
         ["effect", "test", "error", "score", "fitted", "what it addresses; do the data show it"],
