@@ -87,21 +87,22 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their eighth
-#: round (0x...07xx). Each earlier round was diagnosed once and then seen while a fix was
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their ninth
+#: round (0x...08xx). Each earlier round was diagnosed once and then seen while a fix was
 #: found: round 1 (0x...0001-0004, 2026-12-17) the cycle extraction; round 2
 #: (0x...0101-0104, 2026-12-18) the engine-idle lock of the order ratios; round 3
 #: (0x...0201-0204, 2026-12-18) a period-2 orbit read at half its slip rate; round 4
 #: (0x...0301-0304, 2026-12-22) a drifting period taken for the slip's duration; round 5
 #: (0x...0401-0404, 2026-12-22) the force sensor's lag in the force-timing test, and the
 #: oracle; round 6 (0x...0501-0504, 2026-12-24) mu_k bounded to what vehicles do; round 7
-#: (0x...0601-0604, 2026-12-24) the force-timing candidate's nesting. None of them tests
+#: (0x...0601-0604, 2026-12-24) the force-timing candidate's nesting; round 8
+#: (0x...0701-0704, 2026-12-24) the below-floor reduction rule. None of them tests
 #: anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0701,
-    "effects": 0x6E0D_C0A7_0702,
-    "two_effects": 0x6E0D_C0A7_0703,
-    "unknown_effect": 0x6E0D_C0A7_0704,
+    "controls": 0x6E0D_C0A7_0801,
+    "effects": 0x6E0D_C0A7_0802,
+    "two_effects": 0x6E0D_C0A7_0803,
+    "unknown_effect": 0x6E0D_C0A7_0804,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
