@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from groanmeter.compare.cycle import (
+    CHAIN_MAX_SKIP,
+    _chain,
     find_impulses,
     phase_averaged_cycle,
     pulse_autocorrelation,
@@ -50,6 +52,65 @@ def test_cycle_of_an_impulse_train_with_known_period():
     assert np.all(np.diff(cycle.waveform[slip_points][1:]) > 0)
     assert np.max(np.abs(cycle.waveform[~slip_points][2:])) < 0.1
     assert np.sqrt(np.mean(cycle.normalized**2)) == pytest.approx(1.0)
+
+
+def _chain_reference(times, heights, period):
+    """cycle._chain as first written: every due time tested against the whole train."""
+    strong = np.flatnonzero(heights >= 0.7 * np.median(heights[heights >= np.median(heights)]))
+    start = int(strong[np.argmin(np.abs(times[strong] - 0.5 * (times[0] + times[-1])))])
+    chain = [start]
+    for direction in (1, -1):
+        current = start
+        while True:
+            found = None
+            for skip in range(1, CHAIN_MAX_SKIP + 1):
+                due = times[current] + direction * skip * period
+                near = np.flatnonzero(np.abs(times - due) <= 0.2 * period)
+                if skip > 1:
+                    near = near[heights[near] >= 0.5 * np.median(heights[chain])]
+                if near.size:
+                    found = int(near[np.argmax(heights[near])])
+                    break
+            if found is None:
+                break
+            current = found
+            chain.append(current)
+    return np.array(sorted(set(chain)), dtype=int)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_chain_search_equals_the_plain_whole_train_search(seed):
+    """The windowed search of the period chain gives the plain search's chain exactly,
+    on trains with jitter, missed cycles and ringing jumps between the members."""
+    rng = np.random.default_rng(seed)
+    period = rng.uniform(0.01, 0.03)
+    members = np.cumsum(period * (1 + 0.05 * rng.standard_normal(80)))
+    members = members[rng.random(members.size) > 0.15]  # missed cycles
+    extra = rng.uniform(0, members[-1], 120)  # ringing, re-sticks
+    times = np.sort(np.concatenate([members, extra]))
+    heights = np.where(np.isin(times, members), 1.0, 0.4) * rng.uniform(0.6, 1.4, times.size)
+    np.testing.assert_array_equal(
+        _chain(times, heights, period), _chain_reference(times, heights, period)
+    )
+
+
+def test_the_averaged_cycles_equal_one_interpolation_per_cycle():
+    """All cycles resampled in one np.interp call give, to the bit, the waveform of one
+    call per cycle (the plain path)."""
+    rng = np.random.default_rng(5)
+    x, _ = impulse_train((1 / 76.0) * (1 + 0.02 * rng.standard_normal(40)), 0.004)
+    x = x + 0.01 * rng.standard_normal(x.size)
+    cycle = phase_averaged_cycle(x, FS, n_points=200, steady=False)
+    onsets = cycle.impulses.slip_onset_index
+    phase = np.arange(200) / 200
+    plain = np.array(
+        [
+            np.interp(onsets[i] + phase * (onsets[i + 1] - onsets[i]), np.arange(x.size), x)
+            for i in range(onsets.size - 1)
+        ]
+    )
+    assert cycle.n_cycles == onsets.size - 1
+    np.testing.assert_array_equal(cycle.waveform, plain.mean(axis=0))
 
 
 def test_cycle_spread_of_a_jittered_train():

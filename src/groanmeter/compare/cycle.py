@@ -403,9 +403,8 @@ def _classify_jumps(x: np.ndarray, peaks: np.ndarray, heights: np.ndarray, fs_hz
     chain = _chain(times, heights, period)
     others = np.zeros(peaks.size, dtype=bool)
     for a, b in zip(chain[:-1], chain[1:], strict=True):
-        between = np.arange(a + 1, b)
-        if between.size:
-            others[between[np.argmax(heights[between])]] = True
+        if b - a > 1:
+            others[a + 1 + int(np.argmax(heights[a + 1 : b]))] = True
     in_chain = np.zeros(peaks.size, dtype=bool)
     in_chain[chain] = True
     if others.any() and others.sum() < MIN_CLASS_SHARE * chain.size:
@@ -483,7 +482,10 @@ def _chain(times: np.ndarray, heights: np.ndarray, period: float) -> np.ndarray:
             found = None
             for skip in range(1, CHAIN_MAX_SKIP + 1):
                 due = times[current] + direction * skip * period
-                near = np.flatnonzero(np.abs(times - due) <= 0.2 * period)
+                # the jumps within 20 % of a period of ``due``, among those a quarter
+                # period around it (times are sorted: no pass over the whole train)
+                lo, hi = np.searchsorted(times, (due - 0.25 * period, due + 0.25 * period))
+                near = lo + np.flatnonzero(np.abs(times[lo:hi] - due) <= 0.2 * period)
                 if skip > 1:
                     near = near[heights[near] >= 0.5 * np.median(heights[chain])]
                 if near.size:
@@ -668,13 +670,9 @@ def phase_averaged_cycle(
             f"only {run.stop - run.start} steady stick-slip cycles found; need >= {MIN_CYCLES}"
         )
     phase = np.arange(n_points) / n_points
-    index = np.arange(x.size)
-    cycles = np.array(
-        [
-            np.interp(onsets[i] + phase * (onsets[i + 1] - onsets[i]), index, x)
-            for i in range(run.start, run.stop)
-        ]
-    )
+    starts, ends = onsets[run.start : run.stop], onsets[run.start + 1 : run.stop + 1]
+    where = starts[:, None] + phase[None, :] * (ends - starts)[:, None]
+    cycles = np.interp(where.ravel(), np.arange(x.size), x).reshape(where.shape)
     waveform = cycles.mean(axis=0)
     rms = float(np.sqrt(np.mean(waveform**2)))
     if not rms > 0:
