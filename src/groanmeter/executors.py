@@ -26,11 +26,11 @@ Use (diagnose's candidate fits, for example)::
 
     from groanmeter.executors import make_executor
 
-    with make_executor(jobs, n_tasks=len(candidates)) as executor:
-        outcomes = list(executor.map(fit_candidate, candidates))
+    with make_executor(jobs, n_tasks=len(searches)) as executor:
+        outcomes = list(executor.map(run_search, searches))
 
 ``make_executor(1)`` (or ``n_tasks`` 1) runs in this process, without
-pickling; otherwise ``fit_candidate`` and every candidate must be picklable
+pickling; otherwise ``run_search`` and every search must be picklable
 (a module-level function, plain data). Local workers are forked where the
 platform allows, so they inherit the parent's imports, registered effects and
 compiled numba kernels: call :func:`groanmeter.sim.fast.load_kernels` in the

@@ -11,7 +11,7 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
    bank's entries nearest the measurement (:mod:`groanmeter.compare.bank`).
 2. **Candidates.** Every effect in the registry that acceleration channels can
    reveal is fitted with the baseline's free parameters plus its own
-   (:func:`fit_candidate`, on the executor): from its bank's nearest
+   (:func:`fit_candidates`, on the executor): from its bank's nearest
    entries (the effect sampled jointly with the calibrated parameters), from
    the calibrated baseline with the effect at its vanishing limit (the
    candidate nests the baseline), and from the effect's own hints. Then the
@@ -187,32 +187,55 @@ class CandidateFit:
         return {k: v for k, v in self.fit.values.items() if k in self.baseline_free}
 
 
-def fit_candidate(job: CandidateJob) -> CandidateFit:
-    """Fit one candidate (top level, so worker processes can run it; module docstring).
+#: A candidate fit's three searches (:func:`run_search`), each its own task on the executor,
+#: largest budget first: a round's searches of all candidates balance over the workers.
+SEARCHES = ("bank", "nested", "hints")
 
-    Three searches, the best counts: (1) from the effect bank's entries nearest
-    the measurement, every free value; (2) from the calibrated baseline with the
-    effect at its vanishing limit, the calibrated values within
-    ``recalibration_range`` (the candidate nests the baseline: its start is the
-    baseline's point); (3) from the effect's hints, when it has any.
-    """
-    started = time.perf_counter()
+
+@dataclass(frozen=True)
+class CandidateSearch:
+    """One search of one candidate fit (picklable)."""
+
+    job: CandidateJob
+    search: str
+
+
+@dataclass(frozen=True)
+class SearchOutcome:
+    """A search's fit (None: no hints to start from), or why it failed."""
+
+    fit: FitResult | None
+    wall_time_s: float
+    failed: str = ""
+
+
+def _names(job: CandidateJob) -> tuple[type[Effect], list[str]]:
+    """The candidate's effect class (its file loaded in this process) and free names."""
     for path in job.effect_files:
         load_effect_file(path)
     cls = get_effect(job.effect)
-    own = [f"{cls.name}.{k}" for k in cls.parameters]
-    names = [*job.free, *own]
-    s = job.settings
-    box = search_bounds(cls)
-    fits: list[FitResult] = []
-    used = 0
+    return cls, [*job.free, *(f"{cls.name}.{k}" for k in cls.parameters)]
+
+
+def run_search(task: CandidateSearch) -> SearchOutcome:
+    """One of a candidate's searches (top level, so worker processes can run it).
+
+    ``bank``: from the effect bank's entries nearest the measurement, every free
+    value. ``nested``: from the calibrated baseline with the effect at its
+    vanishing limit, the calibrated values within ``recalibration_range`` (the
+    candidate nests the baseline: its start is the baseline's point). ``hints``:
+    from the effect's hints at the baseline's calibration, inside the same box.
+    """
+    started = time.perf_counter()
+    job, s = task.job, task.job.settings
     try:
-        starts = bank_starts(job.measured, names, s.bank_starts, effect=cls)
-        origin = job.start.with_effects([neutral_effect(cls)])
-        fits.append(
-            fit(
+        cls, names = _names(job)
+        box = search_bounds(cls)
+        if task.search == "bank":
+            starts = bank_starts(job.measured, names, s.bank_starts, effect=cls)
+            result = fit(
                 job.measured,
-                origin,
+                job.start.with_effects([neutral_effect(cls)]),
                 free=names,
                 bounds=box,
                 starts=starts,
@@ -224,13 +247,13 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
                 refine=(),
                 seed=s.seed,
             )
-        )
+            return SearchOutcome(result, time.perf_counter() - started)
         nested = job.baseline.with_effects([neutral_effect(cls)])
         within = ParameterSpace.create(nested, job.free).bounds()
         recalibration = recalibration_bounds(job.baseline_values, s.recalibration_range, within)
         bounds = {**box, **recalibration}
-        fits.append(
-            fit(
+        if task.search == "nested":
+            result = fit(
                 job.measured,
                 nested,
                 free=names,
@@ -244,56 +267,85 @@ def fit_candidate(job: CandidateJob) -> CandidateFit:
                 refine=(),
                 seed=s.seed,
             )
-        )
+            return SearchOutcome(result, time.perf_counter() - started)
+        levels = [job.baseline_values[LEVEL]] if LEVEL in job.baseline_values else []
         hints = hint_starts(
             job.measured,
             nested,
             [cls],
             names,
-            levels_n=[job.baseline_values[LEVEL]] if LEVEL in job.baseline_values else [],
+            levels_n=levels,
             slip_residual_hz=job.slip_residual_hz,
         )
-        if hints:
-            fits.append(
-                fit(
-                    job.measured,
-                    nested,
-                    free=names,
-                    bounds=bounds,
-                    start_values=job.baseline_values,
-                    starts=hints,
-                    budget=len(hints) + s.candidate_budget // 2,
-                    n_scan=0,
-                    level_line=False,
-                    descents=1,
-                    max_jacobians=3,
-                    refine=(),
-                    seed=s.seed,
-                )
-            )
-        best = min(fits, key=lambda f: f.error)
-        final = fit(
+        if not hints:
+            return SearchOutcome(None, time.perf_counter() - started)
+        result = fit(
             job.measured,
-            best.spec,
+            nested,
             free=names,
-            bounds=box,
-            start_values=best.values,
-            budget=1,
+            bounds=bounds,
+            start_values=job.baseline_values,
+            starts=hints,
+            budget=len(hints) + s.candidate_budget // 2,
             n_scan=0,
             level_line=False,
-            descents=0,
-            refine=(0.03,),
-            refine_budget=s.candidate_budget // 2,
+            descents=1,
+            max_jacobians=3,
+            refine=(),
             seed=s.seed,
         )
-        fits.append(final)
-        used = sum(f.n_evaluations for f in fits)
+        return SearchOutcome(result, time.perf_counter() - started)
     except GroanmeterError as exc:
-        elapsed = time.perf_counter() - started
-        return CandidateFit(job.effect, None, len(names), used, elapsed, job.free, str(exc))
+        return SearchOutcome(None, time.perf_counter() - started, str(exc))
+
+
+def refine_candidate(item: tuple[CandidateJob, list[SearchOutcome]]) -> CandidateFit:
+    """A candidate's fit from its searches (top level, for worker processes): the best
+    search refined in every free value; the best of all counts. A failed search fails
+    the candidate."""
+    started = time.perf_counter()
+    job, outcomes = item
+    searched = sum(o.wall_time_s for o in outcomes)
+    cls, names = _names(job)
+    failed = next((o.failed for o in outcomes if o.failed), "")
+    fits = [o.fit for o in outcomes if o.fit is not None]
+    if not failed:
+        best = min(fits, key=lambda f: f.error)
+        try:
+            final = fit(
+                job.measured,
+                best.spec,
+                free=names,
+                bounds=search_bounds(cls),
+                start_values=best.values,
+                budget=1,
+                n_scan=0,
+                level_line=False,
+                descents=0,
+                refine=(0.03,),
+                refine_budget=job.settings.candidate_budget // 2,
+                seed=job.settings.seed,
+            )
+        except GroanmeterError as exc:
+            failed = str(exc)
+        else:
+            fits.append(final)
+    elapsed = searched + time.perf_counter() - started
+    if failed:
+        return CandidateFit(job.effect, None, len(names), 0, elapsed, job.free, failed)
     best = min(fits, key=lambda f: f.error)
-    elapsed = time.perf_counter() - started
+    used = sum(f.n_evaluations for f in fits)
     return CandidateFit(job.effect, best, len(names), used, elapsed, job.free)
+
+
+def fit_candidates(jobs: Sequence[CandidateJob], map_fn: Callable = map) -> list[CandidateFit]:
+    """Every candidate's fit (module docstring): all their searches as tasks of one
+    ``map_fn``, then each candidate's refinement."""
+    searches = [CandidateSearch(job, search) for search in SEARCHES for job in jobs]
+    keys = [(t.job.effect, t.search) for t in searches]
+    outcomes = dict(zip(keys, map_fn(run_search, searches), strict=True))
+    items = [(job, [outcomes[job.effect, search] for search in SEARCHES]) for job in jobs]
+    return list(map_fn(refine_candidate, items))
 
 
 def recalibration_bounds(
@@ -705,7 +757,7 @@ def _round(measured, recording, channel, baseline, free, registry, settings, map
             progress=_bank_progress(say, f"{job.effect} bank"),
         )
     say(f"candidates: fitting {', '.join(j.effect for j in jobs) or 'none'}")
-    fitted = list(map_fn(fit_candidate, jobs))
+    fitted = fit_candidates(jobs, map_fn)
     for out in fitted:
         say(
             f"{out.effect}: "
