@@ -48,6 +48,7 @@ from groanmeter.compare.timing import force_timing_test
 from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
 from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.errors import GroanmeterError
+from groanmeter.executors import make_executor
 from groanmeter.io import ArrayRecording
 from groanmeter.model.parameters import ModelParams
 from groanmeter.model.spec import ModelSpec
@@ -332,14 +333,25 @@ def _late_force(rec, delay_s):
 
 
 @functools.cache
-def _timed(effects: tuple, force_delay_s: float = 0.0):
+def _timed(effects: tuple, force_delay_s: float = 0.0, jobs: int = 1):
     rec, truth = _recording(
         list(effects), seed=5, force=True, n_events=4, duration_s=15.0, fs_hz=16000.0
     )
     if force_delay_s:
         rec = _late_force(rec, force_delay_s)
     params = ModelParams(**truth["base_params"])
-    return force_timing_test(rec, "caliper", brake_input(rec), params, get_effect("hydraulic_lag"))
+    lag = get_effect("hydraulic_lag")
+    with make_executor(jobs) as executor:
+        return force_timing_test(
+            rec, "caliper", brake_input(rec), params, lag, map_fn=executor.simulation_map()
+        )
+
+
+def test_force_timing_on_worker_processes_is_the_serial_result():
+    """The events of every timing evaluation simulated on two worker processes: the same
+    result to the bit as in this process."""
+    serial = _timed(("hydraulic_lag:tau_h=0.08",))
+    assert _timed(("hydraulic_lag:tau_h=0.08",), jobs=2) == serial
 
 
 def test_force_timing_finds_a_hidden_hydraulic_lag_and_not_a_missing_one():

@@ -777,7 +777,9 @@ def _round(measured, recording, channel, baseline, free, registry, settings, map
     no_evidence: set[str] = set()
     for cls in timing:
         cand = by_name[cls.name.lower()]
-        outcome = force_timing_test(recording, channel, measured.brake, baseline.spec.params, cls)
+        outcome = force_timing_test(
+            recording, channel, measured.brake, baseline.spec.params, cls, map_fn=map_fn
+        )
         cand.error, cand.baseline_error = outcome.error, outcome.baseline_error
         cand.score, cand.params, cand.note = outcome.score, outcome.params, outcome.note
         if not outcome.evidence:

@@ -23,7 +23,7 @@ lag before the nuisance was there).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,26 +117,35 @@ def _timed_events(recording: Recording, channel: str, brake: BrakeInput):
     return out, cutoff
 
 
-def _simulated_times(
-    params: ModelParams, effects: Sequence[Effect], events, cutoff_g: float, sensor_lag_s: float
-) -> np.ndarray:
-    """[onset, end] (s, recording time) of the first/last |caliper| > cutoff per event, the
-    model driven by the force reading advanced by ``sensor_lag_s``."""
+def event_times(task: tuple) -> list[float]:
+    """[onset, end] (s, recording time) of the first/last |caliper| > cutoff of one event,
+    ``task`` = (params, effects, event, cutoff_g, sensor_lag_s): the model driven by the
+    force reading advanced by the sensor lag (top level, so worker processes can run it)."""
     from groanmeter.model.forcing import Tabulated
     from groanmeter.model.system import CALIPER, ModelSystem
     from groanmeter.sim import simulate
 
-    times = []
-    for e in events:
-        forcing = Tabulated(e.time_s - sensor_lag_s, e.force_n, source="measured force")
-        system = ModelSystem(params, forcing, effects, duration_s=float(e.time_s[-1]))
-        result = simulate(system, fs_hz=TIMING_FS_HZ)
-        spikes = np.flatnonzero(np.abs(result.accel_g(CALIPER)) > cutoff_g)
-        if spikes.size:
-            times += [e.t0_s + result.time_s[spikes[0]], e.t0_s + result.time_s[spikes[-1]]]
-        else:  # no groan at all: as far off as the window allows
-            times += [e.t1_s, e.t0_s]
-    return np.array(times)
+    params, effects, e, cutoff_g, sensor_lag_s = task
+    forcing = Tabulated(e.time_s - sensor_lag_s, e.force_n, source="measured force")
+    system = ModelSystem(params, forcing, effects, duration_s=float(e.time_s[-1]))
+    result = simulate(system, fs_hz=TIMING_FS_HZ)
+    spikes = np.flatnonzero(np.abs(result.accel_g(CALIPER)) > cutoff_g)
+    if spikes.size:
+        return [e.t0_s + result.time_s[spikes[0]], e.t0_s + result.time_s[spikes[-1]]]
+    return [e.t1_s, e.t0_s]  # no groan at all: as far off as the window allows
+
+
+def _simulated_times(
+    params: ModelParams,
+    effects: Sequence[Effect],
+    events,
+    cutoff_g: float,
+    sensor_lag_s: float,
+    map_fn: Callable = map,
+) -> np.ndarray:
+    """Every event's [onset, end] (:func:`event_times`), the events on ``map_fn``."""
+    tasks = [(params, list(effects), e, cutoff_g, sensor_lag_s) for e in events]
+    return np.array([t for times in map_fn(event_times, tasks) for t in times])
 
 
 def force_timing_test(
@@ -145,6 +154,7 @@ def force_timing_test(
     brake: BrakeInput,
     params: ModelParams,
     cls: type[Effect],
+    map_fn: Callable = map,
 ) -> TimingResult:
     """Onset and end of every event against the measured force (module docstring).
 
@@ -159,7 +169,8 @@ def force_timing_test(
     (s), with a robust soft-L1 loss (:data:`TIMING_SCALE_S`), each keeping the
     better of its start and end by plain RSS; the score is the BIC difference
     with n = 2 n_events independent times, the candidate's RSS at most the
-    baseline's (it nests it, as a feature candidate does).
+    baseline's (it nests it, as a feature candidate does). ``map_fn`` (an ordered
+    map, e.g. an executor's) simulates the events of each evaluation.
 
     Returns
     -------
@@ -184,7 +195,7 @@ def force_timing_test(
     def residual(u, with_effect):
         p, sensor_lag_s, values = unpack(u)
         effects = [cls(**values)] if with_effect else []
-        return _simulated_times(p, effects, events, cutoff, sensor_lag_s) - measured
+        return _simulated_times(p, effects, events, cutoff, sensor_lag_s, map_fn) - measured
 
     def rss(fitted):
         """Plain sum of squared timing residuals (s^2) of a (u, residuals) pair."""
