@@ -106,6 +106,16 @@ SET_ENTROPY = {
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
+#: Retired rounds with today's set sizes, remade with ``--round`` (development data now):
+#: round 8 holds the README's two-effect example.
+RETIRED_ROUNDS = {
+    8: {
+        "controls": 0x6E0D_C0A7_0701,
+        "effects": 0x6E0D_C0A7_0702,
+        "two_effects": 0x6E0D_C0A7_0703,
+        "unknown_effect": 0x6E0D_C0A7_0704,
+    },
+}
 
 
 class GenerationError(RuntimeError):
@@ -175,11 +185,20 @@ def _set_specs() -> dict[str, list[RecordingSpec]]:
 SETS: dict[str, list[RecordingSpec]] = _set_specs()
 
 
-def recording_seed(set_name: str, index: int) -> np.random.SeedSequence:
-    """The SeedSequence of recording ``index`` of ``set_name``: child ``index`` of the set's."""
-    if set_name not in SET_ENTROPY:
-        raise KeyError(f"unknown set {set_name!r}; known: {', '.join(SET_ENTROPY)}")
-    return np.random.SeedSequence(SET_ENTROPY[set_name], spawn_key=(index,))
+def set_entropy(set_name: str, round_: int | None = None) -> int:
+    """The entropy of ``set_name``: today's (:data:`SET_ENTROPY`), or a retired round's."""
+    if round_ is not None and round_ not in RETIRED_ROUNDS:
+        raise KeyError(f"round {round_} cannot be remade; retired: {sorted(RETIRED_ROUNDS)}")
+    entropies = SET_ENTROPY if round_ is None else RETIRED_ROUNDS[round_]
+    if set_name not in entropies:
+        raise KeyError(f"unknown set {set_name!r}; known: {', '.join(entropies)}")
+    return entropies[set_name]
+
+
+def recording_seed(set_name: str, index: int, round_: int | None = None) -> np.random.SeedSequence:
+    """The SeedSequence of recording ``index`` of ``set_name``: child ``index`` of the set's
+    (today's, or that of the retired round ``round_``)."""
+    return np.random.SeedSequence(set_entropy(set_name, round_), spawn_key=(index,))
 
 
 # -- draws -------------------------------------------------------------------------------
@@ -681,10 +700,11 @@ def write_recording(recording: Recording, path: str | Path) -> dict:
 
 
 def _make_one(job: tuple) -> dict:
-    set_name, index, out_dir, accel_unit, file_format = job
+    set_name, index, out_dir, accel_unit, file_format, round_ = job
     spec = SETS[set_name][index]
     start = time.perf_counter()
-    recording = generate_recording(spec, recording_seed(set_name, index), accel_unit=accel_unit)
+    seed = recording_seed(set_name, index, round_)
+    recording = generate_recording(spec, seed, accel_unit=accel_unit)
     entry = write_recording(recording, Path(out_dir) / f"{set_name}-{index:02d}.{file_format}")
     entry["wall_s"] = time.perf_counter() - start
     return entry
@@ -699,6 +719,7 @@ def generate_set(
     file_format: str = "wav",
     indices: Sequence[int] | None = None,
     progress=None,
+    round_: int | None = None,
 ) -> dict:
     """Generate the recordings of ``set_name`` into ``out_dir`` and write its manifest.
 
@@ -712,6 +733,8 @@ def generate_set(
     indices : sequence of int, optional
         Only these recordings of the set (default all); the manifest lists what was made.
     progress : callable(str), optional, told about each finished recording
+    round_ : int, optional
+        A retired round (:data:`RETIRED_ROUNDS`) to remake instead of today's sets.
 
     Returns
     -------
@@ -719,6 +742,7 @@ def generate_set(
     """
     if set_name not in SETS:
         raise KeyError(f"unknown set {set_name!r}; known: {', '.join(SETS)}")
+    entropy = set_entropy(set_name, round_)
     if file_format not in ("wav", "flac"):
         raise ValueError(f"file_format {file_format!r} is not 'wav' or 'flac'")
     size = len(SETS[set_name])
@@ -728,7 +752,7 @@ def generate_set(
         raise ValueError(f"set {set_name!r} has recordings 0-{size - 1}, not index {wrong[0]}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs_list = [(set_name, i, str(out), accel_unit, file_format) for i in indices]
+    jobs_list = [(set_name, i, str(out), accel_unit, file_format, round_) for i in indices]
     start = time.perf_counter()
     entries = []
     if jobs <= 1:
@@ -748,7 +772,8 @@ def generate_set(
         "generator": "tests.heldout.generator",
         "generator_version": GENERATOR_VERSION,
         "seed": {
-            "set_entropy": SET_ENTROPY[set_name],
+            "set_entropy": entropy,
+            "round": round_,
             "recording": "SeedSequence(set_entropy, spawn_key=(index,))",
         },
         "accel_unit": accel_unit,
@@ -791,8 +816,21 @@ def generate_set(
     type=int,
     help="Make only recording INDEX of the set (repeat for several).",
 )
+@click.option(
+    "--round",
+    "round_",
+    type=click.Choice([str(r) for r in sorted(RETIRED_ROUNDS)]),
+    default=None,
+    help="Remake a retired round's set (development data) instead of today's.",
+)
 def main(
-    set_name: str, out_dir: str, jobs: int, accel_unit: str, file_format: str, indices: tuple
+    set_name: str,
+    out_dir: str,
+    jobs: int,
+    accel_unit: str,
+    file_format: str,
+    indices: tuple,
+    round_: str | None,
 ) -> None:
     """Generate the held-out set SET_NAME into OUT_DIR (recordings, truths, manifest.json)."""
     try:
@@ -804,6 +842,7 @@ def main(
             file_format=file_format,
             indices=indices or None,
             progress=lambda line: click.echo(line, err=True),
+            round_=None if round_ is None else int(round_),
         )
     except (GenerationError, SolverError, OSError, ValueError) as exc:
         click.echo(f"Error: {out_dir}: {exc}", err=True)

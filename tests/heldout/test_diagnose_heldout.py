@@ -47,45 +47,32 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 8, 2026-12-24, thresholds 0.07 / 0.30 / 6 and
-#: timing 7, derived on the development family and committed before the sets existed;
-#: README, "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
+#: What the one evaluation of these sets (round 9, 2026-12-24, thresholds 0.07 / 0.30 / 6, 0.45
+#: on a baseline within the floor, and timing 7, committed before the sets existed; README,
+#: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "controls": (
-        "measured: 27 of 30 none (90 %); controls-01 got stribeck, 0.165 -> 0.0597 (-64 %; its "
-        "three releases groan on orbits of 28.9, 77.5 and 36.8 Hz); controls-25 (force "
-        "channel) unexplained, 0.0705 against the 0.07 floor; controls-26 (force channel) got "
-        "pad_viscous, 0.0276 -> 0.0181 (-34 %)"
-    ),
-    "stribeck": (
-        "measured: 6 of 6 named, the error falling -85, -77, -33, -54, -63, -35 %: effects-02 "
-        "(0.072 -> 0.048; the true model 0.073 -> 0.029) and effects-05 (0.081 -> 0.053; the "
-        "truth itself -47 %) fall less than half"
-    ),
-    "caliper_mode": (
-        "measured: 5 of 6 named, each falling by more than half (-86, -69, -84, -92, -75 %); "
-        "effects-06 (force channel) unexplained: baseline 0.092, the true model 0.178 -> 0.065"
+        "measured: 27 of 30 none (90 %); controls-01 unexplained, 0.073 against the 0.07 "
+        "floor; controls-08 (force channel) got stribeck, 0.174 -> 0.0465 (-73 %); controls-20 "
+        "got caliper_mode inside the floor, 0.0273 -> 0.0144 (-47 %, past the 45 % asked there)"
     ),
     "pad_viscous": (
-        "measured: 6 of 6 named, the error falling -88, -83, -77, -92, -84, -48 %: effects-17 "
-        "(0.0595 -> 0.0311; the truth itself -40 %) falls less than half"
-    ),
-    "visible": (
-        "measured: of the 15 recordings whose effect the true model shows, 14 named and 13 "
-        "falling by half; stribeck effects-02 fell -33 % (the truth -61 %), caliper_mode "
-        "effects-06 was unexplained"
+        "measured: 5 of 6 named, each falling by more than half (-68, -62, -76, -80, -55 %); "
+        "effects-15 (pressure channel) none: its baseline 0.0673 is inside the floor, where "
+        "pad_viscous removed 44.8 % (score -17.8) against the 45 % asked (the truth 0.084 -> "
+        "0.033)"
     ),
     "hydraulic_lag": (
-        "measured: 2 of 3 timed and named (effects-20: RMS timing 97 -> 29 ms; effects-22: "
-        "109 -> 18 ms); effects-21 got stribeck, 0.0808 -> 0.0516 (-36 %)"
+        "measured: 0 of 3 timed (tau_h 97, 90 and 38 ms; 3-4 events each), all none; on "
+        "effects-20 the candidate reached tau_h 22 ms, RMS timing 45.9 -> 34.6 ms, score -1.6 "
+        "against the -7 required"
     ),
     "two_effects": (
-        "measured: 1 of 3 identifiable pairs found whole: pad_viscous+caliper_mode gave "
-        "baseline 0.543 -> +caliper_mode 0.252 (-54 %) -> +pad_viscous 0.0913 (-64 %); "
-        "stribeck+caliper_mode stopped at caliper_mode (0.495 -> 0.339, -32 %), "
-        "stribeck+pad_viscous was unexplained (0.104; the truth 0.025); caliper_mode+"
-        "hydraulic_lag: caliper_mode (0.415 -> 0.118, -72 %), the lag not timed"
+        "measured: 0 of 3 identifiable pairs found whole, each stopped after a caliper_mode: "
+        "stribeck+caliper_mode 0.186 -> 0.0888 (-52 %), pad_viscous+caliper_mode 0.408 -> "
+        "0.131 (-68 %), stribeck+pad_viscous 0.298 -> 0.146 (-51 %, neither of its effects); "
+        "caliper_mode+hydraulic_lag: caliper_mode (0.663 -> 0.152, -77 %), the lag untimed"
     ),
 }
 
@@ -117,7 +104,6 @@ def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, 
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["visible"], strict=False)
 def test_every_effect_the_truth_shows_is_named_and_its_error_falls_by_half(heldout):
     """Per recording, by the oracle (evaluate.py): where the true model in diagnose's own
     comparison shows the effect (its error falls >= 50 % with it) and the calibrated

@@ -459,6 +459,25 @@ def test_sets_have_the_stated_sizes():
     assert len(seeds) == 3 * len(SETS)
 
 
+def test_a_retired_round_is_remade_from_its_own_entropy():
+    """--round 8 draws round 8's recordings (the README's two-effect example is its
+    two_effects-01: a caliper mode Jc 0.045 on kc 29 300 and a viscous pad c_v 39), today's
+    sets draw others, and a round that cannot be remade is refused."""
+    old = generator.recording_seed("two_effects", 1, 8)
+    assert old.entropy == generator.RETIRED_ROUNDS[8]["two_effects"]
+    assert generator.recording_seed("two_effects", 1).entropy != old.entropy
+    rng = np.random.default_rng(old.spawn(len(generator.STREAMS))[1])  # the model stream
+    generator.draw_params(rng)
+    engine = generator.draw_engine(rng)
+    pad, mode = (
+        generator.draw_effect(rng, name, engine) for name in ("pad_viscous", "caliper_mode")
+    )
+    assert pad["c_v"] == pytest.approx(39.4337, rel=1e-5)
+    assert (mode["Jc"], mode["kc"]) == (pytest.approx(0.045395, rel=1e-4), pytest.approx(29310.35))
+    with pytest.raises(KeyError, match="cannot be remade"):
+        generator.recording_seed("controls", 0, 3)
+
+
 def test_cli_writes_one_recording_and_the_manifest(tmp_path, monkeypatch):
     """The CLI on a set shrunk to short recordings (the real sets take minutes)."""
     tiny = RecordingSpec(brake_channel="pressure", n_releases=1, duration_s=3.0)
