@@ -183,6 +183,9 @@ def test_report_shows_verdicts_effect_parameters_and_calibration_spread(campaign
     assert diagnosis["answer"] in document.replace("&#x27;", "'")
     text = CliRunner().invoke(cli, ["report", str(store)]).output
     assert "diagnosis: 2 diagnosed, 1 no groan, 0 failed, 0 not run" in text
+    for verdict in set(verdicts):  # "1 recording", "2 recordings"
+        n = verdicts.count(verdict)
+        assert f"  {verdict}: {n} recording{'' if n == 1 else 's'} ({50 * n} %)" in text
     assert diagnosis["answer"] in text
 
 

@@ -100,12 +100,15 @@ def _echo_causes(causes) -> None:
         f"{c['n_failed']} failed, {c['n_pending']} not run"
     )
     for v in causes.verdicts:
+        n = v["n_recordings"]
         click.echo(
-            f"  {v['verdict']}: {v['n_recordings']} recordings ({100 * v['fraction']:.0f} %)"
+            f"  {v['verdict']}: {n} recording{'' if n == 1 else 's'} ({100 * v['fraction']:.0f} %)"
         )
     for effect, params in causes.effect_parameters.items():
         for name, d in params.items():
-            if d.get("count"):
+            if d.get("count") == 1:  # one recording: its value, not a spread
+                click.echo(f"  {effect}.{name}: {d['p50']:.4g} {d['unit']}".rstrip())
+            elif d.get("count"):
                 click.echo(
                     f"  {effect}.{name}: median {d['p50']:.4g} p10 {d['p10']:.4g} "
                     f"p90 {d['p90']:.4g} {d['unit']}".rstrip()
