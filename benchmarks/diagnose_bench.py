@@ -21,7 +21,9 @@ effect (synth seeds in the range) and, with ``--effects``, the seeds of every
 feature-identifiable built-in effect; one JSON line each (also appended to
 ``--out``), then the thresholds of ``groanmeter.compare.diagnose.Settings``
 by their rules (docs/design/diagnose.md): ``noise_floor``, the largest
-control baseline error rounded up to the next 0.01; ``min_reduction``, the
+control baseline error rounded up to the next 0.01 (of this family alone: the
+shipped floor also counts the retired held-out controls,
+``benchmarks/retired_controls.py``); ``min_reduction``, the
 largest fraction of a control's baseline error any candidate removed,
 rounded up to the next 0.05; ``score_margin``, the most negative score any
 candidate reached on a control, rounded away from zero to a whole number

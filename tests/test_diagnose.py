@@ -43,9 +43,16 @@ from groanmeter.compare.fit import LEVEL_LINE_POINTS, fit, level_line_n
 from groanmeter.compare.report import diagnosis_page
 from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
 from groanmeter.compare.space import LEVEL, LEVEL_BOUNDS_N
-from groanmeter.compare.starts import SEARCH_FACTOR, hint_starts, neutral_effect, search_bounds
+from groanmeter.compare.starts import (
+    SCAN_POINTS,
+    SEARCH_FACTOR,
+    hint_starts,
+    neutral_effect,
+    scan_starts,
+    search_bounds,
+)
 from groanmeter.compare.timing import force_timing_test
-from groanmeter.effects.caliper_mode import START_INERTIA_RATIOS
+from groanmeter.effects.caliper_mode import SAMPLE_MODE_HZ, START_INERTIA_RATIOS
 from groanmeter.effects.registry import available_effects, get_effect
 from groanmeter.errors import GroanmeterError
 from groanmeter.executors import make_executor
@@ -172,6 +179,35 @@ def test_hint_starts_cross_the_effect_points_with_the_level_line():
     assert hints([available_effects()["stribeck"]], names, levels_n=level_line_n()) == []
     nan = hint_starts(measured, PAPER, [cls], names, levels_n=[100.0], slip_residual_hz=math.nan)
     assert nan == []
+
+
+@pytest.mark.parametrize(
+    "name", sorted(n for n, c in WITH_EXAMPLES.items() if c.identifiable_from_acceleration)
+)
+def test_the_scan_spreads_the_effect_over_its_box(name):
+    """scan_starts: SCAN_POINTS distinct points inside the search box, over both halves
+    of each parameter's range (log-scaled when it spans decades), the same on every call."""
+    cls = WITH_EXAMPLES[name]
+    points = scan_starts(cls, PAPER.params)
+    box = search_bounds(cls)
+    assert len(points) == SCAN_POINTS == len({tuple(sorted(p.items())) for p in points})
+    assert points == scan_starts(cls, PAPER.params)
+    for key, (lo, hi) in box.items():
+        values = np.array([p[key] for p in points])
+        assert np.all((lo <= values) & (values <= hi)), key
+        middle = math.sqrt(lo * hi) if lo > 0 and hi / lo > 10 else (lo + hi) / 2
+        assert (values < middle).any() and (values > middle).any(), key
+
+
+def test_the_scan_of_a_mode_samples_its_frequency_not_its_box():
+    """caliper_mode's scan goes through its search_sample: every point's own mode
+    sqrt(kc / Jc) / 2 pi lies in SAMPLE_MODE_HZ (a box in (Jc, kc) would put most far
+    outside it), clipped only by the search box."""
+    box = search_bounds(get_effect("caliper_mode"))
+    for p in scan_starts(get_effect("caliper_mode"), PAPER.params):
+        f_hz = math.sqrt(p["caliper_mode.kc"] / p["caliper_mode.Jc"]) / (2 * math.pi)
+        clipped = any(p[k] in box[k] for k in ("caliper_mode.Jc", "caliper_mode.kc"))
+        assert clipped or SAMPLE_MODE_HZ[0] <= f_hz <= SAMPLE_MODE_HZ[1]
 
 
 @pytest.mark.parametrize(

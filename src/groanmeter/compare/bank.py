@@ -44,6 +44,7 @@ from groanmeter.compare.discrepancy import SCALAR_COMPONENTS, FeatureStack, resi
 from groanmeter.compare.features import SegmentFeatures
 from groanmeter.compare.simulation import RELEASE_SHAPES, run_release
 from groanmeter.compare.space import LEVEL, ParameterSpace, split_values
+from groanmeter.effects.base import Effect
 from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
 
@@ -95,20 +96,30 @@ class BankSpec:
         sobol = qmc.Sobol(self.space.size, scramble=True, seed=self.seed).random_base2(m)
         shapes = RELEASE_SHAPES
         out = []
+        effect = type(self.base.effects[0]) if self.base.effects else None
         for i, u in enumerate(sobol[: self.size]):
             values = self.space.values(u)
-            if self.base.effects:
-                effect = type(self.base.effects[0])
-                own = [f"{effect.name}.{k}" for k in effect.parameters]
-                at = [self.space.names.index(n) for n in own]
-                sampled = effect.search_sample(u[at], self.base.params)
-                if sampled is not None:  # within the space's box, where the fits search
-                    bounds = self.space.bounds()
-                    for key, value in sampled.items():
-                        lo, hi = bounds[f"{effect.name}.{key}"]
-                        values[f"{effect.name}.{key}"] = min(max(value, lo), hi)
+            if effect is not None:
+                values.update(effect_sample(effect, u, self.space, self.base.params))
             out.append((i, values, shapes[i % len(shapes)]))
         return out
+
+
+def effect_sample(
+    effect: type[Effect], u: np.ndarray, space: ParameterSpace, params
+) -> dict[str, float]:
+    """The effect's values at the unit point ``u`` of ``space`` (its own coordinates):
+    from its :meth:`~groanmeter.effects.base.Effect.search_sample` when it has one,
+    clipped to the space's box where the fits search, else from the space."""
+    own = [f"{effect.name}.{k}" for k in effect.parameters]
+    at = [space.names.index(n) for n in own]
+    values = space.values(u)
+    out = {n: values[n] for n in own}
+    bounds = space.bounds()
+    for key, value in (effect.search_sample(u[at], params) or {}).items():
+        lo, hi = bounds[f"{effect.name}.{key}"]
+        out[f"{effect.name}.{key}"] = min(max(value, lo), hi)
+    return out
 
 
 @dataclass

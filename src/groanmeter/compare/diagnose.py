@@ -14,7 +14,8 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
    (:func:`fit_candidates`, on the executor): from its bank's nearest
    entries (the effect sampled jointly with the calibrated parameters), from
    the calibrated baseline with the effect at its vanishing limit (the
-   candidate nests the baseline), and from the effect's own hints. Then the
+   candidate nests the baseline), and from the effect's own hints and a scan of
+   its parameters at the baseline's calibration. Then the
    baseline is refitted from the best candidate calibration when that fits
    better (:func:`polish_baseline`): a candidate that wins by re-calibrating
    is not evidence of the effect. Effects the features cannot see are
@@ -57,6 +58,7 @@ from groanmeter.compare.starts import (
     bank_starts,
     hint_starts,
     neutral_effect,
+    scan_starts,
     search_bounds,
 )
 from groanmeter.compare.timing import force_timing_test
@@ -105,7 +107,7 @@ class Settings:
     score_margin: float = 6.0
     timing_margin: float = 7.0
     min_reduction: float = 0.30
-    floor_reduction: float = 0.45
+    floor_reduction: float = 0.50
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
@@ -224,7 +226,9 @@ def run_search(task: CandidateSearch) -> SearchOutcome:
     value. ``nested``: from the calibrated baseline with the effect at its
     vanishing limit, the calibrated values within ``recalibration_range`` (the
     candidate nests the baseline: its start is the baseline's point). ``hints``:
-    from the effect's hints at the baseline's calibration, inside the same box.
+    from the effect's hints and a scan of its own parameters
+    (:func:`~groanmeter.compare.starts.scan_starts`) at the baseline's calibration,
+    inside the same box.
     """
     started = time.perf_counter()
     job, s = task.job, task.job.settings
@@ -276,9 +280,7 @@ def run_search(task: CandidateSearch) -> SearchOutcome:
             names,
             levels_n=levels,
             slip_residual_hz=job.slip_residual_hz,
-        )
-        if not hints:
-            return SearchOutcome(None, time.perf_counter() - started)
+        ) + scan_starts(cls, nested.params, seed=s.seed)
         result = fit(
             job.measured,
             nested,

@@ -4,6 +4,8 @@
   (:mod:`groanmeter.compare.bank`) nearest the measurement, for the names
   both share; with an effect, that effect's bank (its parameters sampled
   jointly with the calibrated ones).
+- :func:`scan_starts`: points of an effect's own parameters where its bank
+  samples them, for a search at a calibration already found.
 - :func:`hint_starts`: an effect's :meth:`~groanmeter.effects.base.Effect.search_starts`
   from the residual of the model without it (e.g. caliper_mode puts the
   upper slipping mode at the residual's slipping-phase peak), each at the
@@ -12,7 +14,10 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
+
+from scipy.stats import qmc
 
 from groanmeter.compare import bank
 from groanmeter.compare.discrepancy import compare_features
@@ -146,3 +151,23 @@ def hint_starts(
                 if set(candidate) <= set(names):
                     points.append(candidate)
     return points
+
+
+#: Points of an effect's own parameters a candidate's hint search scans (Sobol).
+SCAN_POINTS = 16
+
+
+def scan_starts(cls: type[Effect], params, n: int = SCAN_POINTS, seed: int = 0) -> list[dict]:
+    """``n`` values of the effect's parameters, spread where its bank samples them
+    (:func:`groanmeter.compare.bank.effect_sample` on a Sobol sequence of its own
+    coordinates), named for the fit. ``params``: the model they are added to.
+
+    A start from the vanishing limit descends into the nearest dip of the error, and a
+    scan of the whole box with the calibration spends its points on calibrations; these
+    points hold the calibration and spread the effect alone.
+    """
+    model = ModelSpec(fs_hz=COMPARE_FS_HZ).with_effects([neutral_effect(cls)])
+    own = [f"{cls.name}.{k}" for k in cls.parameters]
+    space = ParameterSpace.create(model, own, bounds=search_bounds(cls))
+    sobol = qmc.Sobol(len(own), scramble=True, seed=seed).random_base2(math.ceil(math.log2(n)))
+    return [bank.effect_sample(cls, u, space, params) for u in sobol[:n]]
