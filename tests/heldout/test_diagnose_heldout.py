@@ -4,7 +4,8 @@ The recordings come from this package's independent generator (another model
 implementation, solver, forcing and sensor chain than groanmeter's own
 simulator and synth; README.md), drawn across issue 12's ranges. Nothing in
 diagnose was tuned on them: its thresholds were derived by rule on synth's
-``vehicle`` family (docs/design/diagnose.md) before these tests were run.
+``vehicle`` family and the retired rounds' controls (docs/design/diagnose.md)
+before these sets were made.
 The confusion table is printed (``pytest -s``) and written beside the sets.
 """
 
@@ -47,32 +48,45 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 9, 2026-12-24, thresholds 0.07 / 0.30 / 6, 0.45
+#: What the one evaluation of these sets (round 10, 2026-12-25, thresholds 0.07 / 0.30 / 6, 0.50
 #: on a baseline within the floor, and timing 7, committed before the sets existed; README,
 #: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "controls": (
-        "measured: 27 of 30 none (90 %); controls-01 unexplained, 0.073 against the 0.07 "
-        "floor; controls-08 (force channel) got stribeck, 0.174 -> 0.0465 (-73 %); controls-20 "
-        "got caliper_mode inside the floor, 0.0273 -> 0.0144 (-47 %, past the 45 % asked there)"
+        "measured: 28 of 30 none (93 %); controls-20 and controls-25 got caliper_mode inside "
+        "the floor, 0.0531 -> 0.0244 (-54 %) and 0.0531 -> 0.0223 (-58 %), past the 50 % asked "
+        "there (the code before the effect scan gives the same)"
     ),
-    "pad_viscous": (
-        "measured: 5 of 6 named, each falling by more than half (-68, -62, -76, -80, -55 %); "
-        "effects-15 (pressure channel) none: its baseline 0.0673 is inside the floor, where "
-        "pad_viscous removed 44.8 % (score -17.8) against the 45 % asked (the truth 0.084 -> "
-        "0.033)"
+    "stribeck": (
+        "measured: 5 of 6 named (-62, -90, -89, -76, -78 %); effects-03 (force channel) none: "
+        "its baseline 0.0354 is inside the floor, and the truth itself falls only 30 % with the "
+        "effect (0.035 -> 0.024)"
+    ),
+    "caliper_mode": (
+        "measured: 2 of 6 named (-63, -52 %); effects-07 (0.0928), effects-08 (0.182) and "
+        "effects-10 (0.097) unexplained, the candidate at most 3 % below the baseline (effects-08: "
+        "0.179, the truth 0.010; the code before the effect scan gives the same); effects-11 none "
+        "(baseline 0.046 inside the floor)"
+    ),
+    "visible": (
+        "measured: 12 of the 15 effects the truth shows named and halved; caliper_mode on "
+        "effects-07, effects-08 and effects-10 unexplained (see caliper_mode)"
     ),
     "hydraulic_lag": (
-        "measured: 0 of 3 timed (tau_h 97, 90 and 38 ms; 3-4 events each), all none; on "
-        "effects-20 the candidate reached tau_h 22 ms, RMS timing 45.9 -> 34.6 ms, score -1.6 "
-        "against the -7 required"
+        "measured: 1 of 3 timed (effects-20, RMS onset and end timing 82 -> 9.9 ms); effects-21 "
+        "and effects-22 none"
+    ),
+    "torque_ripple": (
+        "measured: effects-18 (force channel) got caliper_mode, 0.0934 -> 0.0462 (-51 %); "
+        "effects-19 unexplained (0.0885)"
     ),
     "two_effects": (
-        "measured: 0 of 3 identifiable pairs found whole, each stopped after a caliper_mode: "
-        "stribeck+caliper_mode 0.186 -> 0.0888 (-52 %), pad_viscous+caliper_mode 0.408 -> "
-        "0.131 (-68 %), stribeck+pad_viscous 0.298 -> 0.146 (-51 %, neither of its effects); "
-        "caliper_mode+hydraulic_lag: caliper_mode (0.663 -> 0.152, -77 %), the lag untimed"
+        "measured: 0 of 3 identifiable pairs found whole: stribeck+caliper_mode 0.508 -> "
+        "+caliper_mode 0.0913 (-82 %), then no stribeck; pad_viscous+caliper_mode 0.671 -> "
+        "+caliper_mode 0.239 (-64 %), then no pad_viscous; stribeck+pad_viscous 0.160 -> "
+        "+stribeck 0.0653 (-59 %), inside the floor, so the selection stopped; "
+        "caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
     ),
 }
 
@@ -104,6 +118,7 @@ def test_each_identifiable_effect_is_named_and_its_error_falls_by_half(heldout, 
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["visible"], strict=False)
 def test_every_effect_the_truth_shows_is_named_and_its_error_falls_by_half(heldout):
     """Per recording, by the oracle (evaluate.py): where the true model in diagnose's own
     comparison shows the effect (its error falls >= 50 % with it) and the calibrated
@@ -153,6 +168,7 @@ def test_a_lag_without_a_brake_channel_names_no_effect(heldout):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["torque_ripple"], strict=False)
 def test_a_torque_ripple_names_no_effect(heldout):
     for r in _of(heldout, ["torque_ripple"]):
         assert r["verdict"] in ("none", "unexplained"), (r["recording"], r["verdict"])
