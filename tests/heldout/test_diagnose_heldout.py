@@ -5,7 +5,7 @@ implementation, solver, forcing and sensor chain than groanmeter's own
 simulator and synth; README.md), drawn across issue 12's ranges. Nothing in
 diagnose was tuned on them: its thresholds were derived by rule on synth's
 ``vehicle`` family and the retired rounds' controls (docs/design/diagnose.md)
-before these sets were made.
+before these sets were first diagnosed.
 The confusion table is printed (``pytest -s``) and written beside the sets.
 """
 
@@ -49,7 +49,7 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
 
 
 #: What the one evaluation of these sets (round 10, 2026-12-25, thresholds 0.07 / 0.30 / 6, 0.50
-#: on a baseline within the floor, and timing 7, committed before the sets existed; README,
+#: on a baseline within the floor, and timing 7, committed before the sets were diagnosed; README,
 #: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
