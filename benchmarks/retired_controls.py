@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -48,14 +47,14 @@ def diagnose_control(path: Path) -> dict:
     from groanmeter.io import open_recording
 
     started = time.perf_counter()
+    where = {"recording": path.stem, "set": str(path.parent)}
     try:
         result = diagnose(open_recording(path))
     except GroanmeterError as exc:
-        return {"recording": path.stem, "set": str(path.parent), "error": str(exc)}
+        return {**where, "error": str(exc)}
     first = result.rounds[0]
     return {
-        "recording": path.stem,
-        "set": str(path.parent),
+        **where,
         "verdict": result.verdict,
         "path": result.path,
         "baseline_error": first.baseline.error,
@@ -127,8 +126,7 @@ def main() -> None:
                 if args.out:
                     with args.out.open("a") as out:
                         out.write(text + "\n")
-    print(json.dumps(thresholds(retired, dev, Settings.min_reduction)))
-    sys.stdout.flush()
+    print(json.dumps(thresholds(retired, dev, Settings.min_reduction)), flush=True)
 
 
 if __name__ == "__main__":

@@ -204,7 +204,7 @@ class CandidateSearch:
 
 @dataclass(frozen=True)
 class SearchOutcome:
-    """A search's fit (None: no hints to start from), or why it failed."""
+    """A search's fit, or (fit None) why it failed."""
 
     fit: FitResult | None
     wall_time_s: float
