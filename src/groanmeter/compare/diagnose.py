@@ -189,17 +189,20 @@ class CandidateFit:
         return {k: v for k, v in self.fit.values.items() if k in self.baseline_free}
 
 
-#: A candidate fit's three searches (:func:`run_search`), each its own task on the executor,
+#: A candidate fit's searches (:func:`run_search`), each its own task on the executor,
 #: largest budget first: a round's searches of all candidates balance over the workers.
-SEARCHES = ("bank", "nested", "hints")
+#: ``recalibrate`` runs once per hint of an effect that has hints (:func:`search_tasks`).
+SEARCHES = ("bank", "recalibrate", "nested", "hints")
 
 
 @dataclass(frozen=True)
 class CandidateSearch:
-    """One search of one candidate fit (picklable)."""
+    """One search of one candidate fit (picklable); ``held``: the effect's values a
+    ``recalibrate`` search holds."""
 
     job: CandidateJob
     search: str
+    held: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -228,13 +231,38 @@ def run_search(task: CandidateSearch) -> SearchOutcome:
     candidate nests the baseline: its start is the baseline's point). ``hints``:
     from the effect's hints and a scan of its own parameters
     (:func:`~groanmeter.compare.starts.scan_starts`) at the baseline's calibration,
-    inside the same box.
+    inside the same box. ``recalibrate``: the effect held at one hint, the
+    baseline's free values calibrated afresh from the calibration bank's nearest
+    entries and the level line, as the baseline was: an effect that moves the
+    orbit (a caliper mode the baseline absorbed by moving mu_k, kb and the
+    level) needs a calibration far outside the recalibration box. A hint where
+    nothing groans is no fit, not a failure.
     """
     started = time.perf_counter()
     job, s = task.job, task.job.settings
     try:
         cls, names = _names(job)
         box = search_bounds(cls)
+        if task.search == "recalibrate":
+            held = dict(task.held)
+            try:
+                result = fit(
+                    job.measured,
+                    job.baseline.with_effects([neutral_effect(cls)]).with_values(held),
+                    free=list(job.free),
+                    starts=bank_starts(job.measured, job.free, s.bank_starts),
+                    budget=s.candidate_budget,
+                    n_scan=0,
+                    level_line=LEVEL in job.free,
+                    descents=2,
+                    max_jacobians=3,
+                    refine=(),
+                    seed=s.seed,
+                )
+            except GroanmeterError:
+                return SearchOutcome(None, time.perf_counter() - started)
+            result = dataclasses.replace(result, values={**result.values, **held})
+            return SearchOutcome(result, time.perf_counter() - started)
         if task.search == "bank":
             starts = bank_starts(job.measured, names, s.bank_starts, effect=cls)
             result = fit(
@@ -311,6 +339,8 @@ def refine_candidate(item: tuple[CandidateJob, list[SearchOutcome]]) -> Candidat
     cls, names = _names(job)
     failed = next((o.failed for o in outcomes if o.failed), "")
     fits = [o.fit for o in outcomes if o.fit is not None]
+    if not failed and not fits:
+        failed = "no search gave steady stick-slip"
     if not failed:
         best = min(fits, key=lambda f: f.error)
         try:
@@ -340,13 +370,37 @@ def refine_candidate(item: tuple[CandidateJob, list[SearchOutcome]]) -> Candidat
     return CandidateFit(job.effect, best, len(names), used, elapsed, job.free)
 
 
+def search_tasks(jobs: Sequence[CandidateJob]) -> list[CandidateSearch]:
+    """Every search of every candidate, in :data:`SEARCHES` order: one ``recalibrate``
+    per hint (:func:`~groanmeter.compare.starts.hint_starts` at the baseline's
+    slipping-phase residual peak; no simulation) of an effect that has hints."""
+    tasks = []
+    for search in SEARCHES:
+        for job in jobs:
+            if search != "recalibrate":
+                tasks.append(CandidateSearch(job, search))
+                continue
+            cls, _ = _names(job)
+            hints = hint_starts(
+                job.measured,
+                job.baseline,
+                [cls],
+                [f"{cls.name}.{k}" for k in cls.parameters],
+                levels_n=[],
+                slip_residual_hz=job.slip_residual_hz,
+            )
+            tasks += [CandidateSearch(job, search, tuple(sorted(h.items()))) for h in hints]
+    return tasks
+
+
 def fit_candidates(jobs: Sequence[CandidateJob], map_fn: Callable = map) -> list[CandidateFit]:
     """Every candidate's fit (module docstring): all their searches as tasks of one
     ``map_fn``, then each candidate's refinement."""
-    searches = [CandidateSearch(job, search) for search in SEARCHES for job in jobs]
-    keys = [(t.job.effect, t.search) for t in searches]
-    outcomes = dict(zip(keys, map_fn(run_search, searches), strict=True))
-    items = [(job, [outcomes[job.effect, search] for search in SEARCHES]) for job in jobs]
+    searches = search_tasks(jobs)
+    outcomes = list(map_fn(run_search, searches))
+    items = [
+        (job, [o for t, o in zip(searches, outcomes, strict=True) if t.job is job]) for job in jobs
+    ]
     return list(map_fn(refine_candidate, items))
 
 
