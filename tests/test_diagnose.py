@@ -27,18 +27,24 @@ from _example_effects import effects_with_examples
 from click.testing import CliRunner
 
 from groanmeter.cli.main import cli
+from groanmeter.compare import diagnose as diagnose_module
 from groanmeter.compare import timing
 from groanmeter.compare.diagnose import (
+    SEARCHES,
     Candidate,
+    CandidateJob,
     Settings,
     diagnose,
     effective_observations,
     information_criterion,
     polish_baseline,
+    refine_candidate,
     required_reduction,
+    run_search,
+    search_tasks,
 )
 from groanmeter.compare.discrepancy import compare_features
-from groanmeter.compare.features import brake_input
+from groanmeter.compare.features import brake_input, extract_features
 from groanmeter.compare.fit import LEVEL_LINE_POINTS, fit, level_line_n
 from groanmeter.compare.report import diagnosis_page
 from groanmeter.compare.simulation import COMPARE_FS_HZ, run_release
@@ -208,6 +214,70 @@ def test_the_scan_of_a_mode_samples_its_frequency_not_its_box():
         f_hz = math.sqrt(p["caliper_mode.kc"] / p["caliper_mode.Jc"]) / (2 * math.pi)
         clipped = any(p[k] in box[k] for k in ("caliper_mode.Jc", "caliper_mode.kc"))
         assert clipped or SAMPLE_MODE_HZ[0] <= f_hz <= SAMPLE_MODE_HZ[1]
+
+
+def _job(recording, effect, settings, slip_residual_hz=260.0):
+    """A candidate job on a baseline calibrated in a few simulations."""
+    measured = extract_features(recording)
+    free = ("mu_k", "kb", LEVEL)
+    base = fit(measured, PAPER, free=free, budget=4, n_scan=0, descents=1, max_jacobians=1)
+    values = {n: base.values[n] for n in free}
+    return CandidateJob(
+        measured, effect, base.spec, base.spec, values, free, (), settings, slip_residual_hz
+    )
+
+
+def test_every_hint_of_an_effect_gets_its_own_recalibration(short_drive, tiny_calibration):
+    """search_tasks: each search once per candidate, and one ``recalibrate`` per hint of
+    an effect that has hints (caliper_mode: one per inertia ratio), none for one that has
+    none; the held values are the hint's; the tasks come in SEARCHES order (largest
+    budget first)."""
+    mode = _job(short_drive, "caliper_mode", tiny_calibration)
+    plain = dataclasses.replace(mode, effect="stribeck")
+    tasks = search_tasks([mode, plain])
+    order = [SEARCHES.index(t.search) for t in tasks]
+    assert order == sorted(order)
+    for job, n_hints in ((mode, len(START_INERTIA_RATIOS)), (plain, 0)):
+        mine = [t.search for t in tasks if t.job is job]
+        assert mine.count("recalibrate") == n_hints
+        assert sorted(s for s in mine if s != "recalibrate") == sorted(
+            s for s in SEARCHES if s != "recalibrate"
+        )
+    held = [dict(t.held) for t in tasks if t.search == "recalibrate"]
+    hints = get_effect("caliper_mode").search_starts(mode.baseline.params, 260.0)
+    assert held == [{f"caliper_mode.{k}": v for k, v in h.items()} for h in hints]
+
+
+def test_a_recalibration_holds_the_effect_and_moves_the_calibration(short_drive, tiny_calibration):
+    """run_search("recalibrate"): the effect stays at the hint, the baseline's free
+    values are fitted afresh (from the calibration bank, not the baseline's point), and
+    the fit's values name the held ones too, so the refinement starts from them."""
+    job = _job(short_drive, "caliper_mode", tiny_calibration)
+    task = next(t for t in search_tasks([job]) if t.search == "recalibrate")
+    out = run_search(task)
+    assert out.failed == "" and out.fit is not None
+    (effect,) = out.fit.spec.effects
+    held = dict(task.held)
+    assert {f"caliper_mode.{k}": getattr(effect, k) for k in effect.parameters} == held
+    assert set(out.fit.values) == {*job.free, *held}
+    assert {k: out.fit.values[k] for k in job.free} != job.baseline_values
+
+
+def test_a_hint_where_nothing_groans_is_no_fit_not_a_failure(
+    short_drive, tiny_calibration, monkeypatch
+):
+    job = _job(short_drive, "caliper_mode", tiny_calibration)
+    task = next(t for t in search_tasks([job]) if t.search == "recalibrate")
+
+    def no_stick_slip(*args, **kwargs):
+        raise GroanmeterError("no parameter set in the fit's range gives steady stick-slip")
+
+    monkeypatch.setattr(diagnose_module, "fit", no_stick_slip)
+    out = run_search(task)
+    assert (out.fit, out.failed) == (None, "")
+    # a candidate none of whose searches fitted fails, with the reason
+    failed = refine_candidate((job, [out]))
+    assert failed.fit is None and "steady stick-slip" in failed.failed
 
 
 @pytest.mark.parametrize(

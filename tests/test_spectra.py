@@ -16,6 +16,7 @@ from groanmeter.analysis.spectra import (
     band_mean_square,
     find_orders,
     narrowband,
+    parabolic_peak,
     recording_spectrum,
 )
 from groanmeter.cli.main import cli
@@ -122,6 +123,18 @@ def test_impulse_train_fundamental_and_orders(fs):
         assert o.frequency_hz == pytest.approx(o.k * f0, abs=0.2 * o.k + s.df_hz)
     # the 300 Hz ringing makes order 4 (305 Hz) the strongest
     assert max(orders.orders, key=lambda o: o.amplitude).k == 4
+
+
+def test_a_parabolic_peak_interpolates_only_at_a_local_maximum():
+    """The vertex of a sampled parabola is found to the sub-bin; a bin below a neighbour
+    (an order slot's edge) is returned as is, with no extrapolation."""
+    x = np.arange(9.0)
+    log_a = -0.5 * (x - 4.3) ** 2
+    offset, value = parabolic_peak(log_a, 4)
+    assert offset == pytest.approx(0.3) and value == pytest.approx(0.0, abs=1e-12)
+    edge = np.array([0.0, 5.0, 4.99, -30.0, -60.0])
+    assert parabolic_peak(edge, 2) == (0.0, pytest.approx(4.99))
+    assert parabolic_peak(edge[::-1].copy(), 2) == (0.0, pytest.approx(4.99))
 
 
 def test_engine_idle_below_50_hz_is_not_the_fundamental():

@@ -87,8 +87,8 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their tenth
-#: round (0x...09xx). Each earlier round was diagnosed once and then seen while a fix was
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their eleventh
+#: round (0x...0Axx). Each earlier round was diagnosed once and then seen while a fix was
 #: found: round 1 (0x...0001-0004, 2026-12-17) the cycle extraction; round 2
 #: (0x...0101-0104, 2026-12-18) the engine-idle lock of the order ratios; round 3
 #: (0x...0201-0204, 2026-12-18) a period-2 orbit read at half its slip rate; round 4
@@ -97,19 +97,26 @@ ACCEL_UNITS = ("g", "m/s^2", "mixed")
 #: oracle; round 6 (0x...0501-0504, 2026-12-24) mu_k bounded to what vehicles do; round 7
 #: (0x...0601-0604, 2026-12-24) the force-timing candidate's nesting; round 8
 #: (0x...0701-0704, 2026-12-24) the below-floor reduction rule; round 9 (0x...0801-0804,
-#: 2026-12-24) evaluated once, then the README's numbers. None of them tests
-#: anything held out any more.
+#: 2026-12-24) the effect scan; round 10 (0x...0901-0904, 2026-12-25) the caliper modes
+#: the baseline absorbs (the recalibration search). None of them tests anything held out
+#: any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0901,
-    "effects": 0x6E0D_C0A7_0902,
-    "two_effects": 0x6E0D_C0A7_0903,
-    "unknown_effect": 0x6E0D_C0A7_0904,
+    "controls": 0x6E0D_C0A7_0A01,
+    "effects": 0x6E0D_C0A7_0A02,
+    "two_effects": 0x6E0D_C0A7_0A03,
+    "unknown_effect": 0x6E0D_C0A7_0A04,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
 #: Retired rounds with today's set sizes, remade with ``--round`` (development data now):
-#: round 8 holds the README's two-effect example, round 9 the previous evaluation.
+#: round 8 holds the README's two-effect example, round 10 the previous evaluation.
 RETIRED_ROUNDS = {
+    10: {
+        "controls": 0x6E0D_C0A7_0901,
+        "effects": 0x6E0D_C0A7_0902,
+        "two_effects": 0x6E0D_C0A7_0903,
+        "unknown_effect": 0x6E0D_C0A7_0904,
+    },
     9: {
         "controls": 0x6E0D_C0A7_0801,
         "effects": 0x6E0D_C0A7_0802,

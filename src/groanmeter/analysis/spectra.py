@@ -587,12 +587,17 @@ def _slot_half_width_hz(nominal_hz: float, df: float, f0: float) -> float:
 
 
 def parabolic_peak(log_a: np.ndarray, i: int) -> tuple[float, float]:
-    """Vertex (offset in bins, log value) of the parabola through bins i-1, i, i+1."""
+    """Vertex (offset in bins, log value) of the parabola through bins i-1, i, i+1.
+
+    Bin i itself (offset 0) when it is no local maximum (e.g. the largest bin of an
+    order's slot on the slot's edge): the vertex then lies more than half a bin away,
+    outside the three points, and extrapolating to it can overflow.
+    """
     if i <= 0 or i >= log_a.size - 1:
         return 0.0, float(log_a[i])
     a, b, c = log_a[i - 1], log_a[i], log_a[i + 1]
     denom = a - 2.0 * b + c
-    if denom >= 0:
+    if denom >= 0 or b < a or b < c:
         return 0.0, float(b)
     offset = 0.5 * (a - c) / denom
     return float(offset), float(b - 0.25 * (a - c) * offset)

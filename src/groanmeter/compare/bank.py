@@ -49,7 +49,7 @@ from groanmeter.errors import GroanmeterError, ModelError
 from groanmeter.model.spec import ModelSpec
 
 #: Changes whenever what an entry holds or how it is simulated changes.
-BANK_VERSION = 7
+BANK_VERSION = 8
 #: Entries of a bank without an effect / with a built-in effect / with a user's effect (its
 #: Python hooks simulate slower, so its bank, built on first use, is smaller).
 BASELINE_SIZE = 2048

@@ -14,8 +14,11 @@ optimizer (:func:`groanmeter.compare.fit.fit`):
    (:func:`fit_candidates`, on the executor): from its bank's nearest
    entries (the effect sampled jointly with the calibrated parameters), from
    the calibrated baseline with the effect at its vanishing limit (the
-   candidate nests the baseline), and from the effect's own hints and a scan of
-   its parameters at the baseline's calibration. Then the
+   candidate nests the baseline), from the effect's own hints and a scan of
+   its parameters at the baseline's calibration, and, for an effect with
+   hints, the baseline calibrated afresh with the effect held at each hint
+   (an effect that moves the orbit is absorbed by a calibration far from the
+   one that fits with it). Then the
    baseline is refitted from the best candidate calibration when that fits
    better (:func:`polish_baseline`): a candidate that wins by re-calibrating
    is not evidence of the effect. Effects the features cannot see are
@@ -207,7 +210,8 @@ class CandidateSearch:
 
 @dataclass(frozen=True)
 class SearchOutcome:
-    """A search's fit, or (fit None) why it failed."""
+    """A search's fit, or (fit None) why it failed; fit None and nothing failed: a
+    recalibration whose held hint groans nowhere in the calibrated ranges."""
 
     fit: FitResult | None
     wall_time_s: float
