@@ -110,7 +110,7 @@ class Settings:
     score_margin: float = 6.0
     timing_margin: float = 7.0
     min_reduction: float = 0.30
-    floor_reduction: float = 0.50
+    floor_reduction: float = 0.60
     cycle_dof: int = 12
     bank_starts: int = 4
     baseline_budget: int = 160
