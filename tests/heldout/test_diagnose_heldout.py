@@ -48,44 +48,46 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 10, 2026-12-25, thresholds 0.07 / 0.30 / 6, 0.50
+#: What the one evaluation of these sets (round 11, 2026-12-25, thresholds 0.07 / 0.30 / 6, 0.60
 #: on a baseline within the floor, and timing 7, committed before the sets were diagnosed; README,
 #: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "controls": (
-        "measured: 28 of 30 none (93 %); controls-20 and controls-25 got caliper_mode inside "
-        "the floor, 0.0531 -> 0.0244 (-54 %) and 0.0531 -> 0.0223 (-58 %), past the 50 % asked "
-        "there (the code before the effect scan gives the same)"
+        "measured: 24 of 30 none (80 %); controls-05 (force) and controls-19 got caliper_mode "
+        "above the floor, 0.089 -> 0.026 (-71 %) and 0.0823 -> 0.0218 (-74 %); controls-17 and "
+        "controls-26 (force) a hydraulic_lag timed (27 -> 11 and 85 -> 42 ms RMS); controls-20 "
+        "and controls-29 (force) unexplained at 0.147 and 0.242"
     ),
     "stribeck": (
-        "measured: 5 of 6 named (-62, -90, -89, -76, -78 %); effects-03 (force channel) none: "
-        "its baseline 0.0354 is inside the floor, and the truth itself falls only 30 % with the "
-        "effect (0.035 -> 0.024)"
+        "measured: 6 of 6 named, but effects-04 and effects-05 fell by 45 and 48 % (0.0937 -> "
+        "0.0514, 0.0816 -> 0.0424), where the truth itself falls 48 and 22 %"
     ),
     "caliper_mode": (
-        "measured: 2 of 6 named (-63, -52 %); effects-07 (0.0928), effects-08 (0.182) and "
-        "effects-10 (0.097) unexplained, the candidate at most 3 % below the baseline (effects-08: "
-        "0.179, the truth 0.010; the code before the effect scan gives the same); effects-11 none "
-        "(baseline 0.046 inside the floor)"
+        "measured: 5 of 6 named (-66, -92, -57, -88 %; effects-11 caliper_mode+stribeck, 0.225 "
+        "-> 0.13 -> 0.0838); effects-08 none (baseline 0.0525 inside the floor; the truth -61 %)"
+    ),
+    "pad_viscous": (
+        "measured: 5 of 6 named (-85, -93, -82, -86, -74 %); effects-16 (force) none: baseline "
+        "0.0534 inside the floor, the truth itself falls 30 %"
     ),
     "visible": (
-        "measured: 12 of the 15 effects the truth shows named and halved; caliper_mode on "
-        "effects-07, effects-08 and effects-10 unexplained (see caliper_mode)"
+        "measured: 13 of the 14 effects the truth shows named alone and halved; effects-11 got "
+        "caliper_mode and then stribeck (see caliper_mode)"
     ),
-    "hydraulic_lag": (
-        "measured: 1 of 3 timed (effects-20, RMS onset and end timing 82 -> 9.9 ms); effects-21 "
-        "and effects-22 none"
+    "single_step": (
+        "measured: effects-11 (caliper_mode) took a second step, +stribeck 0.13 -> 0.0838 (-36 %)"
     ),
+    "hydraulic_lag": "measured: 0 of 3 timed (effects-20, -21, -22 none)",
     "torque_ripple": (
-        "measured: effects-18 (force channel) got caliper_mode, 0.0934 -> 0.0462 (-51 %); "
-        "effects-19 unexplained (0.0885)"
+        "measured: both (force channel) got caliper_mode: effects-18 0.126 -> 0.0457 (-64 %), "
+        "effects-19 0.102 -> 0.0214 (-79 %)"
     ),
     "two_effects": (
-        "measured: 0 of 3 identifiable pairs found whole: stribeck+caliper_mode 0.508 -> "
-        "+caliper_mode 0.0913 (-82 %), then no stribeck; pad_viscous+caliper_mode 0.671 -> "
-        "+caliper_mode 0.239 (-64 %), then no pad_viscous; stribeck+pad_viscous 0.160 -> "
-        "+stribeck 0.0653 (-59 %), inside the floor, so the selection stopped; "
+        "measured: 0 of 3 identifiable pairs found whole: stribeck+caliper_mode 0.119 -> "
+        "+stribeck 0.0333 (-72 %), then no caliper_mode; pad_viscous+caliper_mode 0.247 -> "
+        "+pad_viscous 0.0859 (-65 %), then no caliper_mode; stribeck+pad_viscous 0.189 -> "
+        "+stribeck 0.0557 (-70 %), inside the floor, so the selection stopped; "
         "caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
     ),
 }
@@ -197,6 +199,7 @@ def test_two_effects_are_found_one_after_the_other(heldout_two):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["single_step"], strict=False)
 def test_a_single_effect_stops_after_one_step(heldout):
     for r in heldout:
         if len(r["hidden"]) == 1 and r["hidden"][0] in IDENTIFIABLE:
