@@ -201,11 +201,13 @@ SEARCHES = ("bank", "recalibrate", "nested", "hints")
 @dataclass(frozen=True)
 class CandidateSearch:
     """One search of one candidate fit (picklable); ``held``: the effect's values a
-    ``recalibrate`` search holds."""
+    ``recalibrate`` search holds, ``starts``: the calibration-bank entries it starts
+    from (the same for every hint of a candidate, looked up once)."""
 
     job: CandidateJob
     search: str
     held: tuple[tuple[str, float], ...] = ()
+    starts: tuple[dict[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -254,7 +256,7 @@ def run_search(task: CandidateSearch) -> SearchOutcome:
                     job.measured,
                     job.baseline.with_effects([neutral_effect(cls)]).with_values(held),
                     free=list(job.free),
-                    starts=bank_starts(job.measured, job.free, s.bank_starts),
+                    starts=task.starts,
                     budget=s.candidate_budget,
                     n_scan=0,
                     level_line=LEVEL in job.free,
@@ -377,7 +379,8 @@ def refine_candidate(item: tuple[CandidateJob, list[SearchOutcome]]) -> Candidat
 def search_tasks(jobs: Sequence[CandidateJob]) -> list[CandidateSearch]:
     """Every search of every candidate, in :data:`SEARCHES` order: one ``recalibrate``
     per hint (:func:`~groanmeter.compare.starts.hint_starts` at the baseline's
-    slipping-phase residual peak; no simulation) of an effect that has hints."""
+    slipping-phase residual peak; no simulation) of an effect that has hints, each
+    from the candidate's nearest calibration-bank entries."""
     tasks = []
     for search in SEARCHES:
         for job in jobs:
@@ -393,7 +396,10 @@ def search_tasks(jobs: Sequence[CandidateJob]) -> list[CandidateSearch]:
                 levels_n=[],
                 slip_residual_hz=job.slip_residual_hz,
             )
-            tasks += [CandidateSearch(job, search, tuple(sorted(h.items()))) for h in hints]
+            if not hints:
+                continue
+            starts = tuple(bank_starts(job.measured, job.free, job.settings.bank_starts))
+            tasks += [CandidateSearch(job, search, tuple(sorted(h.items())), starts) for h in hints]
     return tasks
 
 
