@@ -19,6 +19,7 @@ from groanmeter.compare.simulation import compare_run, run_release
 from groanmeter.compare.space import LEVEL
 from groanmeter.effects.base import Effect, EffectParam
 from groanmeter.effects.registry import parse_effect
+from groanmeter.executors import make_executor
 from groanmeter.model.spec import ModelSpec
 from groanmeter.model.system import CALIPER, ROTOR
 
@@ -130,3 +131,15 @@ def test_signature_to_dict_is_complete():
     normal = next(c for c in d["correlations"] if c["quantity"] == "normal_force")
     assert normal["r_part"] is None  # constant under the steady release
     assert d["lines"] == sig.lines() and math.isfinite(d["reconstruction_r"])
+
+
+def test_the_friction_terms_are_the_same_through_an_executor():
+    """The terms' fits on worker processes (diagnose's map) give the serial numbers."""
+    measured, baseline, serial = case("viscous")
+    with make_executor(2) as executor:
+        pooled = residual_signature(
+            measured, baseline, map_fn=lambda fn, items: executor.map(fn, items)
+        )
+    assert serial.terms
+    numbers = [(t.quantity, t.amplitude, t.error, t.n_runs) for t in serial.terms]
+    assert [(t.quantity, t.amplitude, t.error, t.n_runs) for t in pooled.terms] == numbers

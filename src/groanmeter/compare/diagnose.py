@@ -782,7 +782,7 @@ def diagnose(
     signature = None
     if rounds[-1].verdict == "unexplained":
         say("residual signature: probing where and how the last baseline fails")
-        signature = residual_signature(measured, rounds[-1].baseline)
+        signature = residual_signature(measured, rounds[-1].baseline, map_fn=map_fn)
     return Diagnosis(
         source=measured.source,
         channel=measured.channel,

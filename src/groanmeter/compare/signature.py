@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -434,7 +435,9 @@ class Signature:
         }
 
 
-def residual_signature(measured: Features, baseline: FitResult) -> Signature:
+def residual_signature(
+    measured: Features, baseline: FitResult, *, map_fn: Callable = map
+) -> Signature:
     """The signature of ``baseline``'s residual against ``measured`` (module docstring).
 
     Parameters
@@ -444,6 +447,9 @@ def residual_signature(measured: Features, baseline: FitResult) -> Signature:
     baseline : FitResult
         The calibrated baseline (its ``evaluation`` holds the pooled discrepancy and
         the simulated specs); the model is simulated once more per compared run.
+    map_fn : callable
+        An ordered map for the friction-term fits' simulations (an executor's ``map``):
+        the same result as serial, sooner.
 
     Returns
     -------
@@ -460,7 +466,11 @@ def residual_signature(measured: Features, baseline: FitResult) -> Signature:
         sig.correlations = _correlations(disc.cycle_difference, quantities, _part_mask(disc, sig))
         sig.reconstruction_r = reconstruction_r
         sig.terms = friction_terms(
-            measured, baseline, quantities, quantities["slip_speed"] > SLIP_SPEED_FLOOR
+            measured,
+            baseline,
+            quantities,
+            quantities["slip_speed"] > SLIP_SPEED_FLOOR,
+            map_fn=map_fn,
         )
     sig.force_trend = _force_trend(evaluation)
     return sig
@@ -647,6 +657,7 @@ def friction_terms(
     slip: np.ndarray,
     *,
     seed: int = 0,
+    map_fn: Callable = map,
 ) -> list[FrictionTerm]:
     """Fit each slipping friction term of :data:`TERM_QUANTITIES` (module docstring).
 
@@ -671,7 +682,14 @@ def friction_terms(
         for k, v in baseline.values.items()
         if v > 0
     }
-    options = dict(mode=mode, budget=TERM_BUDGET, refine=TERM_REFINE, seed=seed, level_line=False)
+    options = dict(
+        mode=mode,
+        budget=TERM_BUDGET,
+        refine=TERM_REFINE,
+        seed=seed,
+        level_line=False,
+        map_fn=map_fn,
+    )
     try:
         control = fit(
             measured,
