@@ -702,7 +702,8 @@ def friction_terms(
     except (GroanmeterError, ModelError):
         return []
     d_control = control.evaluation.pooled.cycle_difference
-    terms = []
+    probes, tasks = [], []
+    serial = {**options, "map_fn": map}  # each term's fit is one task on ``map_fn``
     for name, (code, unit) in TERM_QUANTITIES.items():
         q = quantities[name][slip] if slip.any() else quantities[name]
         spread = float(np.std(q))
@@ -719,17 +720,23 @@ def friction_terms(
             for k in range(-TERM_MAX_OCTAVE, TERM_MAX_OCTAVE + 1)
             for sign in (1.0, -1.0)
         ]
-        try:
-            result = fit(
+        probes.append((name, code, unit, amplitude))
+        tasks.append(
+            (
                 measured,
                 dataclasses.replace(spec, effects=(*spec.effects, probe)),
-                free=[*bounds, amplitude],
-                bounds={**bounds, amplitude: (-limit, limit)},
-                starts=line,
-                start_values={**{k: control.values[k] for k in bounds}, amplitude: 0.0},
-                **options,
+                dict(
+                    free=[*bounds, amplitude],
+                    bounds={**bounds, amplitude: (-limit, limit)},
+                    starts=line,
+                    start_values={**{k: control.values[k] for k in bounds}, amplitude: 0.0},
+                    **serial,
+                ),
             )
-        except (GroanmeterError, ModelError):
+        )
+    terms = []
+    for (name, code, unit, amplitude), result in zip(probes, map_fn(_term_fit, tasks), strict=True):
+        if result is None:
             continue
         a = float(result.values[amplitude])
         change = d_control - result.evaluation.pooled.cycle_difference
@@ -747,6 +754,16 @@ def friction_terms(
             )
         )
     return sorted(terms, key=lambda t: -t.reduction)
+
+
+def _term_fit(task: tuple[Features, ModelSpec, dict]) -> FitResult | None:
+    """One friction term's fit, (measured, spec with the term, fit keywords), or None when
+    the model gives no steady stick-slip (top level, so worker processes can run it)."""
+    measured, spec, options = task
+    try:
+        return fit(measured, spec, **options)
+    except (GroanmeterError, ModelError):
+        return None
 
 
 def _force_trend(evaluation: Evaluation) -> dict | None:
