@@ -21,9 +21,14 @@ controls of ``--dev`` (the JSON lines of ``diagnose_bench.py --controls``):
 - ``noise_floor``: the baseline error that 95 % of all these controls reach
   (issue 12's target share of controls given ``none``; the ceil(0.95 n)-th
   smallest), rounded up to the next 0.01;
-- ``floor_reduction``: the largest fraction of the error any candidate removed on a
-  retired control whose baseline is within that floor, rounded up to the next 0.05
-  (at least ``min_reduction``).
+- ``floor_reduction``: the largest fraction of the error any feature candidate removed
+  on a retired control whose baseline is within that floor, rounded up to the next 0.05
+  (at least ``min_reduction``; a force-timing candidate's reduction is of its timing
+  residual, which the floor does not measure);
+- ``timing_margin``: the most negative force-timing score that is evidence (its
+  baseline within ``TIMING_VALID_S``) on a retired control, rounded away from zero to a
+  whole number (at least the shipped margin, from ``diagnose_bench.py
+  --force-controls``).
 
 docs/design/diagnose.md (Thresholds) has the runs.
 """
@@ -59,7 +64,13 @@ def diagnose_control(path: Path) -> dict:
         "path": result.path,
         "baseline_error": first.baseline.error,
         "candidates": {
-            c.effect: {"error": c.error, "score": c.score, "reduction": c.reduction}
+            c.effect: {
+                "error": c.error,
+                "score": c.score,
+                "reduction": c.reduction,
+                "tested": c.tested,
+                "baseline_error": c.baseline_error,
+            }
             for c in first.candidates
             if c.score is not None
         },
@@ -67,8 +78,33 @@ def diagnose_control(path: Path) -> dict:
     }
 
 
-def thresholds(retired: list[dict], dev: list[dict], min_reduction: float) -> dict:
-    """``noise_floor`` and ``floor_reduction`` by their rules (module docstring)."""
+def _timed(name: str, candidate: dict) -> bool:
+    """Whether a logged candidate is a force-timing one (lines before its ``tested`` was
+    logged: a force-path effect's)."""
+    from groanmeter.compare.diagnose import acts_on_force_path
+    from groanmeter.effects.registry import get_effect
+
+    if "tested" in candidate:
+        return candidate["tested"] == "force timing"
+    return acts_on_force_path(get_effect(name))
+
+
+def _timing_evidence(candidate: dict) -> bool:
+    """Whether a force-timing candidate's baseline timed the groans within
+    ``TIMING_VALID_S`` (its baseline RMS logged, or error / (1 - reduction))."""
+    from groanmeter.compare.timing import TIMING_VALID_S
+
+    base = candidate.get("baseline_error")
+    if base is None:
+        reduction = candidate["reduction"] or 0.0
+        base = candidate["error"] / (1.0 - reduction) if reduction < 1.0 else math.inf
+    return base <= TIMING_VALID_S
+
+
+def thresholds(retired: list[dict], dev: list[dict], settings) -> dict:
+    """``noise_floor``, ``floor_reduction`` and ``timing_margin`` by their rules (module
+    docstring); ``settings``: the shipped ones (their ``min_reduction`` and
+    ``timing_margin`` are the least these rules give)."""
     errors = sorted(
         [r["baseline_error"] for r in retired if "baseline_error" in r]
         + [r["baseline_error"] for r in dev if r.get("effect") == "none"]
@@ -77,8 +113,21 @@ def thresholds(retired: list[dict], dev: list[dict], min_reduction: float) -> di
     floor = math.ceil(errors[at] * 100 - 1e-9) / 100
     within = [r for r in retired if r.get("baseline_error", math.inf) <= floor]
     largest = max(
-        (c["reduction"] or 0.0 for r in within for c in r["candidates"].values()), default=0.0
+        (
+            c["reduction"] or 0.0
+            for r in within
+            for name, c in r["candidates"].items()
+            if not _timed(name, c)
+        ),
+        default=0.0,
     )
+    timing = [
+        c["score"]
+        for r in retired
+        for name, c in r.get("candidates", {}).items()
+        if _timed(name, c) and _timing_evidence(c)
+    ]
+    most_negative = min(timing, default=0.0)
     return {
         "n_controls": len(errors),
         "n_retired": len(retired),
@@ -87,7 +136,10 @@ def thresholds(retired: list[dict], dev: list[dict], min_reduction: float) -> di
         "noise_floor": floor,
         "n_retired_within_floor": len(within),
         "largest_reduction_within_floor": largest,
-        "floor_reduction": max(min_reduction, math.ceil(largest * 20 - 1e-9) / 20),
+        "floor_reduction": max(settings.min_reduction, math.ceil(largest * 20 - 1e-9) / 20),
+        "n_timing_evidence": len(timing),
+        "most_negative_timing_score": most_negative,
+        "timing_margin": max(settings.timing_margin, float(math.ceil(-most_negative))),
     }
 
 
@@ -126,7 +178,7 @@ def main() -> None:
                 if args.out:
                     with args.out.open("a") as out:
                         out.write(text + "\n")
-    print(json.dumps(thresholds(retired, dev, Settings.min_reduction)), flush=True)
+    print(json.dumps(thresholds(retired, dev, Settings())), flush=True)
 
 
 if __name__ == "__main__":

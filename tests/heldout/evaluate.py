@@ -28,6 +28,14 @@ fall is at least issue 12's 50 %: the per-effect criterion is then the issue's
 reported as not explained (``none`` or ``unexplained``), never as another
 effect. Nor can diagnose be asked to name an effect that its calibrated baseline
 already fits within the noise floor of recordings without one (:func:`visible`).
+
+**The controls' truth** (``truth_error``, :func:`true_model_error`): on a
+control, the paper's model at every parameter the generator drew, with only the
+forcing level free. Where even it is above the noise floor, the recording is
+beyond what one steady orbit of the paper's model reproduces (round 11: events on
+orbits 20-37 Hz apart in one recording), and ``none`` cannot come from the
+calibration; the control table says how many controls the truth fits and how
+many of those got ``none`` (:func:`control_table`).
 """
 
 from __future__ import annotations
@@ -54,9 +62,12 @@ def expected(hidden: list[str], brake_channel: str | None) -> str:
     return "+".join(named) if named else "none"
 
 
-def oracle(measured, truth: dict) -> dict | None:
-    """The true model's error in diagnose's comparison, with and without its effects
-    (module docstring), or None when an effect is not a feature-tested built-in."""
+def true_model_error(measured, truth: dict, *, with_effects: bool = True) -> float | None:
+    """The generator's true model (every parameter it drew; its effects, unless
+    ``with_effects`` is False) in diagnose's own comparison with only the unmeasured
+    forcing level free: the least error any model of diagnose's space reaches on the
+    recording. None when an effect is not a feature-tested built-in, or when the model
+    gives no steady stick-slip at any level."""
     from groanmeter.compare.diagnose import Settings
     from groanmeter.compare.fit import fit
     from groanmeter.compare.simulation import COMPARE_FS_HZ
@@ -66,18 +77,29 @@ def oracle(measured, truth: dict) -> dict | None:
     from groanmeter.errors import GroanmeterError
     from groanmeter.model.spec import ModelSpec
 
-    hidden = truth["effects"]
-    if not hidden or any(e["name"] not in IDENTIFIABLE for e in hidden):
+    hidden = truth["effects"] if with_effects else []
+    if any(e["name"] not in IDENTIFIABLE for e in hidden):
         return None
     effects = [get_effect(e["name"])(**{k: v for k, v in e.items() if k != "name"}) for e in hidden]
-    without = ModelSpec(fs_hz=COMPARE_FS_HZ).with_values(truth["params"])
+    spec = ModelSpec(fs_hz=COMPARE_FS_HZ).with_values(truth["params"]).with_effects(effects)
     starts = bank_starts(measured, [LEVEL], Settings.bank_starts)
-    errors = {}
-    for label, spec in (("without", without), ("with", without.with_effects(effects))):
-        try:
-            errors[label] = fit(measured, spec, free=[LEVEL], starts=starts, refine=(0.1,)).error
-        except GroanmeterError:  # no steady stick-slip at any level: the truth shows nothing
-            return None
+    try:
+        return fit(measured, spec, free=[LEVEL], starts=starts, refine=(0.1,)).error
+    except GroanmeterError:  # no steady stick-slip at any level: the truth shows nothing
+        return None
+
+
+def oracle(measured, truth: dict) -> dict | None:
+    """The true model's error with and without its effects (module docstring), or None
+    when an effect is not a feature-tested built-in."""
+    if not truth["effects"] or any(e["name"] not in IDENTIFIABLE for e in truth["effects"]):
+        return None
+    errors = {
+        "without": true_model_error(measured, truth, with_effects=False),
+        "with": true_model_error(measured, truth),
+    }
+    if None in errors.values():
+        return None
     fall = 1.0 - errors["with"] / errors["without"]
     return {
         "error_without": errors["without"],
@@ -109,6 +131,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         "brake_channel": brake,
         "expected": expected(hidden, brake),
         "oracle": None,
+        "truth_error": None,
     }
     started = time.perf_counter()
     try:
@@ -130,6 +153,7 @@ def diagnose_recording(path: Path, jobs: int = 2) -> dict:
         }
     wall_time_s = time.perf_counter() - started
     truth_of["oracle"] = oracle(result.measured, truth)
+    truth_of["truth_error"] = true_model_error(result.measured, truth) if not hidden else None
     named = result.named
     not_tested = {
         c.effect: c.note for c in result.candidates if not c.identifiable or c.tested == "no"
@@ -216,11 +240,48 @@ def oracle_table(results: list[dict], noise_floor: float) -> str:
     return "\n".join(lines)
 
 
+def truth_fits(result: dict, noise_floor: float) -> bool:
+    """Whether the true model of a control fits it within ``noise_floor`` in diagnose's
+    comparison (:func:`true_model_error`): where it does not, no calibration of the
+    paper's model can reach ``none``."""
+    e = result.get("truth_error")
+    return e is not None and e <= noise_floor
+
+
+def control_table(results: list[dict], noise_floor: float) -> str:
+    """Markdown: per control, the true model's error against the calibrated baseline and
+    the verdict, then how many the truth fits within the floor and how many of them got
+    ``none``."""
+    controls = [r for r in results if not r["hidden"]]
+    lines = [
+        "| control | brake | true model | calibrated baseline | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for r in controls:
+        e, base = r.get("truth_error"), r["baseline_error"]
+        lines.append(
+            f"| {r['recording']} | {r['brake_channel'] or ''} | "
+            f"{'' if e is None else f'{e:.3f}'} | {'' if base is None else f'{base:.3f}'} | "
+            f"{r['verdict']} |"
+        )
+    fitted = [r for r in controls if truth_fits(r, noise_floor)]
+    n_none = sum(r["verdict"] == "none" for r in fitted)
+    lines.append(
+        f"\nThe true model fits {len(fitted)} of the {len(controls)} controls within the noise "
+        f"floor {noise_floor:g}; {n_none} of those {len(fitted)} got none."
+    )
+    return "\n".join(lines)
+
+
 def tables(results: list[dict]) -> str:
-    """The confusion table, then the oracle table (at diagnose's noise floor)."""
+    """The confusion table, the oracle table and the control table (at diagnose's noise
+    floor)."""
     from groanmeter.compare.diagnose import Settings
 
-    return confusion_table(results) + "\n\n" + oracle_table(results, Settings.noise_floor)
+    floor = Settings.noise_floor
+    return "\n\n".join(
+        [confusion_table(results), oracle_table(results, floor), control_table(results, floor)]
+    )
 
 
 @click.command()

@@ -87,8 +87,8 @@ STREAMS = ("layout", "model", "forcing", "sensors", "noise", "units")
 #: Accelerometer unit choices; "mixed" draws g or m/s^2 per recording (50 %).
 ACCEL_UNITS = ("g", "m/s^2", "mixed")
 
-#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their eleventh
-#: round (0x...0Axx). Each earlier round was diagnosed once and then seen while a fix was
+#: Fixed entropy of each set's numpy SeedSequence. The evaluation sets are in their twelfth
+#: round (0x...0Bxx). Each earlier round was diagnosed once and then seen while a fix was
 #: found: round 1 (0x...0001-0004, 2026-12-17) the cycle extraction; round 2
 #: (0x...0101-0104, 2026-12-18) the engine-idle lock of the order ratios; round 3
 #: (0x...0201-0204, 2026-12-18) a period-2 orbit read at half its slip rate; round 4
@@ -98,19 +98,26 @@ ACCEL_UNITS = ("g", "m/s^2", "mixed")
 #: (0x...0601-0604, 2026-12-24) the force-timing candidate's nesting; round 8
 #: (0x...0701-0704, 2026-12-24) the below-floor reduction rule; round 9 (0x...0801-0804,
 #: 2026-12-24) the effect scan; round 10 (0x...0901-0904, 2026-12-25) the caliper modes
-#: the baseline absorbs (the recalibration search). None of them tests anything held out
-#: any more.
+#: the baseline absorbs (the recalibration search); round 11 (0x...0A01-0A04, 2026-12-25)
+#: the controls that even the true model does not fit within the noise floor. None of them
+#: tests anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0A01,
-    "effects": 0x6E0D_C0A7_0A02,
-    "two_effects": 0x6E0D_C0A7_0A03,
-    "unknown_effect": 0x6E0D_C0A7_0A04,
+    "controls": 0x6E0D_C0A7_0B01,
+    "effects": 0x6E0D_C0A7_0B02,
+    "two_effects": 0x6E0D_C0A7_0B03,
+    "unknown_effect": 0x6E0D_C0A7_0B04,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
 #: Retired rounds with today's set sizes, remade with ``--round`` (development data now):
-#: round 8 holds the README's two-effect example, round 10 the previous evaluation.
+#: round 8 holds the README's two-effect example, round 11 the previous evaluation.
 RETIRED_ROUNDS = {
+    11: {
+        "controls": 0x6E0D_C0A7_0A01,
+        "effects": 0x6E0D_C0A7_0A02,
+        "two_effects": 0x6E0D_C0A7_0A03,
+        "unknown_effect": 0x6E0D_C0A7_0A04,
+    },
     10: {
         "controls": 0x6E0D_C0A7_0901,
         "effects": 0x6E0D_C0A7_0902,

@@ -21,6 +21,7 @@ from .evaluate import (
     diagnose_recordings,
     recordings,
     tables,
+    truth_fits,
     visible,
 )
 from .generator import SETS, generate_set
@@ -98,6 +99,19 @@ MISSED = {
 def test_controls_give_none_on_95_percent(heldout):
     controls = _of(heldout, [])
     assert len(controls) == len(SETS["controls"])
+    wrong = [(r["recording"], r["verdict"], r["baseline_error"]) for r in controls]
+    wrong = [w for w in wrong if w[1] != "none"]
+    assert len(wrong) <= 0.05 * len(controls), wrong  # >= 95 % none
+
+
+@pytest.mark.slow
+def test_controls_the_true_model_fits_give_none_on_95_percent(heldout):
+    """The issue's share on the controls that the true model itself fits within the noise
+    floor (evaluate.control_table): there diagnose's calibration and candidates decide
+    alone. A control the truth does not fit is beyond one steady orbit of the paper's
+    model (events on orbits from 19 to 37 Hz in one recording); the test above counts it."""
+    controls = [r for r in _of(heldout, []) if truth_fits(r, Settings.noise_floor)]
+    assert len(controls) >= 0.5 * len(SETS["controls"]), len(controls)
     wrong = [(r["recording"], r["verdict"], r["baseline_error"]) for r in controls]
     wrong = [w for w in wrong if w[1] != "none"]
     assert len(wrong) <= 0.05 * len(controls), wrong  # >= 95 % none

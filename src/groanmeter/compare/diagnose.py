@@ -106,9 +106,9 @@ class Settings:
     seed : int
     """
 
-    noise_floor: float = 0.07
+    noise_floor: float = 0.08
     score_margin: float = 6.0
-    timing_margin: float = 7.0
+    timing_margin: float = 13.0
     min_reduction: float = 0.30
     floor_reduction: float = 0.60
     cycle_dof: int = 12
