@@ -85,8 +85,9 @@ def test_the_library_does_not_explain_a_rotor_mode(runs):
         "cannot leave the baseline's calibration (x1.3 box). With dt and mu_s given as known, "
         "the baseline calibrates to 0.147 and rotor_mode removes 10 % (score +4.7). diagnose's "
         "search, not the effect, is short (the same with the effect scan and 0.50 inside the "
-        "floor, 2026-12-25, and with the recalibration at each hint and 0.60: the hints follow "
-        "the slipping-phase residual, this one lives while sticking)"
+        "floor, 2026-12-25, with the recalibration at each hint and 0.60, and with the floor at "
+        "0.08: the hints follow the slipping-phase residual, this one lives while sticking; "
+        "hints at its sticking mode, 116 Hz, gave the same 0.114)"
     ),
 )
 def test_the_users_effect_is_named_and_halves_the_error(runs):

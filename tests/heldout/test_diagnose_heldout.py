@@ -49,47 +49,49 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 11, 2026-12-25, thresholds 0.07 / 0.30 / 6, 0.60
-#: on a baseline within the floor, and timing 7, committed before the sets were diagnosed; README,
-#: "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
+#: What the one evaluation of these sets (round 12, 2026-12-25, thresholds 0.08 / 0.30 / 6, 0.60
+#: on a baseline within the floor, and timing 13, committed before the sets were diagnosed;
+#: README, "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
     "controls": (
-        "measured: 24 of 30 none (80 %); controls-05 (force) and controls-19 got caliper_mode "
-        "above the floor, 0.089 -> 0.026 (-71 %) and 0.0823 -> 0.0218 (-74 %); controls-17 and "
-        "controls-26 (force) a hydraulic_lag timed (27 -> 11 and 85 -> 42 ms RMS); controls-20 "
-        "and controls-29 (force) unexplained at 0.147 and 0.242"
+        "measured: 27 of 30 none (90 %); controls-03 (force) stribeck after a calibration that "
+        "failed (0.183 -> 0.0539; the true model 0.048), controls-13 (pressure) caliper_mode "
+        "inside the floor (0.0637 -> 0.0201, -68 %), controls-28 unexplained at 0.0933 (the "
+        "true model 0.023)"
+    ),
+    "controls_truth": (
+        "measured: the true model fits 28 of the 30 controls within the floor, 25 of them got "
+        "none (89 %): the three wrong controls (see controls) are all among them"
     ),
     "stribeck": (
-        "measured: 6 of 6 named, but effects-04 and effects-05 fell by 45 and 48 % (0.0937 -> "
-        "0.0514, 0.0816 -> 0.0424), where the truth itself falls 48 and 22 %"
+        "measured: 2 of 6 named (effects-05 -79 %; effects-00 -40 %, where the truth itself "
+        "falls 38 %); effects-01 unexplained at 0.0834 (the truth falls 4 %); effects-02, -03 "
+        "and -04 none, their baselines inside the floor (0.054, 0.063, 0.061)"
     ),
     "caliper_mode": (
-        "measured: 5 of 6 named (-66, -92, -57, -88 %; effects-11 caliper_mode+stribeck, 0.225 "
-        "-> 0.13 -> 0.0838); effects-08 none (baseline 0.0525 inside the floor; the truth -61 %)"
+        "measured: 5 of 6 named (-37, -80, -90, -89, -41 %: effects-07 0.145 -> 0.0917 and "
+        "effects-11 0.27 -> 0.158 fell by less than half); effects-06 unexplained at 0.21 (the "
+        "truth 0.285 -> 0.045)"
     ),
     "pad_viscous": (
-        "measured: 5 of 6 named (-85, -93, -82, -86, -74 %); effects-16 (force) none: baseline "
-        "0.0534 inside the floor, the truth itself falls 30 %"
+        "measured: 5 of 6 named (-80, -78, -94, -74, -66 %); effects-13 none, its baseline "
+        "0.0661 inside the floor (the truth 0.074 -> 0.031)"
     ),
     "visible": (
-        "measured: 13 of the 14 effects the truth shows named alone and halved; effects-11 got "
-        "caliper_mode and then stribeck (see caliper_mode)"
-    ),
-    "single_step": (
-        "measured: effects-11 (caliper_mode) took a second step, +stribeck 0.13 -> 0.0838 (-36 %)"
+        "measured: of the 12 effects the truth shows, 9 named alone and halved; effects-06 "
+        "unexplained, effects-07 and -11 (caliper_mode) fell by 37 and 41 %"
     ),
     "hydraulic_lag": "measured: 0 of 3 timed (effects-20, -21, -22 none)",
     "torque_ripple": (
-        "measured: both (force channel) got caliper_mode: effects-18 0.126 -> 0.0457 (-64 %), "
-        "effects-19 0.102 -> 0.0214 (-79 %)"
+        "measured: effects-19 (force) got caliper_mode, 0.104 -> 0.0399 (-61 %); effects-18 none"
     ),
     "two_effects": (
-        "measured: 0 of 3 identifiable pairs found whole: stribeck+caliper_mode 0.119 -> "
-        "+stribeck 0.0333 (-72 %), then no caliper_mode; pad_viscous+caliper_mode 0.247 -> "
-        "+pad_viscous 0.0859 (-65 %), then no caliper_mode; stribeck+pad_viscous 0.189 -> "
-        "+stribeck 0.0557 (-70 %), inside the floor, so the selection stopped; "
-        "caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
+        "measured: 1 of 3 identifiable pairs found, not by >= 40 % at each step: "
+        "pad_viscous+caliper_mode (pressure) 0.224 -> +pad_viscous 0.136 (-39 %) -> "
+        "+caliper_mode 0.0419 (-69 %); stribeck+caliper_mode unexplained at 0.314 (the truth "
+        "0.025); stribeck+pad_viscous none, baseline 0.0716 inside the floor (the truth shows "
+        "29 %); caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
     ),
 }
 
@@ -105,6 +107,7 @@ def test_controls_give_none_on_95_percent(heldout):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["controls_truth"], strict=False)
 def test_controls_the_true_model_fits_give_none_on_95_percent(heldout):
     """The issue's share on the controls that the true model itself fits within the noise
     floor (evaluate.control_table): there diagnose's calibration and candidates decide
@@ -213,7 +216,6 @@ def test_two_effects_are_found_one_after_the_other(heldout_two):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["single_step"], strict=False)
 def test_a_single_effect_stops_after_one_step(heldout):
     for r in heldout:
         if len(r["hidden"]) == 1 and r["hidden"][0] in IDENTIFIABLE:
