@@ -448,8 +448,9 @@ def residual_signature(
         The calibrated baseline (its ``evaluation`` holds the pooled discrepancy and
         the simulated specs); the model is simulated once more per compared run.
     map_fn : callable
-        An ordered map for the friction-term fits' simulations (an executor's ``map``):
-        the same result as serial, sooner.
+        An ordered map (an executor's ``map``): the control fit's simulations, then one
+        task per friction term's fit (:func:`friction_terms`); the same result as
+        serial, sooner.
 
     Returns
     -------
@@ -671,7 +672,8 @@ def friction_terms(
     started from the control's optimum with a = 0 and first scanned along a line of
     amplitudes (+-a_ref 2^k, k from -:data:`TERM_MAX_OCTAVE` to :data:`TERM_MAX_OCTAVE`),
     so what the term removes is not what a further calibration would remove (and never
-    less than nothing).
+    less than nothing). ``map_fn`` runs the control's simulations, then the terms' fits
+    (one task each, serial inside).
     """
     spec, mode = baseline.spec, baseline.mode
     p = spec.params
