@@ -33,7 +33,7 @@ already fits within the noise floor of recordings without one (:func:`visible`).
 control, the paper's model at every parameter the generator drew, with only the
 forcing level free. Where even it is above the noise floor, the recording is
 beyond what one steady orbit of the paper's model reproduces (round 11: events on
-orbits 20-37 Hz apart in one recording), and ``none`` cannot come from the
+orbits from 19 to 37 Hz in one recording), and ``none`` cannot come from the
 calibration; the control table says how many controls the truth fits and how
 many of those got ``none`` (:func:`control_table`).
 """
@@ -92,12 +92,11 @@ def true_model_error(measured, truth: dict, *, with_effects: bool = True) -> flo
 def oracle(measured, truth: dict) -> dict | None:
     """The true model's error with and without its effects (module docstring), or None
     when an effect is not a feature-tested built-in."""
-    if not truth["effects"] or any(e["name"] not in IDENTIFIABLE for e in truth["effects"]):
+    if not truth["effects"]:
         return None
-    errors = {
-        "without": true_model_error(measured, truth, with_effects=False),
-        "with": true_model_error(measured, truth),
-    }
+    errors = {"with": true_model_error(measured, truth)}  # None: not a feature-tested built-in
+    if errors["with"] is not None:
+        errors["without"] = true_model_error(measured, truth, with_effects=False)
     if None in errors.values():
         return None
     fall = 1.0 - errors["with"] / errors["without"]
