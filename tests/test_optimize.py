@@ -144,3 +144,16 @@ def test_a_search_through_another_map_is_the_same_search(budget):
     assert serial.used == other.used == len(serial.trials)
     np.testing.assert_array_equal([t.u for t in serial.trials], [t.u for t in other.trials])
     assert serial.history == other.history and serial.best.error == other.best.error
+
+
+def test_descent_trials_are_the_given_ones_that_simulated_then_the_best_others_apart():
+    objective = _coupled([0.3, 0.7, 0.55])
+    objective.fail = lambda u: u[0] > 0.95
+    search = Search(objective, 3, budget=20)
+    given = search.scan([[0.9, 0.1, 0.1], [0.99, 0.5, 0.5], [0.1, 0.9, 0.9]])
+    near_best = search.scan([[0.3, 0.7, 0.55], [0.31, 0.7, 0.55], [0.5, 0.5, 0.5]])
+    chosen = search.descent_trials(given, 2)
+    # the failed given point is skipped; the best scan point, then the next one 0.05 apart
+    assert chosen[:2] == [given[0], given[2]]
+    assert chosen[2:] == [near_best[0], near_best[2]]
+    assert search.descent_trials([], 2) == search.best_trials(2)

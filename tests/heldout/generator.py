@@ -99,19 +99,26 @@ ACCEL_UNITS = ("g", "m/s^2", "mixed")
 #: (0x...0701-0704, 2026-12-24) the below-floor reduction rule; round 9 (0x...0801-0804,
 #: 2026-12-24) the effect scan; round 10 (0x...0901-0904, 2026-12-25) the caliper modes
 #: the baseline absorbs (the recalibration search); round 11 (0x...0A01-0A04, 2026-12-25)
-#: the controls that even the true model does not fit within the noise floor. None of them
+#: the controls that even the true model does not fit within the noise floor; round 12
+#: (0x...0B01-0B04, 2026-12-25) the baseline's start on every orbit type. None of them
 #: tests anything held out any more.
 SET_ENTROPY = {
-    "controls": 0x6E0D_C0A7_0B01,
-    "effects": 0x6E0D_C0A7_0B02,
-    "two_effects": 0x6E0D_C0A7_0B03,
-    "unknown_effect": 0x6E0D_C0A7_0B04,
+    "controls": 0x6E0D_C0A7_0C01,
+    "effects": 0x6E0D_C0A7_0C02,
+    "two_effects": 0x6E0D_C0A7_0C03,
+    "unknown_effect": 0x6E0D_C0A7_0C04,
     "smoke": 0x6E0D_C0A7_0005,
     "campaign": 0x6E0D_C0A7_0006,
 }
 #: Retired rounds with today's set sizes, remade with ``--round`` (development data now):
-#: round 8 holds the README's two-effect example, round 11 the previous evaluation.
+#: round 8 holds the README's two-effect example, round 12 the previous evaluation.
 RETIRED_ROUNDS = {
+    12: {
+        "controls": 0x6E0D_C0A7_0B01,
+        "effects": 0x6E0D_C0A7_0B02,
+        "two_effects": 0x6E0D_C0A7_0B03,
+        "unknown_effect": 0x6E0D_C0A7_0B04,
+    },
     11: {
         "controls": 0x6E0D_C0A7_0A01,
         "effects": 0x6E0D_C0A7_0A02,

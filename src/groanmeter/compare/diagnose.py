@@ -96,6 +96,8 @@ class Settings:
         Independent observations credited to the phase-averaged cycle.
     bank_starts : int
         Nearest bank entries each fit descends from.
+    baseline_starts : int
+        Nearest bank entries the baseline descends from, each of them.
     baseline_budget, candidate_budget : int
         Simulations of the baseline fit and of each candidate stage.
     recalibration_range : float
@@ -110,10 +112,11 @@ class Settings:
     score_margin: float = 6.0
     timing_margin: float = 13.0
     min_reduction: float = 0.30
-    floor_reduction: float = 0.60
+    floor_reduction: float = 0.70
     cycle_dof: int = 12
     bank_starts: int = 4
-    baseline_budget: int = 160
+    baseline_starts: int = 8
+    baseline_budget: int = 300
     candidate_budget: int = 80
     recalibration_range: float = 1.3
     max_effects: int = 3
@@ -929,11 +932,12 @@ def _score_fits(fitted, by_name, baseline: FitResult, n_eff: int, n_baseline: in
 
 
 def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:
-    """The calibrated baseline: descents from the nearest bank entries, then refined."""
+    """The calibrated baseline: a descent from each of the nearest bank entries and from
+    the two best other points of the level line, then refined."""
     starts = bank_starts(
         measured,
         free,
-        settings.bank_starts,
+        settings.baseline_starts,
         map_fn=map_fn,
         progress=_bank_progress(say, "calibration bank"),
     )
@@ -945,7 +949,8 @@ def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:
         budget=settings.baseline_budget,
         n_scan=0,
         level_line=LEVEL in free,
-        descents=settings.bank_starts,
+        descents=2,
+        each_start=True,
         max_jacobians=3,
         seed=settings.seed,
         map_fn=map_fn,

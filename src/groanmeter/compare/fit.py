@@ -227,6 +227,7 @@ def fit(
     n_scan: int | None = None,
     level_line: bool = True,
     descents: int = 2,
+    each_start: bool = False,
     max_jacobians: int = 6,
     refine: Sequence[float] = REFINE_WIDTHS,
     refine_budget: int = REFINE_EVALUATIONS,
@@ -260,6 +261,9 @@ def fit(
         Scan a line over the forcing level (when it is free).
     descents : int
         Local descents, from the best distinct points of the scan.
+    each_start : bool
+        Descend from every start point first (where it simulates), then from the
+        ``descents`` best distinct points not within 0.05 of those.
     max_jacobians : int
         Jacobians per descent (each costs one simulation per free parameter).
     refine : sequence of float
@@ -303,8 +307,8 @@ def fit(
     points = [space.unit(p) for p in starts] + _scan_points(
         space, level_line=level_line, n_scan=n_scan, budget=budget, seed=seed
     )
-    search.scan(points)
-    for trial in search.best_trials(descents):
+    trials = search.scan(points)
+    for trial in search.descent_trials(trials[: len(starts)] if each_start else [], descents):
         search.local(trial, max_jacobians=max_jacobians)
     if search.best is None:
         raise GroanmeterError(

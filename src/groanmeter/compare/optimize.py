@@ -113,6 +113,16 @@ class Search:
                 break
         return chosen
 
+    def descent_trials(
+        self, first: list[Trial], k: int, *, min_distance: float = 0.05
+    ) -> list[Trial]:
+        """The trials ``first`` that simulated, then the ``k`` best successful trials at
+        least ``min_distance`` apart (:meth:`best_trials`) and from each of those."""
+        chosen = [t for t in first if t.payload is not None]
+        others = self.best_trials(k + len(chosen), min_distance=min_distance)
+        far = [t for t in others if all(np.max(np.abs(t.u - c.u)) >= min_distance for c in chosen)]
+        return chosen + far[:k]
+
     def local(self, start: Trial | np.ndarray, *, max_jacobians: int = 6) -> Trial | None:
         """Projected Levenberg-Marquardt from ``start`` (module docstring); its best trial."""
         current = start if isinstance(start, Trial) else self.evaluate(start)
