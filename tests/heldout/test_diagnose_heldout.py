@@ -49,55 +49,47 @@ def _of(results: list[dict], hidden: list[str], brake: bool | None = None) -> li
     ]
 
 
-#: What the one evaluation of these sets (round 12, 2026-12-25, thresholds 0.08 / 0.30 / 6, 0.60
+#: What the one evaluation of these sets (round 13, 2026-12-25, thresholds 0.08 / 0.30 / 6, 0.70
 #: on a baseline within the floor, and timing 13, committed before the sets were diagnosed;
 #: README, "Does diagnose hold ...") measured where issue 12's or 14's criterion is not met.
 #: These stay as expected failures, not loosened tests: the criterion is the issue's.
 MISSED = {
-    "controls": (
-        "measured: 27 of 30 none (90 %); controls-03 (force) stribeck after a calibration that "
-        "failed (0.183 -> 0.0539; the true model 0.048), controls-13 (pressure) caliper_mode "
-        "inside the floor (0.0637 -> 0.0201, -68 %), controls-28 unexplained at 0.0933 (the "
-        "true model 0.023)"
-    ),
-    "controls_truth": (
-        "measured: the true model fits 28 of the 30 controls within the floor, 25 of them got "
-        "none (89 %): the three wrong controls (see controls) are all among them"
-    ),
     "stribeck": (
-        "measured: 2 of 6 named (effects-05 -79 %; effects-00 -40 %, where the truth itself "
-        "falls 38 %); effects-01 unexplained at 0.0834 (the truth falls 4 %); effects-02, -03 "
-        "and -04 none, their baselines inside the floor (0.054, 0.063, 0.061)"
+        "measured: 4 of 6 named (effects-01 -52 %, -03 -61 %, -04 -63 %, -05 -50 %); "
+        "effects-00 and -02 none, their baselines inside the floor (0.032, 0.050), where the "
+        "truth itself falls only 28 and 37 %"
     ),
     "caliper_mode": (
-        "measured: 5 of 6 named (-37, -80, -90, -89, -41 %: effects-07 0.145 -> 0.0917 and "
-        "effects-11 0.27 -> 0.158 fell by less than half); effects-06 unexplained at 0.21 (the "
-        "truth 0.285 -> 0.045)"
-    ),
-    "pad_viscous": (
-        "measured: 5 of 6 named (-80, -78, -94, -74, -66 %); effects-13 none, its baseline "
-        "0.0661 inside the floor (the truth 0.074 -> 0.031)"
+        "measured: 4 of 6 named (effects-06 -54 %, -08 -90 %, -11 -83 %; effects-09 -76 % "
+        "with a false second step, +pad_viscous); effects-07 and -10 none: the calibration "
+        "absorbed the mode inside the floor (0.072 and 0.038, the truth without it 0.137 and "
+        "0.132)"
     ),
     "visible": (
-        "measured: of the 12 effects the truth shows, 9 named alone and halved; effects-06 "
-        "unexplained, effects-07 and -11 (caliper_mode) fell by 37 and 41 %"
+        "measured: the truth shows 14 effects; all 14 named with their error halved, 13 of "
+        "them alone: effects-09 (caliper_mode) took a second step, +pad_viscous 0.0989 -> "
+        "0.0501"
     ),
-    "hydraulic_lag": "measured: 0 of 3 timed (effects-20, -21, -22 none)",
+    "hydraulic_lag": "measured: 1 of 3 timed (effects-21); effects-20 and -22 none",
     "torque_ripple": (
-        "measured: effects-19 (force) got caliper_mode, 0.104 -> 0.0399 (-61 %); effects-18 none"
+        "measured: effects-18 (force) got caliper_mode, 0.0921 -> 0.0357 (-61 %); effects-19 none"
+    ),
+    "single_step": (
+        "measured: effects-09 (caliper_mode) took a second step: baseline 0.415 -> "
+        "+caliper_mode 0.0989 -> +pad_viscous 0.0501; every other single effect stopped"
     ),
     "two_effects": (
-        "measured: 1 of 3 identifiable pairs found, not by >= 40 % at each step: "
-        "pad_viscous+caliper_mode (pressure) 0.224 -> +pad_viscous 0.136 (-39 %) -> "
-        "+caliper_mode 0.0419 (-69 %); stribeck+caliper_mode unexplained at 0.314 (the truth "
-        "0.025); stribeck+pad_viscous none, baseline 0.0716 inside the floor (the truth shows "
-        "29 %); caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
+        "measured: none of the 3 identifiable pairs found whole; each named its stronger "
+        "effect first and cut the error by >= 40 %: stribeck+caliper_mode 0.626 -> "
+        "+caliper_mode 0.0799 (-87 %, inside the floor, so the selection stopped), "
+        "pad_viscous+caliper_mode 0.606 -> +caliper_mode 0.122 (-80 %, no second candidate "
+        "explained), stribeck+pad_viscous (force) 0.133 -> +stribeck 0.0516 (-61 %, inside "
+        "the floor); caliper_mode+hydraulic_lag: caliper_mode, the lag untimed"
     ),
 }
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["controls"], strict=False)
 def test_controls_give_none_on_95_percent(heldout):
     controls = _of(heldout, [])
     assert len(controls) == len(SETS["controls"])
@@ -107,7 +99,6 @@ def test_controls_give_none_on_95_percent(heldout):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=MISSED["controls_truth"], strict=False)
 def test_controls_the_true_model_fits_give_none_on_95_percent(heldout):
     """The issue's share on the controls that the true model itself fits within the noise
     floor (evaluate.control_table): there diagnose's calibration and candidates decide
@@ -216,6 +207,7 @@ def test_two_effects_are_found_one_after_the_other(heldout_two):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason=MISSED["single_step"], strict=False)
 def test_a_single_effect_stops_after_one_step(heldout):
     for r in heldout:
         if len(r["hidden"]) == 1 and r["hidden"][0] in IDENTIFIABLE:

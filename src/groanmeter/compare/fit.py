@@ -259,11 +259,9 @@ def fit(
         Sobol points; default min(max(8, 4 n_free), budget / 3); 0: none.
     level_line : bool
         Scan a line over the forcing level (when it is free).
-    descents : int
-        Local descents, from the best distinct points of the scan.
-    each_start : bool
-        Descend from every start point first (where it simulates), then from the
-        ``descents`` best distinct points not within 0.05 of those.
+    descents, each_start : int, bool
+        Local descents from the best distinct points of the scan; with ``each_start``,
+        from every start point first, then from ``descents`` others apart.
     max_jacobians : int
         Jacobians per descent (each costs one simulation per free parameter).
     refine : sequence of float
