@@ -95,7 +95,7 @@ class Settings:
     cycle_dof : int
         Independent observations credited to the phase-averaged cycle.
     bank_starts : int
-        Nearest bank entries each fit descends from.
+        Nearest bank entries each candidate search starts from.
     baseline_starts : int
         Nearest bank entries the baseline descends from, each of them.
     baseline_budget, candidate_budget : int
@@ -933,7 +933,7 @@ def _score_fits(fitted, by_name, baseline: FitResult, n_eff: int, n_baseline: in
 
 def _fit_baseline(measured, spec, free, settings, map_fn, say) -> FitResult:
     """The calibrated baseline: a descent from each of the nearest bank entries and from
-    the two best other points of the level line, then refined."""
+    the two best other points of its scan (the level line), then refined."""
     starts = bank_starts(
         measured,
         free,

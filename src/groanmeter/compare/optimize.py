@@ -116,8 +116,9 @@ class Search:
     def descent_trials(
         self, first: list[Trial], k: int, *, min_distance: float = 0.05
     ) -> list[Trial]:
-        """The trials ``first`` that simulated, then the ``k`` best successful trials at
-        least ``min_distance`` apart (:meth:`best_trials`) and from each of those."""
+        """Where descents start: the trials ``first`` that simulated, then up to ``k`` of
+        the best successful trials at least ``min_distance`` apart (:meth:`best_trials`)
+        and at least that far from each of ``first``."""
         chosen = [t for t in first if t.payload is not None]
         others = self.best_trials(k + len(chosen), min_distance=min_distance)
         far = [t for t in others if all(np.max(np.abs(t.u - c.u)) >= min_distance for c in chosen)]
