@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
+import pytest
 import soundfile
 
 from groanmeter.cli.main import EXIT_TERMINATED
@@ -70,3 +73,53 @@ def test_sigterm_during_a_simulation_writes_nothing(tmp_path):
     assert proc.returncode == EXIT_TERMINATED, stderr
     assert "terminated by SIGTERM" in stderr and "Traceback" not in stderr
     assert list(tmp_path.iterdir()) == []
+
+
+class _Stopped(Exception):
+    pass
+
+
+@pytest.mark.parametrize("which", ["atomic_path", "atomic_outputs", "check_output_path"])
+def test_a_signal_just_after_the_temporary_is_created_leaves_nothing(tmp_path, monkeypatch, which):
+    """The race CI once hit: SIGTERM lands after mkstemp made the file, before it is recorded."""
+    from groanmeter.io import atomic, outputs
+
+    real_mkstemp = tempfile.mkstemp
+
+    def mkstemp_then_signal(*args, **kwargs):
+        made = real_mkstemp(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)  # pending until the signals are released
+        return made
+
+    def stop(signum, frame):
+        raise _Stopped
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp_then_signal)
+    out = tmp_path / "out.png"
+    try:
+        with pytest.raises(_Stopped):
+            if which == "check_output_path":
+                outputs.check_output_path(out)
+            else:
+                opener = getattr(atomic, which)
+                with opener(out) if which == "atomic_path" else opener(out, None):
+                    pytest.fail("the signal must stop the command before it writes")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_stop_signals_held_defers_the_signal_to_the_end_of_the_block():
+    from groanmeter.io.atomic import stop_signals_held
+
+    seen = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        with stop_signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+            assert seen == []
+        assert seen == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)

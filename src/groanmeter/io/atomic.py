@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,6 +22,37 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 
 
+#: The signals that end a command (Ctrl-C, and SIGTERM through the CLI's handler).
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM while a temporary file is created and recorded for cleanup.
+
+    Without this, a signal landing after the file exists but before the
+    caller has recorded its name would leave the file behind. Inside the
+    block the two signals are only noted; when it ends, the usual handlers
+    are back and each noted signal is raised again, inside the caller's
+    cleanup. Python handles signals only in the main thread, so elsewhere
+    (and where a handler was not set from Python) the block runs as is.
+    """
+    previous = {sig: signal.getsignal(sig) for sig in _STOP_SIGNALS}
+    if threading.current_thread() is not threading.main_thread() or None in previous.values():
+        yield
+        return
+    noted: list[int] = []
+    for sig in _STOP_SIGNALS:
+        signal.signal(sig, lambda signum, frame: noted.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in noted:
+            signal.raise_signal(sig)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` on success.
@@ -29,15 +62,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = None
     try:
+        with stop_signals_held():
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{path.name}.", suffix=".part", dir=path.parent
+            )
+            os.close(fd)
+            tmp = Path(tmp_name)
         yield tmp
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
 
 
@@ -59,11 +96,12 @@ def atomic_outputs(*paths: str | Path | None) -> Iterator[list[Path | None]]:
                 continue
             path = Path(path)
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, name = tempfile.mkstemp(
-                prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent
-            )
-            os.close(fd)
-            temps.append(Path(name))
+            with stop_signals_held():
+                fd, name = tempfile.mkstemp(
+                    prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent
+                )
+                os.close(fd)
+                temps.append(Path(name))
         yield temps
         for path, tmp in zip(paths, temps, strict=True):
             if tmp is not None:

@@ -17,6 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from groanmeter.errors import GroanmeterError
+from groanmeter.io.atomic import stop_signals_held
 
 #: Suffixes of recordings described by a JSON sidecar of the same stem.
 SIDECAR_SUFFIXES = (".wav", ".flac")
@@ -75,11 +76,12 @@ def _check_writable(path: Path) -> None:
     if not parent.is_dir():
         raise OutputError(path, f"cannot write: {parent} is not a directory")
     try:
-        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
+        with stop_signals_held():  # no probe left behind by a signal
+            fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
+            os.close(fd)
+            os.unlink(probe)
     except OSError as exc:
         raise OutputError(path, f"cannot write in {parent} ({exc.strerror or exc})") from None
-    os.close(fd)
-    os.unlink(probe)
 
 
 def check_output_path(
