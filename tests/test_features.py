@@ -463,3 +463,25 @@ def test_the_zero_phase_lowpass_is_scipys_sosfiltfilt_to_the_bit(order, cutoff_h
     )
     with pytest.raises(ValueError, match="padlen"):  # too short: scipy's own error
         zero_phase_lowpass(x[:5], order, cutoff_hz, fs_hz)
+
+
+@pytest.mark.parametrize("fs_hz", [16000.0, 44100.0, 48000.0, 12000.0, 8000.0])
+def test_the_feature_signal_resamples_as_scipys_resample_poly_to_the_bit(fs_hz):
+    """The anti-alias filter designed once per ratio is resample_poly's own design."""
+    from fractions import Fraction
+
+    from scipy.signal import resample_poly
+
+    from groanmeter.compare.features import (
+        FEATURE_LOWPASS_HZ,
+        FEATURE_RATE_HZ,
+        feature_signal,
+        zero_phase_lowpass,
+    )
+
+    x = np.random.default_rng(int(fs_hz)).normal(size=int(0.4 * fs_hz)).cumsum()
+    ratio = Fraction(FEATURE_RATE_HZ / fs_hz).limit_denominator(2000)
+    plain = x if ratio == 1 else resample_poly(x, ratio.numerator, ratio.denominator)
+    expected = zero_phase_lowpass(plain, 8, FEATURE_LOWPASS_HZ, FEATURE_RATE_HZ)
+    for _ in range(2):  # the second call uses the cached taps
+        np.testing.assert_array_equal(feature_signal(x, fs_hz), expected)

@@ -398,9 +398,10 @@ def cycle_order_ratios(waveform: np.ndarray, n_orders: int = N_ORDERS) -> np.nda
 def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
     """``x`` resampled to :data:`FEATURE_RATE_HZ` and low-passed at :data:`FEATURE_LOWPASS_HZ`.
 
-    Polyphase resampling (its FIR anti-alias filter, ``scipy.signal.resample_poly``),
-    then an 8th-order zero-phase Butterworth: what the features see does not depend
-    on the record's sample rate or on sensor content above the stick-slip band.
+    Polyphase resampling (its FIR anti-alias filter, ``scipy.signal.resample_poly``,
+    designed once per ratio: :func:`_resample_filter`), then an 8th-order zero-phase
+    Butterworth: what the features see does not depend on the record's sample rate
+    or on sensor content above the stick-slip band.
     """
     from fractions import Fraction
 
@@ -409,7 +410,8 @@ def feature_signal(x: np.ndarray, fs_hz: float) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     ratio = Fraction(FEATURE_RATE_HZ / float(fs_hz)).limit_denominator(2000)
     if ratio != 1:
-        x = resample_poly(x, ratio.numerator, ratio.denominator)
+        up, down = ratio.numerator, ratio.denominator
+        x = resample_poly(x, up, down, window=_resample_filter(up, down))
     if x.size < 30:
         raise GroanmeterError(f"a segment of {x.size} samples at {FEATURE_RATE_HZ} Hz is too short")
     return zero_phase_lowpass(x, 8, FEATURE_LOWPASS_HZ, FEATURE_RATE_HZ)
@@ -433,6 +435,20 @@ def zero_phase_lowpass(x: np.ndarray, order: int, cutoff_hz: float, fs_hz: float
     y, _ = sosfilt(sos, ext, zi=zi * ext[0])
     y, _ = sosfilt(sos, y[::-1], zi=zi * y[-1])
     return y[::-1][edge:-edge]
+
+
+@functools.lru_cache(maxsize=32)
+def _resample_filter(up: int, down: int) -> np.ndarray:
+    """The anti-alias FIR that ``resample_poly(x, up, down)`` designs on every call
+    (coprime ``up``/``down``; its default Kaiser window, beta 5): the same taps, so the
+    same output to the bit (tests/test_features.py), without redesigning them for each
+    segment of a fit (4.7 s of a 167 s diagnose on one core)."""
+    from scipy.signal import firwin
+
+    max_rate = max(up, down)
+    taps = firwin(2 * 10 * max_rate + 1, 1.0 / max_rate, window=("kaiser", 5.0))
+    taps.setflags(write=False)  # shared by every call: resample_poly copies it
+    return taps
 
 
 @functools.lru_cache(maxsize=32)
