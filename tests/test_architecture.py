@@ -23,8 +23,8 @@ import groanmeter
 PACKAGE_DIR = Path(groanmeter.__file__).parent
 
 #: Plumbing every room may use: the version, the errors, the registry and executor patterns,
-#: the TOML reader.
-PLUMBING = {"package", "errors", "registry", "executors", "tomlfile"}
+#: the TOML reader, the sections Ctrl-C and SIGTERM wait for.
+PLUMBING = {"package", "errors", "registry", "executors", "tomlfile", "signals"}
 
 #: Room -> the rooms (or single modules) it may import besides itself and PLUMBING, bottom up.
 ALLOWED: dict[str, set[str]] = {
@@ -32,6 +32,7 @@ ALLOWED: dict[str, set[str]] = {
     "registry": set(),
     "executors": set(),
     "tomlfile": set(),
+    "signals": set(),
     "io": set(),  # Recording, readers, writers (also of simulation results)
     "effects": set(),
     "model": {"effects"},

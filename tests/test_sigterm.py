@@ -111,7 +111,7 @@ def test_a_signal_just_after_the_temporary_is_created_leaves_nothing(tmp_path, m
 
 
 def test_stop_signals_held_defers_the_signal_to_the_end_of_the_block():
-    from groanmeter.io.atomic import stop_signals_held
+    from groanmeter.signals import stop_signals_held
 
     seen = []
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
@@ -123,3 +123,30 @@ def test_stop_signals_held_defers_the_signal_to_the_end_of_the_block():
         assert seen == [signal.SIGTERM]
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_loading_the_kernels_holds_the_stop_signals(monkeypatch):
+    """A SIGTERM while numba loads machine code waits for the load (raised inside its
+    ctypes callbacks it was lost and the process crashed with SIGSEGV)."""
+    import contextlib
+    import types
+
+    from groanmeter.sim import fast
+
+    order = []
+
+    @contextlib.contextmanager
+    def loading(*args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        order.append("loaded")
+        yield
+
+    monkeypatch.setattr(fast, "_kernels", None)
+    monkeypatch.setattr(fast, "event", types.SimpleNamespace(install_listener=loading))
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: order.append("signal"))
+    try:
+        fast.load_kernels()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert order == ["loaded", "signal"]

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import tempfile
-import threading
 from collections.abc import Iterator
 from pathlib import Path
+
+from groanmeter.signals import stop_signals_held
 
 
 def _umask() -> int:
@@ -20,37 +20,6 @@ def _umask() -> int:
 #: mkstemp creates files 0600; outputs get the usual mode from the umask (read once, at
 #: import, as os.umask can only be read by setting it).
 _FILE_MODE = 0o666 & ~_umask()
-
-
-#: The signals that end a command (Ctrl-C, and SIGTERM through the CLI's handler).
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-@contextlib.contextmanager
-def stop_signals_held() -> Iterator[None]:
-    """Hold Ctrl-C and SIGTERM while a temporary file is created and recorded for cleanup.
-
-    Without this, a signal landing after the file exists but before the
-    caller has recorded its name would leave the file behind. Inside the
-    block the two signals are only noted; when it ends, the usual handlers
-    are back and each noted signal is raised again, inside the caller's
-    cleanup. Python handles signals only in the main thread, so elsewhere
-    (and where a handler was not set from Python) the block runs as is.
-    """
-    previous = {sig: signal.getsignal(sig) for sig in _STOP_SIGNALS}
-    if threading.current_thread() is not threading.main_thread() or None in previous.values():
-        yield
-        return
-    noted: list[int] = []
-    for sig in _STOP_SIGNALS:
-        signal.signal(sig, lambda signum, frame: noted.append(signum))
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        for sig in noted:
-            signal.raise_signal(sig)
 
 
 @contextlib.contextmanager

@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from groanmeter.errors import GroanmeterError
-from groanmeter.io.atomic import stop_signals_held
+from groanmeter.signals import stop_signals_held
 
 #: Suffixes of recordings described by a JSON sidecar of the same stem.
 SIDECAR_SUFFIXES = (".wav", ".flac")

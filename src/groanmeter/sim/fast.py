@@ -51,6 +51,7 @@ from scipy.linalg import matrix_balance
 from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
+from groanmeter.signals import stop_signals_held
 from groanmeter.sim.result import SimResult, Transition
 from groanmeter.sim.user_kernels import march_for
 
@@ -73,12 +74,14 @@ def load_kernels() -> float:
     (first run after installing: says so once on the log) or loads the
     cached machine code. Returns 0.0 when the kernels are loaded already in
     this process. Call it before forking workers so none pays for it again.
+    Ctrl-C and SIGTERM wait for the end of the load (:mod:`groanmeter.signals`).
     """
     global _kernels
     if _kernels is not None:
         return 0.0
     started = time.perf_counter()
-    with event.install_listener("numba:compile", _CompileNotice()):
+    # a Ctrl-C or SIGTERM raised inside numba's loading would crash the process
+    with stop_signals_held(), event.install_listener("numba:compile", _CompileNotice()):
         from groanmeter.sim import _kernels as module
     _kernels = module
     return time.perf_counter() - started

@@ -66,6 +66,7 @@ from numba import void
 from groanmeter.effects.base import Effect
 from groanmeter.errors import ModelError
 from groanmeter.model.system import CALIPER, ROTOR, ModelSystem
+from groanmeter.signals import stop_signals_held
 
 log = logging.getLogger(__name__)
 
@@ -138,8 +139,14 @@ def compiled_march(slots: tuple[tuple[int, object], ...], kernels_module: types.
     """The march with user kernels ``slots`` ((row, kernel), ...) after the built-ins.
 
     Compiled once per process and set of kernels (numba's dispatchers compare by
-    identity, so one loaded effect file gives one march).
+    identity, so one loaded effect file gives one march); Ctrl-C and SIGTERM wait
+    for the compilation's end (:mod:`groanmeter.signals`).
     """
+    with stop_signals_held():
+        return _compile_march(slots, kernels_module)
+
+
+def _compile_march(slots, kernels_module: types.ModuleType):
     started = time.perf_counter()
     names = {f"_user_kernel_{j}": kernel for j, (_, kernel) in enumerate(slots)}
     calls = "".join(
