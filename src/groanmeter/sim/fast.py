@@ -80,7 +80,6 @@ def load_kernels() -> float:
     if _kernels is not None:
         return 0.0
     started = time.perf_counter()
-    # a Ctrl-C or SIGTERM raised inside numba's loading would crash the process
     with stop_signals_held(), event.install_listener("numba:compile", _CompileNotice()):
         from groanmeter.sim import _kernels as module
     _kernels = module

@@ -146,7 +146,8 @@ def compiled_march(slots: tuple[tuple[int, object], ...], kernels_module: types.
         return _compile_march(slots, kernels_module)
 
 
-def _compile_march(slots, kernels_module: types.ModuleType):
+def _compile_march(slots: tuple[tuple[int, object], ...], kernels_module: types.ModuleType):
+    """:func:`compiled_march`'s compilation (its source built, then numba's njit)."""
     started = time.perf_counter()
     names = {f"_user_kernel_{j}": kernel for j, (_, kernel) in enumerate(slots)}
     calls = "".join(
